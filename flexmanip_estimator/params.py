@@ -1,0 +1,200 @@
+"""One table of every ROS parameter of the estimator: name, default, unit, range, meaning.
+
+The node declares its parameters from this table, the replay and the simulator
+read params files through it, and a test checks that ``config/*.yaml`` matches
+it. Names are the dotted names of ``../shared/contract.md``; a params file is
+the usual ``<node>: ros__parameters:`` YAML whose nested keys are these names.
+No ROS import here.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+NODE_NAME = "contact_force_estimator"
+
+
+class ParamError(ValueError):
+    """A parameter is missing, of the wrong type or out of its range; names it."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: its dotted name, default, unit and admissible range.
+
+    ``kind`` is one of ``float``, ``int``, ``bool``, ``str``, ``float[]``.
+    ``length`` fixes the length of a ``float[]`` (``None``: any length >= 1).
+    ``low``/``high`` bound a number or every element of an array (inclusive
+    unless ``low_open``). ``choices`` restricts a ``str``. ``read_only`` marks
+    the rig's structure, which cannot change at run time.
+    """
+
+    name: str
+    default: Any
+    kind: str
+    unit: str
+    description: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    length: int | None = None
+    choices: tuple[str, ...] = ()
+    read_only: bool = True
+
+    def check(self, value: Any) -> Any:
+        """Return ``value`` coerced to this parameter's kind, or raise ParamError."""
+        where = f"parameter '{self.name}'"
+        if self.kind == "bool":
+            if not isinstance(value, bool):
+                raise ParamError(f"{where} must be true or false, got {value!r}")
+            return value
+        if self.kind == "str":
+            if not isinstance(value, str):
+                raise ParamError(f"{where} must be a string, got {value!r}")
+            if self.choices and value not in self.choices:
+                raise ParamError(f"{where} must be one of {list(self.choices)}, got {value!r}")
+            return value
+        if self.kind == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ParamError(f"{where} must be an integer, got {value!r}")
+            self._check_range(float(value), where)
+            return value
+        if self.kind == "float":
+            return self._number(value, where)
+        if self.kind == "float[]":
+            if isinstance(value, str | bytes) or not hasattr(value, "__len__"):
+                raise ParamError(f"{where} must be a list of numbers, got {value!r}")
+            values = [self._number(v, f"{where}[{i}]") for i, v in enumerate(value)]
+            if self.length is not None and len(values) != self.length:
+                raise ParamError(f"{where} must have {self.length} elements, got {len(values)}")
+            if not values:
+                raise ParamError(f"{where} must not be empty")
+            return values
+        raise AssertionError(self.kind)
+
+    def _number(self, value: Any, where: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ParamError(f"{where} must be a number, got {value!r}")
+        x = float(value)
+        if not math.isfinite(x):
+            raise ParamError(f"{where} must be finite, got {value!r}")
+        self._check_range(x, where)
+        return x
+
+    def _check_range(self, x: float, where: str) -> None:
+        if self.low is not None and (x <= self.low if self.low_open else x < self.low):
+            op = ">" if self.low_open else ">="
+            raise ParamError(f"{where} must be {op} {self.low:g} {self.unit}, got {x:g}".rstrip())
+        if self.high is not None and x > self.high:
+            raise ParamError(f"{where} must be <= {self.high:g} {self.unit}, got {x:g}".rstrip())
+
+
+def _p(name: str, default: Any, kind: str, unit: str, description: str, **kw: Any) -> ParamSpec:
+    return ParamSpec(name, default, kind, unit, description, **kw)
+
+
+# The seed paper's rig (UTS Data Arena mock-up) is the default.
+PARAMETERS: tuple[ParamSpec, ...] = (
+    # --- body -------------------------------------------------------------
+    _p("body.mass", 1.377, "float", "kg", "mass m_r of the rigid body", low=0.0, low_open=True),
+    _p("body.size", [0.171, 0.121, 0.110], "float[]", "m", "body size Lx, Ly, Lz; the link root is at [0, 0, Lz/2]",
+       length=3, low=0.0, low_open=True),
+    _p("body.inertia", [0.0041, 0.0, 0.0, 0.0, 0.0061, 0.0, 0.0, 0.0, 0.0068], "float[]", "kg m^2",
+       "inertia tensor I_r of the body about the body origin, 3x3 row-major (symmetric positive definite)",
+       length=9),
+    _p("body.first_moment", [0.0, 0.0, 0.0], "float[]", "kg m",
+       "first moment S_r = m_r * (centre of mass offset from the body origin), body axes", length=3),
+    # --- link -------------------------------------------------------------
+    _p("link.length", 0.252, "float", "m", "length L_a of the flexible link", low=0.0, low_open=True),
+    _p("link.diameter", 0.008, "float", "m", "diameter of the flexible link", low=0.0, low_open=True),
+    _p("link.flexural_rigidity", 6.8e-4, "float", "N m^2", "flexural rigidity EI of the link", low=0.0, low_open=True),
+    _p("link.mode_shape", "clamped_free", "str", "",
+       "assumed first mode phi(s), phi(L_a) = 1: clamped_free (Euler-Bernoulli cantilever eigenmode, the paper), "
+       "cubic (static tip-load shape), tensioned (static shape of the clamped link under the current axial "
+       "tension, adapted each sample)", choices=("clamped_free", "cubic", "tensioned")),
+    _p("link.mass", 0.0152, "float", "kg",
+       "mass of link + end-effector; its weight enters the model (0 reproduces the paper)", low=0.0),
+    # --- contact point ----------------------------------------------------
+    _p("contact_point.auto", False, "bool", "", "true: P_C is the mean tip marker over the first auto_samples"),
+    _p("contact_point.position", [0.0, 0.0, 0.307], "float[]", "m", "contact point P_C in world", length=3),
+    _p("contact_point.auto_samples", 100, "int", "samples", "tip-marker samples averaged for contact_point.auto",
+       low=1, high=100000),
+    # --- sensors ----------------------------------------------------------
+    _p("input_ft.pose_in_body", [0.0, 0.0, -0.085, 0.0, 0.0, 0.0, 1.0], "float[]", "m, quaternion",
+       "pose of the handle F/T sensor frame in body: x y z qx qy qz qw", length=7),
+    _p("markers.arclengths", [0.252, 0.126], "float[]", "m",
+       "arclength s along the link of poses[0], poses[1], ... of the marker PoseArray", low=0.0, low_open=True),
+    _p("gravity", [0.0, 0.0, -9.81], "float[]", "m/s^2", "gravity g in world", length=3),
+    # --- frames and topics ------------------------------------------------
+    _p("frames.world", "world", "str", "", "frame_id of the world (inertial) frame"),
+    _p("frames.body", "body", "str", "", "frame_id of the body-fixed frame"),
+    _p("topics.body_pose", "/flexmanip/body/pose", "str", "", "geometry_msgs/PoseStamped of body in world"),
+    _p("topics.body_twist", "/flexmanip/body/twist", "str", "", "geometry_msgs/TwistStamped, body or world axes"),
+    _p("topics.markers", "/flexmanip/arm/markers", "str", "", "geometry_msgs/PoseArray of link markers in world"),
+    _p("topics.input_wrench", "/flexmanip/input_wrench", "str", "", "geometry_msgs/WrenchStamped of the handle F/T"),
+    _p("topics.estimate", "/flexmanip/contact_wrench/estimate", "str", "", "estimated contact WrenchStamped (out)"),
+    _p("max_input_age", 0.05, "float", "s",
+       "how stale pose/twist/markers may be at an F/T stamp before the node stops publishing", low=0.0,
+       low_open=True, high=10.0, read_only=False),
+)
+
+SPECS: dict[str, ParamSpec] = {p.name: p for p in PARAMETERS}
+
+
+def defaults() -> dict[str, Any]:
+    """Every parameter at its default, as a flat dict of dotted names."""
+    return {p.name: p.default for p in PARAMETERS}
+
+
+def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested YAML mapping -> flat dict of dotted names."""
+    flat: dict[str, Any] = {}
+    for key, value in tree.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name + "."))
+        else:
+            flat[name] = value
+    return flat
+
+
+def validate(values: Mapping[str, Any], *, allow_unknown: bool = False) -> dict[str, Any]:
+    """Defaults overlaid with ``values``, each checked; raise ParamError naming the first bad one."""
+    out = defaults()
+    for name, value in values.items():
+        spec = SPECS.get(name)
+        if spec is None:
+            if allow_unknown:
+                out[name] = value
+                continue
+            raise ParamError(f"unknown parameter '{name}'")
+        out[name] = spec.check(value)
+    return out
+
+
+def load_params_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:
+    """Read a ROS 2 params file (safe YAML loader) -> flat, validated dict of dotted names.
+
+    Accepts the ``<node_name>: ros__parameters:`` section, or ``/**:`` as ROS does.
+    """
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParamError(f"cannot read params file {path}: {exc}") from None
+    if not isinstance(doc, Mapping):
+        raise ParamError(f"params file {path} is not a YAML mapping")
+    section = None
+    for key in (node_name, "/" + node_name, "/**"):
+        if isinstance(doc.get(key), Mapping) and isinstance(doc[key].get("ros__parameters"), Mapping):
+            section = doc[key]["ros__parameters"]
+            break
+    if section is None:
+        raise ParamError(f"params file {path} has no '{node_name}: ros__parameters:' section")
+    return validate(flatten(section))
