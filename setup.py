@@ -1,0 +1,36 @@
+"""ament_python package flexmanip_estimator (also pip-installable for replay and tests)."""
+
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "flexmanip_estimator"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test", "test.*", "bench"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config", glob("config/*.yaml")),
+    ],
+    install_requires=["setuptools", "numpy", "scipy", "pyyaml"],
+    extras_require={
+        "replay": ["rosbags>=0.10", "matplotlib"],
+        "sim": ["mujoco>=3.2", "rosbags>=0.10"],
+    },
+    zip_safe=True,
+    maintainer="flexmanip_estimator developers",
+    maintainer_email="dev@flexmanip.invalid",
+    description="Contact-force estimation for a floating-base flexible manipulator (ROS 2 Jazzy).",
+    license="Apache-2.0",
+    tests_require=["pytest"],
+    entry_points={
+        "console_scripts": [
+            "contact_force_estimator = flexmanip_estimator.ros.node:main",
+            "flexmanip-replay = flexmanip_estimator.replay.cli:main",
+            "flexmanip-simulate = flexmanip_estimator.sim.cli:main",
+        ],
+    },
+)
