@@ -25,7 +25,6 @@ setup(
     maintainer_email="dev@flexmanip.invalid",
     description="Contact-force estimation for a floating-base flexible manipulator (ROS 2 Jazzy).",
     license="Apache-2.0",
-    tests_require=["pytest"],
     entry_points={
         "console_scripts": [
             "contact_force_estimator = flexmanip_estimator.ros.node:main",

@@ -1,0 +1,28 @@
+# The two commands of the README: `make demo` (the main job on a bundled bag) and `make test`.
+# Each sets up .venv with what this machine is missing (scripts/setup.sh); a second run installs nothing.
+PY := .venv/bin/python
+BAG ?= bags/gentle
+PARAMS ?= config/paper_rig.yaml
+
+.PHONY: demo test lint bench bags clean
+
+demo:
+	@scripts/setup.sh base
+	@mkdir -p out
+	$(PY) -m flexmanip_estimator.replay.cli $(BAG) --params $(PARAMS) --json out/demo.json --plot out/demo.png
+
+test:
+	@scripts/setup.sh test
+	$(PY) -m ruff check .
+	$(PY) -m pytest -q
+
+bench:
+	@scripts/setup.sh test
+	$(PY) bench/run_all.py
+
+bags:
+	@scripts/setup.sh test
+	$(PY) -m flexmanip_estimator.sim.make_bags
+
+clean:
+	rm -rf build install log out .pytest_cache .ruff_cache
