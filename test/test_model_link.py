@@ -1,0 +1,162 @@
+"""Link: mode shapes (BCs, ODEs), their integrals, and the link Jacobians against finite differences."""
+
+import math
+
+import numpy as np
+import pytest
+
+from flexmanip_estimator.model import LinkModel, ModelError
+from flexmanip_estimator.model.link import BETA_L
+from flexmanip_estimator.rig import RigParams
+
+RIG = RigParams.default()
+L = RIG.link_length
+EI = RIG.link_ei
+
+
+def _d(f, s, h, n):
+    """n-th derivative of f at s by central differences (n = 1..4)."""
+    if n == 1:
+        return (f(s + h) - f(s - h)) / (2 * h)
+    if n == 2:
+        return (f(s + h) - 2 * f(s) + f(s - h)) / h**2
+    if n == 3:
+        return (f(s + 2 * h) - 2 * f(s + h) + 2 * f(s - h) - f(s - 2 * h)) / (2 * h**3)
+    return (f(s + 2 * h) - 4 * f(s + h) + 6 * f(s) - 4 * f(s - h) + f(s - 2 * h)) / h**4
+
+
+@pytest.mark.parametrize("shape", ["clamped_free", "cubic", "tensioned"])
+def test_shape_bcs_and_derivatives(shape):
+    lm = LinkModel(RIG, shape)
+    T = lm.hanging_tension
+    phi = lambda s: lm.shape(s, T)[0]  # noqa: E731
+    p0, d0, _ = lm.shape(np.array([0.0, L]), T)
+    assert abs(p0[0]) < 1e-14 and abs(d0[0]) < 1e-12 and abs(p0[1] - 1.0) < 1e-14
+    assert abs(lm.shape(L, T)[2]) < 1e-10 * abs(lm.shape(0.0, T)[2])  # moment-free tip
+    s = np.linspace(0.05, 0.95, 7) * L
+    # returned derivatives agree with finite differences of phi
+    h = 1e-5 * L
+    assert np.allclose(lm.shape(s, T)[1], _d(phi, s, h, 1), rtol=1e-7, atol=1e-9)
+    d2 = lambda x: lm.shape(x, T)[2]  # noqa: E731
+    assert np.allclose(d2(s), _d(phi, s, 1e-4 * L, 2), rtol=1e-5, atol=1e-6 * np.abs(d2(s)).max())
+    # ODEs by finite differences of phi''
+    h4 = (2e-3 if shape != "tensioned" else 1e-4) * L
+    d4 = _d(d2, s, h4, 2)
+    tol = 1e-5 * np.abs(d4).max()
+    if shape == "clamped_free":
+        assert np.allclose(d4, (BETA_L / L) ** 4 * phi(s), rtol=1e-5, atol=tol)
+        assert abs(_d(d2, L, 1e-4 * L, 1)) < 1e-6 * (BETA_L / L) ** 3  # shear-free tip
+    elif shape == "cubic":
+        assert np.allclose(d4, 0.0, atol=1e-6)
+    else:
+        k2 = T / EI
+        assert np.allclose(d4, k2 * d2(s), rtol=1e-5, atol=tol)
+
+
+def test_cubic_integrals_analytic():
+    co = LinkModel(RIG, "cubic").coeffs()
+    assert co.c_tip == pytest.approx(6 / (5 * L), rel=1e-13)
+    assert co.h1 == pytest.approx(3 / L**3, rel=1e-13)
+    # H2 = ∫ (3(L-s)/L³)² (3(2sL - s²)/(2L³))² ds = (81/4) (8/105) / L⁵... evaluated symbolically:
+    x = np.polynomial.Polynomial([0, 2, -1])  # (2x - x²)
+    integrand = (np.polynomial.Polynomial([1, -1]) ** 2) * x**2
+    val = integrand.integ()(1.0) - integrand.integ()(0.0)
+    assert co.h2 == pytest.approx(81 / 4 * val / L**5, rel=1e-12)
+    assert co.phi_mean == pytest.approx(3 / 8, rel=1e-13)
+    # C(s) at s = L/2 and the mean of C
+    y = np.polynomial.Polynomial([0, 2, -1]) ** 2
+    cm = 9 / 4 * (y.integ()(0.5)) / L
+    assert co.c_m[1] == pytest.approx(cm, rel=1e-12)
+    assert co.c_m[0] == pytest.approx(co.c_tip, rel=1e-13)
+    assert co.phi_m[1] == pytest.approx((3 * 0.25 - 0.125) / 2, rel=1e-13)
+
+
+def test_clamped_free_reference_values():
+    co = LinkModel(RIG, "clamped_free").coeffs()
+    # known for the first cantilever mode normalised to phi(L)=1: ∫phi''² = β⁴/(4 L³) · ... check by ODE identity
+    # ∫phi''² ds = (β/L)⁴ ∫phi² ds (integration by parts with the cantilever BCs)
+    lm = LinkModel(RIG, "clamped_free")
+    s = np.linspace(0, L, 200001)
+    p = lm.shape(s)[0]
+    int_phi2 = np.trapezoid(p * p, s)
+    assert co.h1 == pytest.approx((BETA_L / L) ** 4 * int_phi2, rel=1e-8)
+    assert co.c_tip * L == pytest.approx(1.1619445797, rel=1e-9)
+
+
+def test_tensioned_limits():
+    lm = LinkModel(RIG, "tensioned")
+    cub = LinkModel(RIG, "cubic").coeffs()
+    tiny = lm.coeffs_exact(1e-12)
+    for name in ("c_tip", "h1", "h2", "phi_mean", "c_mean"):
+        assert getattr(tiny, name) == pytest.approx(getattr(cub, name), rel=1e-9)
+    assert lm.coeffs(0.0).c_tip == pytest.approx(cub.c_tip, rel=1e-13)
+    # compression is treated as T = 0
+    assert lm.coeffs(-5.0).c_tip == pytest.approx(cub.c_tip, rel=1e-13)
+    # taut string: c L -> 1 like 1 + 1/(2 kL); no overflow at kL = 200
+    for kl in (50.0, 200.0):
+        T = EI * (kl / L) ** 2
+        co = lm.coeffs_exact(T)
+        assert np.isfinite(co.h1) and np.isfinite(co.h2)
+        assert co.c_tip * L - 1 == pytest.approx(0.5 / kl, rel=0.1)
+        assert co.phi_mean == pytest.approx(0.5, abs=1.5 / kl)
+    # series / exponential branches agree at kL = 1
+    T1 = EI / L**2
+    a = lm.shape(np.linspace(0, L, 11), T1 * (1 - 1e-12))
+    b = lm.shape(np.linspace(0, L, 11), T1 * (1 + 1e-12))
+    for x, y in zip(a, b, strict=True):
+        assert np.allclose(x, y, rtol=1e-10, atol=1e-10)
+    # the seed rig hanging: cantilever modes overestimate c_tip by 15-20 %
+    ch = lm.coeffs(lm.hanging_tension)
+    assert 1.10 < LinkModel(RIG, "clamped_free").coeffs().c_tip / ch.c_tip < 1.25
+
+
+def test_tension_table_interpolation_accuracy():
+    lm = LinkModel(RIG, "tensioned")
+    W = lm.hanging_tension
+    worst = 0.0
+    for T in np.geomspace(1e-4 * W, 30 * W, 23):
+        a, b = lm.coeffs(T), lm.coeffs_exact(T)
+        for name in ("c_tip", "h1", "h2", "phi_mean", "c_mean"):
+            worst = max(worst, abs(getattr(a, name) / getattr(b, name) - 1))
+        worst = max(worst, np.abs(a.c_m / b.c_m - 1).max(), np.abs(a.phi_m / b.phi_m - 1).max())
+    assert worst < 2e-5
+    c = lm.coeffs(W)
+    assert lm.dyn_coeffs(W) == pytest.approx((c.c_tip, c.h1, c.h2, c.phi_mean, c.c_mean), rel=1e-15)
+
+
+@pytest.mark.parametrize("shape", ["clamped_free", "tensioned"])
+def test_link_jacobians_fd(shape):
+    lm = LinkModel(RIG, shape)
+    co = lm.coeffs(lm.hanging_tension)
+    rng = np.random.default_rng(4)
+    h = 1e-6
+    for _ in range(5):
+        ab = rng.normal(size=2) * 0.05
+        J = np.zeros((3, 2))
+        Jm = np.zeros((lm.arclengths.size, 3, 2))
+        for j in range(2):
+            e = np.zeros(2)
+            e[j] = h
+            J[:, j] = (lm.tip_position(co, ab + e) - lm.tip_position(co, ab - e)) / (2 * h)
+            Jm[:, :, j] = (lm.marker_positions(co, ab + e) - lm.marker_positions(co, ab - e)) / (2 * h)
+        assert np.allclose(J, lm.tip_jacobian(co, ab), atol=1e-9)
+        assert np.allclose(Jm, lm.marker_jacobian(co, ab), atol=1e-9)
+        assert np.allclose(lm.marker_positions(co, ab)[0], lm.tip_position(co, ab), atol=1e-15)
+        # polar forms
+        q, al = math.hypot(*ab), math.atan2(ab[1], ab[0])
+        tip = lambda q_, a_: lm.tip_position(co, [q_ * math.cos(a_), q_ * math.sin(a_)])  # noqa: E731
+        assert np.allclose((tip(q + h, al) - tip(q - h, al)) / (2 * h), lm.H_qe(co, q, al), atol=1e-9)
+        assert np.allclose((tip(q, al + h) - tip(q, al - h)) / (2 * h), lm.H_alpha_e(co, q, al), atol=1e-9)
+        # K1, K2, K3 from d²R_e/dt² along q(t), α(t)
+        qd, ad, qdd, add = rng.normal(size=4) * 0.1
+        dt = 1e-4
+        f = lambda t, tip=tip, q=q, al=al, qd=qd, ad=ad, qdd=qdd, add=add: tip(  # noqa: E731
+            q + qd * t + 0.5 * qdd * t * t, al + ad * t + 0.5 * add * t * t)
+        acc = (f(dt) - 2 * f(0.0) + f(-dt)) / dt**2
+        ref = lm.K1(co, q, al) * qdd + lm.K2(co, q, al) * add + lm.K3(co, q, al, qd, ad)
+        assert np.allclose(acc, ref, atol=1e-7)
+
+
+def test_unknown_shape_raises():
+    with pytest.raises(ModelError):
+        LinkModel(RIG, "bogus")
