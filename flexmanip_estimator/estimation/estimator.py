@@ -1,0 +1,526 @@
+"""The estimator: raw mocap + F/T samples -> δ, μ, τ at each F/T stamp -> λ (eqs. 1-11, 19-20).
+
+One code path for the live node (arrival order) and the bag replay (log-time
+order). Every input is validated here (finite, magnitudes, quaternion norm,
+frame ids, stamps) so that both behave identically; each refusal is a
+:class:`Rejection` with a reason from :data:`REASONS` and is counted.
+
+Per F/T sample (``on_wrench``): τ from the handle F/T (:mod:`.wrench`), the
+mocap state aligned to its stamp (:mod:`.timeline`): δ = (R_o, R, a, b),
+μ = (V_o, ω, ȧ, ḃ), then ``ContactModel.solve`` (eqs. 19-20) -> λ in world.
+
+Reasons: ``no_pose``/``no_twist``/``no_markers`` (nothing buffered yet), ``stale_*`` (nearest
+sample more than ``max_input_age`` from the F/T stamp), ``too_old`` (F/T stamp before the
+buffer), ``bad_frame`` (twist frame not frames.body/frames.world; wrench frame not
+estimator.input_ft_frame), ``non_finite``, ``too_large`` (estimator.*_max limits),
+``bad_quaternion`` (| |q| − 1 | > estimator.quat_norm_tol; else normalised), ``bad_markers``
+(wrong count), ``out_of_order``/``duplicate`` (stamp not after the stream's last; dropped),
+``future_stamp`` (> estimator.future_tolerance ahead of the newest stamp seen; 20 in a row
+are taken as a forward time jump), ``time_reset`` (a stamp more than
+estimator.time_reset_threshold behind the newest: buffers and filters reset, the sample kept),
+``out_of_reach`` (a marker beyond the inextensible link's reach or a fit residual above
+estimator.marker_residual_max), ``ill_conditioned`` (ModelError or cond > estimator.cond_max),
+``awaiting_contact_point`` (contact_point.auto still averaging).
+Markers and world-frame twists need the body pose at their own stamp; when it has not
+arrived yet they wait (≤ 64) until it does, or until an F/T sample needs them (then the pose
+is extrapolated, bounded by max_input_age); rejections found then are counted only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flexmanip_estimator.estimation.filters import AccelTrackingFilter, TrackingFilter
+from flexmanip_estimator.estimation.markers import MarkerFitter
+from flexmanip_estimator.estimation.so3 import quat_to_matrix
+from flexmanip_estimator.estimation.timeline import Timeline
+from flexmanip_estimator.estimation.wrench import WrenchMap
+from flexmanip_estimator.params import flatten, validate
+from flexmanip_estimator.rig import RigParams
+
+REASONS: tuple[str, ...] = (
+    "no_pose", "stale_pose", "no_twist", "stale_twist", "no_markers", "stale_markers", "too_old",
+    "bad_frame", "non_finite", "bad_quaternion", "bad_markers", "out_of_order", "duplicate", "out_of_reach",
+    "ill_conditioned", "future_stamp", "too_large", "awaiting_contact_point", "time_reset",
+)
+"""Every reason a :class:`Rejection` can carry."""
+
+_INPUTS = ("pose", "twist", "markers", "wrench")
+_FUTURE_RESET_COUNT = 20  # consecutive future stamps accepted as a forward time jump
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """The estimator's run-time settings (the ``estimator.*`` group of params.py plus a few contract ones)."""
+
+    max_input_age: float = 0.05
+    frame_world: str = "world"
+    frame_body: str = "body"
+    input_ft_frame: str = "handle_ft"
+    twist_cutoff: float = 10.0
+    ab_rate_cutoff: float = 15.0
+    ab_rate_model: str = "ca"
+    q_eps: float = 1e-3
+    marker_residual_max: float = 5e-3
+    quat_norm_tol: float = 1e-2
+    future_tolerance: float = 0.5
+    time_reset_threshold: float = 1.0
+    position_max: float = 100.0
+    linear_velocity_max: float = 20.0
+    angular_velocity_max: float = 50.0
+    force_max: float = 2000.0
+    torque_max: float = 200.0
+    cond_max: float = 1e10
+    buffer_size: int = 512
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, Any]) -> EstimatorConfig:
+        """From a flat (dotted) or nested parameter mapping; unknown names ignored, known ones validated."""
+        flat = flatten(values) if any(isinstance(v, Mapping) for v in values.values()) else dict(values)
+        p = validate(flat, allow_unknown=True)
+        kw: dict[str, Any] = {
+            "max_input_age": p["max_input_age"],
+            "frame_world": p["frames.world"],
+            "frame_body": p["frames.body"],
+        }
+        for name in cls.__dataclass_fields__:
+            key = "estimator." + name
+            if key in p:
+                kw[name] = p[key]
+        return cls(**kw)
+
+
+@dataclass
+class Estimate:
+    """λ (world, eq. 19-20) at the stamp of the input wrench, with the state it used."""
+
+    stamp_ns: int
+    lam: np.ndarray
+    q: float
+    alpha: float
+    alpha_defined: bool
+    cond: float
+    marker_residual: np.ndarray
+    ab: np.ndarray
+    ab_dot: np.ndarray
+    tau: np.ndarray
+    markers_used: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+
+
+@dataclass
+class Rejection:
+    """A refused input; ``reason`` is one of :data:`REASONS`."""
+
+    stamp_ns: int
+    reason: str
+    detail: str = ""
+
+
+class Estimator:
+    """Raw samples in, :class:`Estimate` or :class:`Rejection` out (docs/architecture.md).
+
+    Args:
+        rig: the rig.
+        config: an :class:`EstimatorConfig` or a parameter mapping (dotted names).
+        model: a ContactModel (default: ``ContactModel(rig)``; injectable for tests).
+    """
+
+    def __init__(self, rig: RigParams, config: EstimatorConfig | Mapping[str, Any] | None = None,
+                 *, model: Any = None) -> None:
+        if config is None:
+            config = EstimatorConfig()
+        elif not isinstance(config, EstimatorConfig):
+            config = EstimatorConfig.from_params(config)
+        self.rig = rig
+        self.config = config
+        if model is None:
+            from flexmanip_estimator.model.dynamics import ContactModel
+
+            model = ContactModel(rig)
+        self.model = model
+        link = model.link
+        tension = getattr(link, "hanging_tension", None) if getattr(link, "tension_dependent", False) else None
+        self.fitter = MarkerFitter(link, rig.marker_arclengths, rig.link_root, q_eps=config.q_eps,
+                                   residual_max=config.marker_residual_max, tension=tension)
+        self.wrench_map = WrenchMap(rig.input_ft_position, rig.input_ft_quat)
+        self.timeline = Timeline(config.buffer_size, config.max_input_age)
+        self._twist_filter = TrackingFilter(6, config.twist_cutoff) if config.twist_cutoff > 0.0 else None
+        self._ab_filter: TrackingFilter | AccelTrackingFilter = (
+            AccelTrackingFilter(2, config.ab_rate_cutoff) if config.ab_rate_model == "ca"
+            else TrackingFilter(2, config.ab_rate_cutoff))
+        try:
+            from flexmanip_estimator.model.errors import ModelError
+
+            self._model_errors: tuple[type[BaseException], ...] = (ModelError, np.linalg.LinAlgError)
+        except ImportError:  # pragma: no cover
+            self._model_errors = (ValueError, np.linalg.LinAlgError)
+        self.counters: dict[str, int] = {r: 0 for r in REASONS}
+        for k in _INPUTS:
+            self.counters[k + "_accepted"] = 0
+            self.counters[k + "_rejected"] = 0
+        self._kind = "wrench"  # input being handled (for the per-input rejection counters)
+        self.counters["estimates"] = 0
+        self.counters["pending_dropped"] = 0
+        self._age_ns = round(config.max_input_age * 1e9)
+        self._future_ns = round(config.future_tolerance * 1e9)
+        self._reset_ns = round(config.time_reset_threshold * 1e9)
+        self._no_residual = np.zeros(rig.marker_arclengths.size)
+        self._no_used = np.zeros(rig.marker_arclengths.size, bool)
+        self._no_residual.setflags(write=False)
+        self._no_used.setflags(write=False)
+        self._tip_index = int(np.argmax(rig.marker_arclengths))
+        self._tip_is_marker = abs(float(rig.marker_arclengths[self._tip_index]) - rig.link_length) < 1e-6
+        self._clear_state()
+        self._contact_point: np.ndarray | None = None if rig.contact_point_auto else np.array(rig.contact_point)
+        self._cp_sum = np.zeros(3)
+        self._cp_n = 0
+        self._last_reset: dict[str, Any] | None = None
+        self.time_resets = 0
+
+    # ---------------------------------------------------------------- state
+    def _clear_state(self) -> None:
+        self.timeline.clear()
+        if self._twist_filter is not None:
+            self._twist_filter.reset()
+        self._ab_filter.reset()
+        self.fitter.reset()
+        self._last: dict[str, int | None] = dict.fromkeys(_INPUTS)
+        self._dt: dict[str, float] = dict.fromkeys(_INPUTS, 0.0)
+        self._newest: int | None = None
+        self._future_run = 0
+        self._pending: list[tuple[int, str, Any]] = []
+        self._alpha_last = 0.0
+        self._last_fit: Any = None
+        self._last_solution: tuple[Any, ...] | None = None
+
+    def _reset(self, stamp_ns: int, why: str) -> None:
+        self._last_reset = {"stamp_ns": stamp_ns, "from_ns": self._newest, "why": why}
+        self._clear_state()
+        self.wrench_map.cancel_tare()
+        self.time_resets += 1
+        self.counters["time_reset"] += 1
+
+    def _reject(self, stamp_ns: int, reason: str, detail: str = "") -> Rejection:
+        self.counters[reason] += 1
+        self.counters[self._kind + "_rejected"] += 1
+        return Rejection(stamp_ns, reason, detail)
+
+    def _stamp(self, kind: str, t: int) -> Rejection | bool | None:
+        """Stamp checks; returns a Rejection, True (time reset happened, message accepted) or None."""
+        newest = self._newest
+        reset = False
+        if newest is not None:
+            if t < newest - self._reset_ns:
+                self._reset(t, f"{kind} stamp jumped back {(newest - t) * 1e-9:.3f} s")
+                reset = True
+            elif t > newest + self._future_ns:
+                self._future_run += 1
+                if self._future_run < _FUTURE_RESET_COUNT:
+                    return self._reject(t, "future_stamp",
+                                        f"{kind} stamp {(t - newest) * 1e-9:.3f} s ahead of the newest seen")
+                self._reset(t, f"{kind} stamps jumped ahead {(t - newest) * 1e-9:.3f} s")
+                reset = True
+        if not reset:
+            last = self._last[kind]
+            if last is not None and t <= last:
+                if t == last:
+                    return self._reject(t, "duplicate", f"{kind} stamp repeated")
+                return self._reject(t, "out_of_order", f"{kind} stamp {(last - t) * 1e-6:.3f} ms older than last")
+        self._future_run = 0
+        last = self._last[kind]
+        if last is not None:
+            dt = (t - last) * 1e-9
+            d = self._dt[kind]  # running mean interval; a gap counts at most 4 intervals
+            self._dt[kind] = dt if d == 0.0 else d + 0.05 * (min(dt, 4.0 * d) - d)
+        self._last[kind] = t
+        if self._newest is None or t > self._newest:
+            self._newest = t
+        return True if reset else None
+
+    def _reset_rejection(self, t: int) -> Rejection:
+        d = self._last_reset or {}
+        return Rejection(t, "time_reset", f"buffers and filters reset ({d.get('why', '')}); sample kept")
+
+    # ---------------------------------------------------------------- inputs
+    def on_pose(self, stamp_ns: int, position: np.ndarray, quat: np.ndarray) -> Rejection | None:
+        """Body pose in world (R_o, quaternion x y z w body -> world) at its capture stamp."""
+        self._kind = "pose"
+        t = int(stamp_ns)
+        p = np.asarray(position, dtype=float).reshape(3)
+        q = np.asarray(quat, dtype=float).reshape(4)
+        if not (np.isfinite(p).all() and np.isfinite(q).all()):
+            return self._reject(t, "non_finite", "pose")
+        if p @ p > self.config.position_max**2:
+            return self._reject(t, "too_large", f"|position| {np.linalg.norm(p):.3g} m")
+        nq = math.sqrt(float(q @ q))
+        if abs(nq - 1.0) > self.config.quat_norm_tol:
+            return self._reject(t, "bad_quaternion", f"|q| = {nq:.6g}")
+        s = self._stamp("pose", t)
+        if isinstance(s, Rejection):
+            return s
+        self.timeline.push_pose(t, p, q / nq)
+        self.counters["pose_accepted"] += 1
+        self._process_pending(t, extrapolate=False)
+        return self._reset_rejection(t) if s is True else None
+
+    def on_twist(self, stamp_ns: int, frame_id: str, linear: np.ndarray, angular: np.ndarray) -> Rejection | None:
+        """Body twist; ``frame_id`` body -> (V_o, ω) body axes; world -> (Ṙ_o, ω) world axes (contract)."""
+        self._kind = "twist"
+        t = int(stamp_ns)
+        v = np.asarray(linear, dtype=float).reshape(3)
+        w = np.asarray(angular, dtype=float).reshape(3)
+        if frame_id == self.config.frame_body:
+            world = False
+        elif frame_id == self.config.frame_world:
+            world = True
+        else:
+            return self._reject(t, "bad_frame", f"twist frame_id {frame_id!r}")
+        if not (np.isfinite(v).all() and np.isfinite(w).all()):
+            return self._reject(t, "non_finite", "twist")
+        if v @ v > self.config.linear_velocity_max**2 or w @ w > self.config.angular_velocity_max**2:
+            return self._reject(t, "too_large", f"twist |v| {np.linalg.norm(v):.3g}, |w| {np.linalg.norm(w):.3g}")
+        s = self._stamp("twist", t)
+        if isinstance(s, Rejection):
+            return s
+        if world:
+            self._defer_or_run(t, "twist", np.concatenate((v, w)))
+        else:
+            self._ingest_twist(t, v, w)
+        return self._reset_rejection(t) if s is True else None
+
+    def on_markers(self, stamp_ns: int, points: np.ndarray) -> Rejection | None:
+        """Link markers in world, ``points[i]`` at ``markers.arclengths[i]``; NaN rows = occluded."""
+        self._kind = "markers"
+        t = int(stamp_ns)
+        P = np.asarray(points, dtype=float)
+        n = self.rig.marker_arclengths.size
+        if P.shape != (n, 3):
+            return self._reject(t, "bad_markers", f"expected ({n}, 3) marker positions, got {P.shape}")
+        if np.isinf(P).any():
+            return self._reject(t, "non_finite", "marker position is infinite")
+        fin = np.isfinite(P).all(axis=1)
+        if fin.any() and np.abs(P[fin]).max() > self.config.position_max:
+            return self._reject(t, "too_large", "marker position")
+        s = self._stamp("markers", t)
+        if isinstance(s, Rejection):
+            return s
+        r = self._defer_or_run(t, "markers", P)
+        if s is True:
+            return self._reset_rejection(t)
+        return r
+
+    def on_wrench(self, stamp_ns: int, frame_id: str, force: np.ndarray, torque: np.ndarray) -> Estimate | Rejection:
+        """Handle F/T sample (sensor frame) -> λ at its stamp, or why not."""
+        self._kind = "wrench"
+        t = int(stamp_ns)
+        cfg = self.config
+        if frame_id != cfg.input_ft_frame:
+            return self._reject(t, "bad_frame", f"wrench frame_id {frame_id!r}, expected {cfg.input_ft_frame!r}")
+        f = np.asarray(force, dtype=float).reshape(3)
+        m = np.asarray(torque, dtype=float).reshape(3)
+        fx, fy, fz = f.tolist()
+        mx, my, mz = m.tolist()
+        ff = fx * fx + fy * fy + fz * fz
+        mm = mx * mx + my * my + mz * mz
+        if not (math.isfinite(fx + fy + fz + mx + my + mz) and math.isfinite(ff + mm)):
+            if not (np.isfinite(f).all() and np.isfinite(m).all()):
+                return self._reject(t, "non_finite", "wrench")
+            return self._reject(t, "too_large", "wrench overflows")
+        if ff > cfg.force_max**2 or mm > cfg.torque_max**2:
+            return self._reject(t, "too_large", f"|F| {math.sqrt(ff):.3g} N, |M| {math.sqrt(mm):.3g} N m")
+        s = self._stamp("wrench", t)
+        if isinstance(s, Rejection):
+            return s
+        self.counters["wrench_accepted"] += 1
+        if s is True:
+            return self._reset_rejection(t)
+        wm = self.wrench_map
+        if wm.tare_state in ("armed", "running"):
+            wm.accumulate(t, f, m)
+        tau = wm.tau((fx, fy, fz), (mx, my, mz))
+        if self._pending:
+            self._process_pending(t, extrapolate=True)
+        if self._contact_point is None:
+            return self._reject(t, "awaiting_contact_point", f"{self._cp_n}/{self.rig.contact_point_auto_samples}")
+        tl = self.timeline
+        reason, pos, quat = tl.pose_at(t)
+        if reason:
+            return self._reject(t, reason, "pose")
+        reason, tw = tl.twist_at(t)
+        if reason:
+            return self._reject(t, reason, "twist")
+        reason, md = tl.modes_at(t)
+        if reason:
+            return self._reject(t, reason, "markers")
+        assert pos is not None and quat is not None and tw is not None and md is not None
+        R = quat_to_matrix(quat)
+        ab = md[:2]  # md is a fresh array: views, no copies needed
+        ab_dot = md[2:]
+        try:
+            sol = self.model.solve(R, tw[:3], tw[3:], ab, ab_dot, tau)
+        except self._model_errors as exc:
+            return self._reject(t, "ill_conditioned", f"model: {exc}")
+        lam = np.asarray(sol.lam, dtype=float)
+        cond = float(sol.cond)
+        if not np.isfinite(lam).all():
+            return self._reject(t, "non_finite", "model returned a non-finite lambda")
+        if not cond <= cfg.cond_max:
+            return self._reject(t, "ill_conditioned", f"cond {cond:.3g}")
+        q = math.hypot(ab[0], ab[1])
+        defined = q >= cfg.q_eps
+        if defined:
+            self._alpha_last = math.atan2(ab[1], ab[0])
+        fit = self._last_fit
+        if fit is not None:
+            res, used = fit.residual, fit.used  # read-only, one pair per marker sample
+        else:
+            res, used = self._no_residual, self._no_used
+        self._last_solution = (cond, q, self._alpha_last, defined, t, R, pos, ab)
+        self.counters["estimates"] += 1
+        return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, ab_dot, tau, used)
+
+    def reset(self) -> None:
+        """Drop every buffered sample and filter state (e.g. on a clock jump seen by the node); keeps the tare."""
+        self._reset(self._newest or 0, "reset() called")
+
+    def tare(self, window_s: float) -> None:
+        """Average the raw input F/T (sensor frame) over the next ``window_s`` s; subtract it afterwards."""
+        self.wrench_map.tare(window_s)
+
+    # ---------------------------------------------------------------- internals
+    def _defer_or_run(self, t: int, kind: str, payload: np.ndarray) -> Rejection | None:
+        """Run now if the body pose at ``t`` is known (bracketed), else queue until it is."""
+        newest_pose = self.timeline.pose.newest_ns
+        if newest_pose is not None and t <= newest_pose:
+            self._process_pending(newest_pose, extrapolate=False)
+            return self._run_deferred(t, kind, payload)
+        self._pending.append((t, kind, payload))
+        if len(self._pending) > 64:
+            self._pending.pop(0)
+            self.counters["pending_dropped"] += 1
+        return None
+
+    def _process_pending(self, t_limit: int, *, extrapolate: bool) -> None:
+        if not self._pending:
+            return
+        newest_pose = self.timeline.pose.newest_ns
+        if newest_pose is None:
+            return
+        limit = t_limit if extrapolate else newest_pose
+        keep = []
+        for item in self._pending:
+            if item[0] <= limit:
+                self._run_deferred(item[0], item[1], item[2])
+            else:
+                keep.append(item)
+        self._pending = keep
+
+    def _run_deferred(self, t: int, kind: str, payload: np.ndarray) -> Rejection | None:
+        outer, self._kind = self._kind, kind
+        try:
+            return self._run_deferred_inner(t, kind, payload)
+        finally:
+            self._kind = outer
+
+    def _run_deferred_inner(self, t: int, kind: str, payload: np.ndarray) -> Rejection | None:
+        reason, pos, quat = self.timeline.pose_at(t)
+        if reason:
+            return self._reject(t, reason, f"{kind}: no body pose at its stamp")
+        assert pos is not None and quat is not None
+        R = quat_to_matrix(quat)
+        if kind == "twist":
+            self._ingest_twist(t, R.T @ payload[:3], R.T @ payload[3:])
+            return None
+        return self._ingest_markers(t, payload, pos, R)
+
+    def _ingest_twist(self, t: int, v: np.ndarray, w: np.ndarray) -> None:
+        z = np.concatenate((v, w))
+        if self._twist_filter is not None:
+            z, _ = self._twist_filter.update(t, z)
+        if self.timeline.twist.n and t <= self.timeline.twist.t[self.timeline.twist.head]:
+            return
+        self.timeline.twist.push(t, z)
+        self.counters["twist_accepted"] += 1
+
+    def _ingest_markers(self, t: int, P: np.ndarray, pos: np.ndarray, R: np.ndarray) -> Rejection | None:
+        if not np.isfinite(P).any():
+            return None  # all occluded: the last fit is held (stale after max_input_age)
+        fit = self.fitter.fit_world(P, pos, R)
+        if not fit.ok:
+            if fit.reason == "no_markers":
+                return None
+            return self._reject(t, fit.reason if fit.reason in REASONS else "bad_markers", fit.detail)
+        ring = self.timeline.modes
+        if ring.n and t <= ring.t[ring.head]:
+            return None
+        _, ab_dot = self._ab_filter.update(t, fit.ab)
+        ring.push(t, (fit.ab[0], fit.ab[1], ab_dot[0], ab_dot[1]))
+        fit.residual.setflags(write=False)
+        fit.used.setflags(write=False)
+        self._last_fit = fit
+        self.counters["markers_accepted"] += 1
+        if self._contact_point is None:
+            tip = P[self._tip_index] if self._tip_is_marker and fit.used[self._tip_index] else fit.tip_world
+            self._cp_sum += tip
+            self._cp_n += 1
+            if self._cp_n >= self.rig.contact_point_auto_samples:
+                self._contact_point = self._cp_sum / self._cp_n
+        return None
+
+    # ---------------------------------------------------------------- health
+    @property
+    def contact_point(self) -> np.ndarray | None:
+        """P_C in world (eq. 7), or None while ``contact_point.auto`` is still averaging."""
+        return None if self._contact_point is None else self._contact_point.copy()
+
+    def health(self) -> dict[str, Any]:
+        """Cheap flat snapshot for /diagnostics.
+
+        Keys: ``<input>.last_stamp_ns`` / ``.age_s`` (behind the newest stamp seen, any input) /
+        ``.rate_hz`` for input in pose, twist, markers, wrench; ``last_cond``, ``last_q``,
+        ``last_alpha``, ``alpha_defined`` (of the last estimate); ``marker_residual``,
+        ``markers_used`` (last accepted fit); ``constraint_error`` (|Ω| of eq. 11 at the last
+        estimate, m); ``contact_point``; ``tare.state`` / ``tare.bias`` / ``tare.samples``;
+        ``time_resets``, ``last_reset``, ``pending``, ``counters``.
+        """
+        newest = self._newest
+        out: dict[str, Any] = {"newest_stamp_ns": newest}
+        for k in _INPUTS:
+            last = self._last[k]
+            dt = self._dt[k]
+            out[k + ".last_stamp_ns"] = last
+            out[k + ".age_s"] = None if last is None or newest is None else (newest - last) * 1e-9
+            out[k + ".rate_hz"] = 1.0 / dt if dt > 0.0 else 0.0
+        fit = self._last_fit
+        sol = self._last_solution
+        constraint_error = None
+        cond = q = alpha = defined = None
+        if sol is not None:
+            cond, q, alpha, defined, _, R, pos, ab = sol
+            if self._contact_point is not None:
+                tip_b = self.model.link.tip_position(self.fitter.co, ab)
+                constraint_error = float(np.linalg.norm(R @ tip_b + pos - self._contact_point))
+        out.update({
+            "last_cond": cond,
+            "last_q": q,
+            "last_alpha": alpha,
+            "alpha_defined": defined,
+            "marker_residual": None if fit is None else fit.residual.tolist(),
+            "markers_used": None if fit is None else fit.used.tolist(),
+            "constraint_error": constraint_error,
+            "contact_point": None if self._contact_point is None else self._contact_point.tolist(),
+            "contact_point_samples": self._cp_n,
+            "tare.state": self.wrench_map.tare_state,
+            "tare.bias": self.wrench_map.bias.tolist(),
+            "tare.samples": self.wrench_map.tare_samples,
+            "time_resets": self.time_resets,
+            "last_reset": self._last_reset,
+            "pending": len(self._pending),
+            "counters": dict(self.counters),
+        })
+        return out
