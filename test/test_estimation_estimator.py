@@ -143,7 +143,7 @@ def test_world_twist_before_its_pose_is_deferred():
     assert e.timeline.twist.n == 0
     e.on_pose(5 * MS, np.zeros(3), q)
     assert e.timeline.twist.n == 1
-    np.testing.assert_allclose(e.timeline.twist.newest(), np.concatenate((V, w)), atol=1e-12)
+    np.testing.assert_allclose(e.timeline.twist.newest()[:6], np.concatenate((V, w)), atol=1e-12)
 
 
 def test_out_of_order_duplicate_future_and_reset():

@@ -40,7 +40,7 @@ def _filled(t_end=1.0, max_age=0.05):
         p, q, tw = motion(t)
         ns = round(t * 1e9)
         tl.push_pose(ns, p, q)
-        tl.twist.push(ns, tw)
+        tl.push_twist(ns, tw)
     return tl
 
 
@@ -142,3 +142,20 @@ def test_so3_closed_forms_and_cost():
     print(f"slerp closed form {closed * 1e6:.2f} us, scipy Slerp {sp * 1e6:.1f} us, pose_at {lookup * 1e6:.1f} us")
     assert closed < sp
     assert lookup < 200e-6
+
+
+def test_twist_extrapolated_with_its_rate():
+    """A late twist (tracker windows are stamped mid-window) is carried forward by its rate: a ramp is exact."""
+    tl = Timeline(64, 0.05)
+    rate = np.array([0.1, -0.2, 0.3, 1.0, -2.0, 3.0])
+    tw0 = np.array([0.01, 0.02, 0.03, 0.1, 0.2, 0.3])
+    for k in range(5):
+        tl.push_twist(round(k * H * 1e9), tw0 + rate * k * H, rate)
+    t_last = 4 * H
+    reason, tw = tl.twist_at(round((t_last + 0.02) * 1e9))
+    assert reason == ""
+    np.testing.assert_allclose(tw, tw0 + rate * (t_last + 0.02), atol=1e-9)
+    # without a rate it is held
+    tl2 = Timeline(64, 0.05)
+    tl2.push_twist(0, tw0)
+    np.testing.assert_allclose(tl2.twist_at(round(0.02e9))[1], tw0)

@@ -11,8 +11,9 @@ mocap state aligned to its stamp (:mod:`.timeline`): δ = (R_o, R, a, b),
 
 Reasons: ``no_pose``/``no_twist``/``no_markers`` (nothing buffered yet), ``stale_*`` (nearest
 sample more than ``max_input_age`` from the F/T stamp), ``too_old`` (F/T stamp before the
-buffer), ``bad_frame`` (twist frame not frames.body/frames.world; wrench frame not
-estimator.input_ft_frame), ``non_finite``, ``too_large`` (estimator.*_max limits),
+buffer), ``bad_frame`` (pose/markers frame not frames.world, when the caller passes it; twist
+frame not frames.body/frames.world; wrench frame not estimator.input_ft_frame), ``non_finite``,
+``too_large`` (estimator.*_max limits),
 ``bad_quaternion`` (| |q| − 1 | > estimator.quat_norm_tol; else normalised), ``bad_markers``
 (wrong count), ``out_of_order``/``duplicate`` (stamp not after the stream's last; dropped),
 ``future_stamp`` (> estimator.future_tolerance ahead of the newest stamp seen; 20 in a row
@@ -156,9 +157,11 @@ class Estimator:
         try:
             from flexmanip_estimator.model.errors import ModelError
 
-            self._model_errors: tuple[type[BaseException], ...] = (ModelError, np.linalg.LinAlgError)
+            # ArithmeticError: ZeroDivisionError / OverflowError / FloatingPointError of a degenerate solve
+            self._model_errors: tuple[type[BaseException], ...] = (
+                ModelError, np.linalg.LinAlgError, ArithmeticError)
         except ImportError:  # pragma: no cover
-            self._model_errors = (ValueError, np.linalg.LinAlgError)
+            self._model_errors = (ValueError, np.linalg.LinAlgError, ArithmeticError)
         self.counters: dict[str, int] = {r: 0 for r in REASONS}
         for k in _INPUTS:
             self.counters[k + "_accepted"] = 0
@@ -166,6 +169,8 @@ class Estimator:
         self._kind = "wrench"  # input being handled (for the per-input rejection counters)
         self.counters["estimates"] = 0
         self.counters["pending_dropped"] = 0
+        # rejections of queued samples found later (counted by reason, never returned to a caller)
+        self.counters["deferred_rejections"] = 0
         self._age_ns = round(config.max_input_age * 1e9)
         self._future_ns = round(config.future_tolerance * 1e9)
         self._reset_ns = round(config.time_reset_threshold * 1e9)
@@ -247,16 +252,26 @@ class Estimator:
         return Rejection(t, "time_reset", f"buffers and filters reset ({d.get('why', '')}); sample kept")
 
     # ---------------------------------------------------------------- inputs
-    def on_pose(self, stamp_ns: int, position: np.ndarray, quat: np.ndarray) -> Rejection | None:
-        """Body pose in world (R_o, quaternion x y z w body -> world) at its capture stamp."""
+    def on_pose(self, stamp_ns: int, position: np.ndarray, quat: np.ndarray,
+                frame_id: str | None = None) -> Rejection | None:
+        """Body pose in world (R_o, quaternion x y z w body -> world) at its capture stamp.
+
+        ``frame_id`` (the message's header.frame_id; None: not checked) must be frames.world.
+        """
         self._kind = "pose"
         t = int(stamp_ns)
+        if frame_id is not None and frame_id != self.config.frame_world:
+            return self._reject(t, "bad_frame", f"pose frame_id {frame_id!r}, expected {self.config.frame_world!r}")
         p = np.asarray(position, dtype=float).reshape(3)
         q = np.asarray(quat, dtype=float).reshape(4)
         if not (np.isfinite(p).all() and np.isfinite(q).all()):
             return self._reject(t, "non_finite", "pose")
-        if p @ p > self.config.position_max**2:
-            return self._reject(t, "too_large", f"|position| {np.linalg.norm(p):.3g} m")
+        # element bounds first: the squared norms below then cannot overflow (no RuntimeWarning for 1e300)
+        pm = self.config.position_max
+        if float(np.abs(p).max()) > pm or p @ p > pm**2:
+            return self._reject(t, "too_large", f"|position| {float(np.hypot.reduce(p)):.3g} m")
+        if float(np.abs(q).max()) > 2.0:
+            return self._reject(t, "bad_quaternion", f"|q| >= {float(np.abs(q).max()):.6g}")
         nq = math.sqrt(float(q @ q))
         if abs(nq - 1.0) > self.config.quat_norm_tol:
             return self._reject(t, "bad_quaternion", f"|q| = {nq:.6g}")
@@ -282,8 +297,11 @@ class Estimator:
             return self._reject(t, "bad_frame", f"twist frame_id {frame_id!r}")
         if not (np.isfinite(v).all() and np.isfinite(w).all()):
             return self._reject(t, "non_finite", "twist")
-        if v @ v > self.config.linear_velocity_max**2 or w @ w > self.config.angular_velocity_max**2:
-            return self._reject(t, "too_large", f"twist |v| {np.linalg.norm(v):.3g}, |w| {np.linalg.norm(w):.3g}")
+        vm, wm = self.config.linear_velocity_max, self.config.angular_velocity_max
+        if (float(np.abs(v).max()) > vm or float(np.abs(w).max()) > wm
+                or v @ v > vm**2 or w @ w > wm**2):
+            return self._reject(t, "too_large",
+                                f"twist |v| {float(np.hypot.reduce(v)):.3g}, |w| {float(np.hypot.reduce(w)):.3g}")
         s = self._stamp("twist", t)
         if isinstance(s, Rejection):
             return s
@@ -293,10 +311,16 @@ class Estimator:
             self._ingest_twist(t, v, w)
         return self._reset_rejection(t) if s is True else None
 
-    def on_markers(self, stamp_ns: int, points: np.ndarray) -> Rejection | None:
-        """Link markers in world, ``points[i]`` at ``markers.arclengths[i]``; NaN rows = occluded."""
+    def on_markers(self, stamp_ns: int, points: np.ndarray, frame_id: str | None = None) -> Rejection | None:
+        """Link markers in world, ``points[i]`` at ``markers.arclengths[i]``; NaN rows = occluded.
+
+        ``frame_id`` (the message's header.frame_id; None: not checked) must be frames.world.
+        """
         self._kind = "markers"
         t = int(stamp_ns)
+        if frame_id is not None and frame_id != self.config.frame_world:
+            return self._reject(t, "bad_frame",
+                                f"markers frame_id {frame_id!r}, expected {self.config.frame_world!r}")
         P = np.asarray(points, dtype=float)
         n = self.rig.marker_arclengths.size
         if P.shape != (n, 3):
@@ -415,7 +439,8 @@ class Estimator:
         keep = []
         for item in self._pending:
             if item[0] <= limit:
-                self._run_deferred(item[0], item[1], item[2])
+                if self._run_deferred(item[0], item[1], item[2]) is not None:
+                    self.counters["deferred_rejections"] += 1
             else:
                 keep.append(item)
         self._pending = keep
@@ -440,11 +465,12 @@ class Estimator:
 
     def _ingest_twist(self, t: int, v: np.ndarray, w: np.ndarray) -> None:
         z = np.concatenate((v, w))
+        rate = None
         if self._twist_filter is not None:
-            z, _ = self._twist_filter.update(t, z)
+            z, rate = self._twist_filter.update(t, z)
         if self.timeline.twist.n and t <= self.timeline.twist.t[self.timeline.twist.head]:
             return
-        self.timeline.twist.push(t, z)
+        self.timeline.push_twist(t, z, rate)
         self.counters["twist_accepted"] += 1
 
     def _ingest_markers(self, t: int, P: np.ndarray, pos: np.ndarray, R: np.ndarray) -> Rejection | None:

@@ -9,7 +9,7 @@ stamp t is
   error is at most h²/8 · max|ÿ| for a sample interval h (constant-ω rotation
   is reproduced exactly by slerp; the angle error is ≤ h²/8 · max|ω̇|);
 * extrapolated from the newest sample otherwise: R_o + R V_o Δt, orientation
-  q ⊗ exp(ω Δt) on SO(3), ab + ȧb Δt; twist held. Error ≤ ½ Δt² max|ÿ|;
+  q ⊗ exp(ω Δt) on SO(3), ab + ȧb Δt; twist + its filtered rate Δt. Error ≤ ½ Δt² max|ÿ|;
 * refused (``stale_*``) when the nearest sample used is more than
   ``max_input_age`` from t, or (``too_old``) when t precedes the buffer.
 
@@ -22,6 +22,8 @@ from __future__ import annotations
 import numpy as np
 
 from flexmanip_estimator.estimation.so3 import quat_integrate_body, quat_to_matrix, slerp
+
+_ZERO6 = np.zeros(6)
 
 
 class Ring:
@@ -97,7 +99,7 @@ class Timeline:
 
     def __init__(self, capacity: int, max_age_s: float) -> None:
         self.pose = Ring(capacity, 7)
-        self.twist = Ring(capacity, 6)
+        self.twist = Ring(capacity, 12)  # [V_o, ω, their rates] (rates 0 when not filtered)
         self.modes = Ring(capacity, 4)
         self.max_age_ns = round(max_age_s * 1e9)
 
@@ -125,8 +127,12 @@ class Timeline:
             return t_ns - ring.t[i0] <= m
         return t_ns - ring.t[i0] <= m or ring.t[i1] - t_ns <= m
 
+    def push_twist(self, t_ns: int, twist: np.ndarray, rate: np.ndarray | None = None) -> None:
+        """Append [V_o, ω] (6,) body axes and, if known, its rate (6,) used to extrapolate."""
+        self.twist.push(t_ns, np.concatenate((twist, _ZERO6 if rate is None else rate)))
+
     def twist_at(self, t_ns: int) -> tuple[str, np.ndarray | None]:
-        """(reason, [V_o, ω] (6,)) at t: linear interpolation, held when extrapolating."""
+        """(reason, [V_o, ω] (6,)) at t: linear interpolation; extrapolated with the filtered rate."""
         r = self.twist
         kind, i0, i1, w = r.locate(t_ns)
         if kind == 0:
@@ -135,9 +141,14 @@ class Timeline:
             return "too_old", None
         if not self._age_ok(r, kind, i0, i1, t_ns):
             return "stale_twist", None
-        if kind == 2 or i0 == i1:
-            return "", r.x[i0].copy()
-        return "", r.x[i0] + w * (r.x[i1] - r.x[i0])
+        if kind == 2:
+            # The twist arrives late (a tracker's finite difference is stamped mid-window), so
+            # extrapolate with its filtered rate rather than hold it: ω enters λ directly.
+            dt = (t_ns - r.t[i0]) * 1e-9
+            return "", r.x[i0, :6] + dt * r.x[i0, 6:]
+        if i0 == i1:
+            return "", r.x[i0, :6].copy()
+        return "", r.x[i0, :6] + w * (r.x[i1, :6] - r.x[i0, :6])
 
     def pose_at(self, t_ns: int) -> tuple[str, np.ndarray | None, tuple[float, ...] | None]:
         """(reason, R_o (3,), quat (4,)) at t: lerp + slerp, or extrapolation with the twist."""
