@@ -1,0 +1,240 @@
+"""The naive rigid-body contact-force estimate, for comparison with the paper's model.
+
+What a user would write instead of the flexible-link model: Newton's law for the
+body alone, the link taken as massless (its and the end-effector's mass lumped into
+the body by default, as weighing the mock-up gives), the body acceleration from
+differentiated motion capture, and
+
+    m a_world = R τ_f + m g − λ      ⇒      λ = R τ_f + m g − m a_world            (N, world)
+
+where τ_f is the handle force mapped to the body origin in body axes and λ is the
+force that the end-effector applies to the stand (contract sign: hanging at rest
+λ_z = −m g). The link's bending, its elastic force and the body's rotation do not
+enter; the markers are ignored.
+
+The acceleration is a causal Savitzky–Golay estimate: a least-squares polynomial
+(order 2 by default) fitted to the positions of the last ``window_s`` seconds of
+pose samples (or order 1 to the world-frame linear velocity of the twist samples,
+``source="twist"``), re-fitted whenever a mocap sample arrives and evaluated at the
+F/T stamp. A causal window of length W lags by about W/2 and averages the noise
+down as W^-2.5 (pose) or W^-1.5 (twist); that trade-off is the baseline's limit.
+The default W = 0.1 s (pose) is the best of W in {0.05, 0.1, 0.2} s (pose) and
+{0.03, 0.06, 0.12} s (twist) on both bundled simulated bags (mocap 240 Hz,
+σ = 0.2 mm): W = 0.05 s is noise-bound (RMSE ≈ 0.75 N per axis), 0.2 s lag-bound,
+so the comparison is against a fair, not a strawman, baseline.
+
+Same interface as :class:`flexmanip_estimator.estimation.estimator.Estimator`, so
+the replay drives both with the same calls. Pure numpy.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from flexmanip_estimator.rig import RigParams
+
+REASONS: tuple[str, ...] = ("no_pose", "no_twist", "stale_pose", "stale_twist", "too_few_samples", "bad_input")
+
+
+class NaiveError(ValueError):
+    """Bad configuration of the naive baseline."""
+
+
+@dataclass
+class NaiveEstimate:
+    """One naive estimate: λ in world (N), the mapped input τ at the body origin (body axes)."""
+
+    stamp_ns: int
+    lam: np.ndarray
+    tau: np.ndarray
+    accel: np.ndarray  # a_world used, m/s^2
+
+
+@dataclass
+class NaiveRejection:
+    """No estimate for this F/T sample; ``reason`` is one of :data:`REASONS`."""
+
+    stamp_ns: int
+    reason: str
+    detail: str = ""
+
+
+def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+@dataclass
+class _Tare:
+    window_ns: int
+    start_ns: int | None = None
+    sum: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    n: int = 0
+
+
+class NaiveEstimator:
+    """Newton's law on the body with mocap-differentiated acceleration (see the module docstring).
+
+    Args:
+        rig: the rig (mass, gravity, F/T pose).
+        config: flat params dict (``max_input_age``, ``frames.body``, ``frames.world`` are used).
+        source: ``"pose"`` (second derivative of the pose positions) or ``"twist"``
+            (first derivative of the twist's linear velocity, rotated to world).
+        window_s: length of the causal fitting window, s.
+        order: polynomial order of the fit (>= 2 for pose, >= 1 for twist).
+        mass: ``"total"`` (body + link, default) or ``"body"`` (the massless-link paper value).
+    """
+
+    def __init__(self, rig: RigParams, config: Mapping[str, Any] | None = None, *, source: str = "pose",
+                 window_s: float = 0.1, order: int | None = None, mass: str = "total") -> None:
+        config = dict(config or {})
+        if source not in ("pose", "twist"):
+            raise NaiveError(f"source must be 'pose' or 'twist', got {source!r}")
+        if not window_s > 0:
+            raise NaiveError(f"window_s must be > 0, got {window_s!r}")
+        self.order = int(order if order is not None else (2 if source == "pose" else 1))
+        if self.order < (2 if source == "pose" else 1):
+            raise NaiveError(f"order {self.order} too low to differentiate {source}")
+        if mass not in ("total", "body"):
+            raise NaiveError(f"mass must be 'total' or 'body', got {mass!r}")
+        self.rig = rig
+        self.source = source
+        self.window_ns = round(window_s * 1e9)
+        self.m = rig.total_mass if mass == "total" else rig.body_mass
+        self.g = np.asarray(rig.gravity, dtype=float)
+        self.max_age_ns = round(float(config.get("max_input_age", 0.05)) * 1e9)
+        self.body_frame = str(config.get("frames.body", "body"))
+        self.world_frame = str(config.get("frames.world", "world"))
+        self.R_s = _quat_to_matrix(rig.input_ft_quat)
+        self.p_s = np.asarray(rig.input_ft_position, dtype=float)
+        self._samples: deque[tuple[int, np.ndarray]] = deque()  # (stamp, world position or velocity)
+        self._R: np.ndarray | None = None
+        self._pose_ns: int | None = None
+        self._twist_ns: int | None = None
+        self._accel: np.ndarray | None = None
+        self._bias = np.zeros(6)
+        self._tare: _Tare | None = None
+        self.counters: dict[str, int] = {"accepted": 0, **dict.fromkeys(REASONS, 0)}
+
+    # --- inputs --------------------------------------------------------------------------
+    def on_pose(self, stamp_ns: int, position: Any, quat: Any) -> NaiveRejection | None:
+        """Mocap pose of the body in world."""
+        p = np.asarray(position, dtype=float)
+        q = np.asarray(quat, dtype=float)
+        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5):
+            return NaiveRejection(int(stamp_ns), "bad_input", "pose not finite")
+        if self._pose_ns is not None and stamp_ns <= self._pose_ns:
+            return None
+        self._R = _quat_to_matrix(q)
+        self._pose_ns = int(stamp_ns)
+        if self.source == "pose":
+            self._push(int(stamp_ns), p)
+        return None
+
+    def on_twist(self, stamp_ns: int, frame_id: str, linear: Any, angular: Any) -> NaiveRejection | None:
+        """Body velocity; ``frame_id`` body: linear = V_o in body axes, else world axes."""
+        v = np.asarray(linear, dtype=float)
+        if not np.all(np.isfinite(v)):
+            return NaiveRejection(int(stamp_ns), "bad_input", "twist not finite")
+        if self._twist_ns is not None and stamp_ns <= self._twist_ns:
+            return None
+        self._twist_ns = int(stamp_ns)
+        if self.source == "twist":
+            if frame_id == self.body_frame:
+                if self._R is None:
+                    return None
+                v = self._R @ v
+            self._push(int(stamp_ns), v)
+        return None
+
+    def on_markers(self, stamp_ns: int, points: Any) -> None:
+        """Ignored: the naive estimate does not look at the link."""
+        return None
+
+    def tare(self, window_s: float) -> None:
+        """Average the raw input F/T over ``window_s`` from the next sample; subtract it afterwards."""
+        if window_s <= 0:
+            self._tare = None
+            return
+        self._tare = _Tare(round(window_s * 1e9))
+
+    @property
+    def bias(self) -> np.ndarray:
+        """Current tare bias (raw sensor frame: fx fy fz tx ty tz)."""
+        return self._bias.copy()
+
+    def on_wrench(self, stamp_ns: int, frame_id: str, force: Any, torque: Any) -> NaiveEstimate | NaiveRejection:
+        """One input F/T sample -> λ (world) or a rejection."""
+        stamp_ns = int(stamp_ns)
+        raw = np.concatenate((np.asarray(force, dtype=float), np.asarray(torque, dtype=float)))
+        if not np.isfinite(raw).all():
+            return self._reject(stamp_ns, "bad_input", "wrench not finite")
+        t = self._tare
+        if t is not None:
+            if t.start_ns is None:
+                t.start_ns = stamp_ns
+            if stamp_ns < t.start_ns + t.window_ns:
+                t.sum += raw
+                t.n += 1
+            else:
+                if t.n:
+                    self._bias = t.sum / t.n
+                self._tare = None
+        w = raw - self._bias
+        F_b = self.R_s @ w[:3]
+        M_b = self.R_s @ w[3:]
+        r = self.p_s
+        tau = np.array([F_b[0], F_b[1], F_b[2],  # M_b + r x F_b (np.cross is slow for one 3-vector)
+                        M_b[0] + r[1] * F_b[2] - r[2] * F_b[1],
+                        M_b[1] + r[2] * F_b[0] - r[0] * F_b[2],
+                        M_b[2] + r[0] * F_b[1] - r[1] * F_b[0]])
+        if self._R is None or self._pose_ns is None:
+            return self._reject(stamp_ns, "no_pose")
+        if stamp_ns - self._pose_ns > self.max_age_ns:
+            return self._reject(stamp_ns, "stale_pose", f"{(stamp_ns - self._pose_ns) * 1e-9:.3f} s")
+        if self.source == "twist":
+            if self._twist_ns is None:
+                return self._reject(stamp_ns, "no_twist")
+            if stamp_ns - self._twist_ns > self.max_age_ns:
+                return self._reject(stamp_ns, "stale_twist")
+        if self._accel is None:
+            return self._reject(stamp_ns, "too_few_samples", f"{len(self._samples)} mocap samples")
+        lam = self._R @ F_b + self.m * self.g - self.m * self._accel
+        self.counters["accepted"] += 1
+        return NaiveEstimate(stamp_ns, lam, tau, self._accel.copy())
+
+    def health(self) -> dict[str, Any]:
+        """Counters and the tare bias."""
+        return {"counters": dict(self.counters), "bias": self._bias.tolist(), "source": self.source,
+                "window_s": self.window_ns * 1e-9}
+
+    # --- internals -----------------------------------------------------------------------
+    def _reject(self, stamp_ns: int, reason: str, detail: str = "") -> NaiveRejection:
+        self.counters[reason] += 1
+        return NaiveRejection(stamp_ns, reason, detail)
+
+    def _push(self, stamp_ns: int, x: np.ndarray) -> None:
+        s = self._samples
+        s.append((stamp_ns, x.copy()))
+        while s and s[0][0] < stamp_ns - self.window_ns:
+            s.popleft()
+        if len(s) < self.order + 2:  # at least one more sample than coefficients
+            self._accel = None
+            return
+        ts = np.array([(k - stamp_ns) * 1e-9 for k, _ in s])
+        xs = np.array([v for _, v in s])
+        scale = max(float(-ts[0]), 1e-6)
+        V = np.vander(ts / scale, self.order + 1, increasing=True)  # columns 1, τ, τ², ...
+        coef, *_ = np.linalg.lstsq(V, xs, rcond=None)
+        # derivative at the newest sample (τ = 0): k! c_k / scale^k, k = 2 (pose) or 1 (twist)
+        k = 2 if self.source == "pose" else 1
+        self._accel = (2.0 if k == 2 else 1.0) * coef[k] / scale**k

@@ -1,0 +1,96 @@
+"""Acceptance on the bundled bags (bags/<name>/ + bags/<name>.params.yaml).
+
+Offline, each whole bag: errors against the measured contact force, RMSE <= 0.15 N on
+each axis, p99 |e_z| <= 0.5 N, and RMSE at most half of the naive baseline's on every
+axis. Through the live node, the first THROUGH_NODE_S seconds at the bag's original
+rate: the same estimates as the offline replay (same samples, force within 1e-6 N)
+and none missing. The bars are the issue's; they are not to be loosened.
+"""
+
+from pathlib import Path
+
+import pytest
+
+from flexmanip_estimator.params import load_params_file
+from flexmanip_estimator.replay import core
+
+BAGS_DIR = Path(__file__).resolve().parents[1] / "bags"
+BAGS = sorted(p for p in BAGS_DIR.iterdir() if (p / "metadata.yaml").is_file()) if BAGS_DIR.is_dir() else []
+TARE_S = 0.5
+THROUGH_NODE_S = 3.0  # > tare window; keeps the through-node tests to a few seconds each
+RMSE_MAX = 0.15
+P99_Z_MAX = 0.5
+NAIVE_RATIO_MAX = 0.5
+
+pytestmark = pytest.mark.skipif(not BAGS, reason="no bundled bags in bags/ yet (sim/ writes them)")
+
+
+def params_of(bag: Path) -> Path:
+    p = bag.parent / f"{bag.name}.params.yaml"
+    assert p.is_file(), f"{bag} has no {p.name} beside it"
+    return p
+
+
+@pytest.fixture(scope="module", params=BAGS, ids=[b.name for b in BAGS])
+def offline(request):
+    bag = request.param
+    params = load_params_file(params_of(bag))
+    data = core.run_replay(bag, params, tare_window_s=TARE_S)
+    return bag, data, core.build_report(data)
+
+
+def test_offline_accuracy(offline):
+    bag, _, rep = offline
+    print("\n" + core.format_table(rep))
+    err = rep["error"]
+    assert err is not None, f"{bag.name} has no measured contact wrench"
+    naive = rep["baselines"]["naive"]["error"]
+    fails = []
+    for ax in ("x", "y", "z"):
+        if not err[ax]["rmse"] <= RMSE_MAX:
+            fails.append(f"RMSE {ax} {err[ax]['rmse']:.4f} > {RMSE_MAX}")
+        if not err[ax]["rmse"] <= NAIVE_RATIO_MAX * naive[ax]["rmse"]:
+            fails.append(f"RMSE {ax} {err[ax]['rmse']:.4f} > {NAIVE_RATIO_MAX} x naive {naive[ax]['rmse']:.4f}")
+    if not err["z"]["p99_abs"] <= P99_Z_MAX:
+        fails.append(f"p99 |e_z| {err['z']['p99_abs']:.4f} > {P99_Z_MAX}")
+    assert not fails, f"{bag.name}: " + "; ".join(fails)
+
+
+def test_offline_coverage(offline):
+    """Errors over a few easy samples would mean little: most input wrenches must give an estimate."""
+    bag, _, rep = offline
+    assert rep["estimates"] >= 0.95 * rep["inputs"], f"{bag.name}: {rep['estimates']} of {rep['inputs']}, " + str(
+        rep["rejections"])
+
+
+@pytest.fixture(scope="module", params=BAGS, ids=[b.name for b in BAGS])
+def through_node(request):
+    from flexmanip_estimator.replay.through_node import run_through_node
+
+    bag = request.param
+    pfile = params_of(bag)
+    params = load_params_file(pfile)
+    data = core.run_replay(bag, params, tare_window_s=TARE_S, until_s=THROUGH_NODE_S, baseline=False)
+    rep = run_through_node(bag, pfile, params, data, rate=1.0, tare_window_s=TARE_S, until_s=THROUGH_NODE_S,
+                           timeout_s=30.0)
+    return bag, data, rep
+
+
+def test_through_node_no_estimate_missing(through_node):
+    from flexmanip_estimator.replay.through_node import format_through_node
+
+    bag, _, rep = through_node
+    print("\n" + format_through_node(rep))
+    assert rep["offline_estimates"] > 0
+    assert rep["missing"] == 0, (f"{bag.name}: {rep['missing']} of {rep['offline_estimates']} estimates missing "
+                                 f"through the node (latency {rep['latency_s']}, "
+                                 f"node diagnostics {rep.get('node_diagnostics')}, node log {rep['node_log']})")
+    assert rep["extra"] == 0 and rep["duplicates"] == 0
+
+
+def test_through_node_same_estimates_as_offline(through_node):
+    bag, _, rep = through_node
+    assert rep["common"] > 0
+    assert rep["n_diff_over_1e-6"] == 0, (
+        f"{bag.name}: {rep['n_diff_over_1e-6']} of {rep['common']} common estimates differ by > 1e-6 N "
+        f"(max {rep['max_abs_diff_vs_offline']:.3g} N)")
