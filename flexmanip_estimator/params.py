@@ -118,6 +118,10 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        "assumed first mode phi(s), phi(L_a) = 1: clamped_free (Euler-Bernoulli cantilever eigenmode, the paper), "
        "cubic (static tip-load shape), tensioned (static shape of the clamped link under the current axial "
        "tension, adapted each sample)", choices=("clamped_free", "cubic", "tensioned")),
+    _p("link.axial_shortening", "second_order", "str", "",
+       "axial shortening u(s) of the bent link: second_order (the paper's eq. 5, u = -q^2/2 * int phi'^2) or "
+       "exact (inextensibility of the assumed shape, u = int (sqrt(1 - q^2 phi'^2) - 1), our extension; "
+       "better at large bending q/L)", choices=("second_order", "exact")),
     _p("link.mass", 0.0152, "float", "kg",
        "mass of link + end-effector; its weight enters the model (0 reproduces the paper)", low=0.0),
     # --- contact point ----------------------------------------------------
@@ -205,6 +209,16 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        low_open=True, read_only=False),
     _p("estimator.cond_max", 1.0e10, "float", "",
        "reject a solve whose condition number exceeds this (ill_conditioned)", low=1.0, read_only=False),
+    _p("estimator.lag_pose", 0.0, "float", "s",
+       "alignment lag of the pose: an estimate at F/T stamp t uses only poses captured at or before t - lag, "
+       "extrapolated to t. 0: whatever has arrived. Above the mocap transport delay, estimates no longer depend "
+       "on the order in which topics arrive (the live node then equals the bag replay)", low=0.0, high=1.0,
+       read_only=False),
+    _p("estimator.lag_twist", 0.0, "float", "s",
+       "alignment lag of the twist (see estimator.lag_pose); a tracker's finite-difference twist is stamped "
+       "mid-window and arrives later than its pose", low=0.0, high=1.0, read_only=False),
+    _p("estimator.lag_markers", 0.0, "float", "s", "alignment lag of the link markers (see estimator.lag_pose)",
+       low=0.0, high=1.0, read_only=False),
     _p("estimator.buffer_size", 512, "int", "samples", "ring-buffer length per mocap stream", low=4,
        high=1000000),
 )

@@ -159,3 +159,25 @@ def test_twist_extrapolated_with_its_rate():
     tl2 = Timeline(64, 0.05)
     tl2.push_twist(0, tw0)
     np.testing.assert_allclose(tl2.twist_at(round(0.02e9))[1], tw0)
+
+
+def test_lagged_lookup_ignores_samples_newer_than_the_horizon():
+    tl = Timeline(64, 0.1)
+    tl.set_lags(0.01, 0.0, 0.0)
+    for k in range(10):
+        p, q, tw = motion(k * H)
+        tl.push_pose(round(k * H * 1e9), p, q)
+        tl.push_twist(round(k * H * 1e9), tw)
+    t = 8.5 * H
+    # with the lag, the pose at t comes from the newest sample stamped <= t - 10 ms, extrapolated
+    reason, pos, _ = tl.pose_at(round(t * 1e9))
+    assert reason == ""
+    k_used = int((t - 0.01) / H)
+    p_k, q_k, tw_k = motion(k_used * H)
+    R_k = Rotation.from_quat(q_k).as_matrix()
+    np.testing.assert_allclose(pos, p_k + R_k @ tw_k[:3] * (t - k_used * H), atol=1e-12)
+    # pushing newer samples does not change the answer
+    for k in range(10, 12):
+        p, q, tw = motion(k * H)
+        tl.push_pose(round(k * H * 1e9), p, q)
+    np.testing.assert_allclose(tl.pose_at(round(t * 1e9))[1], pos, atol=0)

@@ -18,7 +18,7 @@ frame not frames.body/frames.world; wrench frame not estimator.input_ft_frame), 
 (wrong count), ``out_of_order``/``duplicate`` (stamp not after the stream's last; dropped),
 ``future_stamp`` (> estimator.future_tolerance ahead of the newest stamp seen; 20 in a row
 are taken as a forward time jump), ``time_reset`` (a stamp more than
-estimator.time_reset_threshold behind the newest: buffers and filters reset, the sample kept),
+estimator.time_reset_threshold behind its stream's last: buffers and filters reset, the sample kept),
 ``out_of_reach`` (a marker beyond the inextensible link's reach or a fit residual above
 estimator.marker_residual_max), ``ill_conditioned`` (ModelError or cond > estimator.cond_max),
 ``awaiting_contact_point`` (contact_point.auto still averaging).
@@ -78,6 +78,9 @@ class EstimatorConfig:
     torque_max: float = 200.0
     cond_max: float = 1e10
     buffer_size: int = 512
+    lag_pose: float = 0.0
+    lag_twist: float = 0.0
+    lag_markers: float = 0.0
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any]) -> EstimatorConfig:
@@ -150,6 +153,7 @@ class Estimator:
                                    residual_max=config.marker_residual_max, tension=tension)
         self.wrench_map = WrenchMap(rig.input_ft_position, rig.input_ft_quat)
         self.timeline = Timeline(config.buffer_size, config.max_input_age)
+        self.timeline.set_lags(config.lag_pose, config.lag_twist, config.lag_markers)
         self._twist_filter = TrackingFilter(6, config.twist_cutoff) if config.twist_cutoff > 0.0 else None
         self._ab_filter: TrackingFilter | AccelTrackingFilter = (
             AccelTrackingFilter(2, config.ab_rate_cutoff) if config.ab_rate_model == "ca"
@@ -219,9 +223,14 @@ class Estimator:
         """Stamp checks; returns a Rejection, True (time reset happened, message accepted) or None."""
         newest = self._newest
         reset = False
+        own = self._last[kind]
         if newest is not None:
-            if t < newest - self._reset_ns:
-                self._reset(t, f"{kind} stamp jumped back {(newest - t) * 1e-9:.3f} s")
+            # A jump back is judged against the stream's *own* last stamp: a stream that merely lags the
+            # others (a node's executor draining one subscription late, a bag whose topics are logged with
+            # different delays) must not reset everything, and then lock the leading streams out as
+            # future_stamp (measured in test_robust_node.py: a 1 s skew killed the estimates for good).
+            if own is not None and t < own - self._reset_ns:
+                self._reset(t, f"{kind} stamp jumped back {(own - t) * 1e-9:.3f} s")
                 reset = True
             elif t > newest + self._future_ns:
                 self._future_run += 1
@@ -436,9 +445,13 @@ class Estimator:
         if newest_pose is None:
             return
         limit = t_limit if extrapolate else newest_pose
+        lags = self.timeline.lag_ns
         keep = []
         for item in self._pending:
-            if item[0] <= limit:
+            # At an F/T stamp, a deferred sample is only forced through (pose extrapolated) once it is
+            # older than its stream's alignment lag, so the result does not depend on arrival order.
+            lag = (lags[1] if item[1] == "twist" else lags[2]) if extrapolate else 0
+            if item[0] <= limit - lag:
                 if self._run_deferred(item[0], item[1], item[2]) is not None:
                     self.counters["deferred_rejections"] += 1
             else:
@@ -453,7 +466,7 @@ class Estimator:
             self._kind = outer
 
     def _run_deferred_inner(self, t: int, kind: str, payload: np.ndarray) -> Rejection | None:
-        reason, pos, quat = self.timeline.pose_at(t)
+        reason, pos, quat = self.timeline.pose_at(t, lagged=False)
         if reason:
             return self._reject(t, reason, f"{kind}: no body pose at its stamp")
         assert pos is not None and quat is not None

@@ -64,17 +64,25 @@ class Ring:
         """Row of the newest sample (a view)."""
         return self.x[self.head]
 
-    def locate(self, t_ns: int) -> tuple[int, int, int, float]:
+    def locate(self, t_ns: int, horizon_ns: int | None = None) -> tuple[int, int, int, float]:
         """Where t falls: (kind, i0, i1, w).
 
         kind 0: empty; 1: interpolate x[i0]·(1−w) + x[i1]·w (i0 == i1, w = 0 on an exact hit);
         2: extrapolate from the newest i0 by w seconds; 3: before the oldest sample.
+        ``horizon_ns``: ignore samples stamped after it (and extrapolate from the newest one before).
         """
         if not self.n:
             return 0, -1, -1, 0.0
         cap = self.cap
         i1 = self.head
         t1 = self.t[i1]
+        if horizon_ns is not None and horizon_ns < t_ns:
+            for _ in range(self.n):
+                if t1 <= horizon_ns:
+                    return 2, i1, i1, (t_ns - t1) * 1e-9
+                i1 = (i1 - 1) % cap
+                t1 = self.t[i1]
+            return 3, -1, -1, 0.0
         if t_ns >= t1:
             if t_ns == t1:
                 return 1, i1, i1, 0.0
@@ -102,6 +110,21 @@ class Timeline:
         self.twist = Ring(capacity, 12)  # [V_o, ω, their rates] (rates 0 when not filtered)
         self.modes = Ring(capacity, 4)
         self.max_age_ns = round(max_age_s * 1e9)
+        # Alignment lags (ns) of pose, twist, modes: a lookup for time t uses only samples
+        # stamped at or before t - lag (0: whatever has arrived, interpolating when bracketed).
+        self.lag_ns = (0, 0, 0)
+
+    def set_lags(self, pose_s: float, twist_s: float, markers_s: float) -> None:
+        """Set the alignment lags (s) of pose, twist and markers.
+
+        With lags above the transport delays, estimates do not depend on the order in which
+        messages of different topics arrive (live node == bag replay).
+        """
+        self.lag_ns = (round(pose_s * 1e9), round(twist_s * 1e9), round(markers_s * 1e9))
+
+    def _horizon(self, which: int, t_ns: int) -> int | None:
+        lag = self.lag_ns[which]
+        return t_ns - lag if lag > 0 else None
 
     def clear(self) -> None:
         """Drop every buffered sample."""
@@ -131,10 +154,13 @@ class Timeline:
         """Append [V_o, ω] (6,) body axes and, if known, its rate (6,) used to extrapolate."""
         self.twist.push(t_ns, np.concatenate((twist, _ZERO6 if rate is None else rate)))
 
-    def twist_at(self, t_ns: int) -> tuple[str, np.ndarray | None]:
-        """(reason, [V_o, ω] (6,)) at t: linear interpolation; extrapolated with the filtered rate."""
+    def twist_at(self, t_ns: int, target_ns: int | None = None) -> tuple[str, np.ndarray | None]:
+        """(reason, [V_o, ω] (6,)) at t: linear interpolation; extrapolated with the filtered rate.
+
+        ``target_ns``: the estimate's time, which sets the lag horizon (default t).
+        """
         r = self.twist
-        kind, i0, i1, w = r.locate(t_ns)
+        kind, i0, i1, w = r.locate(t_ns, self._horizon(1, t_ns if target_ns is None else target_ns))
         if kind == 0:
             return "no_twist", None
         if kind == 3:
@@ -150,10 +176,10 @@ class Timeline:
             return "", r.x[i0, :6].copy()
         return "", r.x[i0, :6] + w * (r.x[i1, :6] - r.x[i0, :6])
 
-    def pose_at(self, t_ns: int) -> tuple[str, np.ndarray | None, tuple[float, ...] | None]:
+    def pose_at(self, t_ns: int, *, lagged: bool = True) -> tuple[str, np.ndarray | None, tuple[float, ...] | None]:
         """(reason, R_o (3,), quat (4,)) at t: lerp + slerp, or extrapolation with the twist."""
         r = self.pose
-        kind, i0, i1, w = r.locate(t_ns)
+        kind, i0, i1, w = r.locate(t_ns, self._horizon(0, t_ns) if lagged else None)
         if kind == 0:
             return "no_pose", None, None
         if kind == 3:
@@ -167,7 +193,7 @@ class Timeline:
             x1 = r.x[i1]
             return "", x0[:3] + w * (x1[:3] - x0[:3]), slerp(x0[3:], x1[3:], w)
         # extrapolate with the twist at the newest pose (if any; else hold)
-        reason, tw = self.twist_at(r.t[i0])
+        reason, tw = self.twist_at(r.t[i0], t_ns if lagged else r.t[i0])
         q0 = tuple(x0[3:])
         if reason or tw is None:
             return "", x0[:3].copy(), q0
@@ -177,7 +203,7 @@ class Timeline:
     def modes_at(self, t_ns: int) -> tuple[str, np.ndarray | None]:
         """(reason, [a, b, ȧ, ḃ] (4,)) at t: linear interpolation, or ab + ȧb Δt."""
         r = self.modes
-        kind, i0, i1, w = r.locate(t_ns)
+        kind, i0, i1, w = r.locate(t_ns, self._horizon(2, t_ns))
         if kind == 0:
             return "no_markers", None
         if kind == 3:
