@@ -46,6 +46,7 @@ class RigParams:
         input_ft_position: (3,) handle F/T origin in body, m.
         input_ft_quat: (4,) x y z w orientation of the F/T frame in body.
         marker_arclengths: (n,) arclength of each marker along the link, m.
+        link_axial_shortening: ``second_order`` (the paper's eq. 5) or ``exact`` (our extension).
     """
 
     body_mass: float
@@ -64,6 +65,7 @@ class RigParams:
     input_ft_position: np.ndarray
     input_ft_quat: np.ndarray
     marker_arclengths: np.ndarray
+    link_axial_shortening: str = "second_order"
 
     @property
     def link_root(self) -> np.ndarray:
@@ -110,6 +112,7 @@ class RigParams:
             input_ft_position=_ro(p["input_ft.pose_in_body"][:3], (3,)),
             input_ft_quat=_ro(quat / norm, (4,)),
             marker_arclengths=_ro(arcs, (arcs.size,)),
+            link_axial_shortening=str(p["link.axial_shortening"]),
         )
 
     @classmethod

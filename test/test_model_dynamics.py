@@ -361,3 +361,209 @@ def test_non_finite_and_bad_shapes_raise():
                                                         tension=math.nan)
     with pytest.raises(ModelError):
         cm.solve(np.eye(3), np.full(3, 1e200), z, np.zeros(2), np.zeros(2), np.zeros(6))  # overflows inside
+
+
+# ---------------------------------------------------------------------------------------------
+# exact axial shortening (our extension of eq. 5)
+# ---------------------------------------------------------------------------------------------
+
+
+def _state_big(rng, qmax=0.09):
+    """As _state but with large bending (q up to qmax, q/L up to ~0.36), where eq. (5) is off."""
+    R, V, w, ab, abd, tau = _state(rng)
+    ab = rng.normal(size=2) * 0.05
+    ab *= min(1.0, qmax / np.hypot(*ab))
+    return R, V, w, ab, abd, tau
+
+
+@pytest.mark.parametrize("shape", ["clamped_free", "cubic", "tensioned"])
+@pytest.mark.parametrize("link_weight", [False, True])
+def test_exact_hanging_at_rest(shape, link_weight):
+    cm = ContactModel(RIG, mode_shape=shape, link_weight=link_weight, axial_shortening="exact")
+    z = np.zeros(3)
+    m = RIG.body_mass + (RIG.link_mass if link_weight else 0.0)
+    for R in (np.eye(3), so3_exp([0, 0, 1.1])):
+        s = cm.solve(R, z, z, np.zeros(2), np.zeros(2), np.zeros(6))
+        assert np.allclose(s.lam, [0, 0, -m * G], atol=1e-9, rtol=0)
+        assert np.allclose(s.mu_dot, 0, atol=1e-12)
+
+
+def _newton_euler_residual_fd(rig, cm, R, V, w, ab, abd, tau, s, tension):
+    """Newton-Euler balance with the link geometry differentiated numerically (no c, c₂ formulas)."""
+    m, S, Ib = rig.body_mass, np.asarray(rig.body_first_moment), np.asarray(rig.body_inertia)
+    lk = cm.link
+    co = lk.coeffs(tension)
+    gb = R.T @ rig.gravity
+    lam_b = R.T @ s.lam
+    Re = lk.tip_position(co, ab)
+    rbar = lk.mean_position(co, ab)
+    ml = cm.m_link
+    dV, dw, abdd = s.mu_dot[:3], s.mu_dot[3:6], s.mu_dot[6:]
+    a_o = dV + np.cross(w, V)
+    c = S / m
+    a_c = a_o + np.cross(dw, c) + np.cross(w, np.cross(w, c))
+    f_res = m * a_c - (tau[:3] + m * gb - lam_b + ml * gb)
+    m_res = (Ib @ dw + np.cross(w, Ib @ w) + m * np.cross(c, a_o)
+             - (tau[3:] + np.cross(S, gb) - np.cross(Re, lam_b) + ml * np.cross(rbar, gb)))
+    h = 1e-6
+    H, dr = np.zeros((3, 2)), np.zeros((3, 2))
+    for j in range(2):
+        e = np.zeros(2)
+        e[j] = h
+        H[:, j] = (lk.tip_position(co, ab + e) - lk.tip_position(co, ab - e)) / (2 * h)
+        dr[:, j] = (lk.mean_position(co, ab + e) - lk.mean_position(co, ab - e)) / (2 * h)
+    q2 = float(ab @ ab)
+    dU_el = rig.link_ei * (co.h1 + 2 * co.h2 * q2) * np.asarray(ab)  # eq. (16), unchanged
+    l_res = -H.T @ lam_b + ml * dr.T @ gb - dU_el
+    # the tip does not move: d²/dt² of R (R_e(ab(t))) with the body terms, R_e'' by a 4th-order stencil
+    dt = 1e-3
+
+    def tip_t(t):
+        return lk.tip_position(co, ab + abd * t + 0.5 * abdd * t * t)
+
+    Redd = (-tip_t(2 * dt) + 16 * tip_t(dt) - 30 * tip_t(0) + 16 * tip_t(-dt) - tip_t(-2 * dt)) / (12 * dt * dt)
+    tip_acc = (dV + np.cross(dw, Re) + Redd + np.cross(w, V) + np.cross(w, np.cross(w, Re))
+               + 2 * np.cross(w, H @ abd))
+    return f_res, m_res, l_res, tip_acc
+
+
+@pytest.mark.parametrize("shape", ["clamped_free", "cubic", "tensioned"])
+@pytest.mark.parametrize("rig", [RIG, RIG2], ids=["seed", "asym"])
+def test_exact_newton_euler_and_kkt(shape, rig):
+    cm = ContactModel(rig, mode_shape=shape, axial_shortening="exact")
+    rng = np.random.default_rng(31)
+    worst = np.zeros(4)
+    for _ in range(20):
+        R, V, w, ab, abd, tau = _state_big(rng)
+        T = rng.uniform(0.0, 30.0)
+        s = cm.solve(R, V, w, ab, abd, tau, tension=T)
+        res = _newton_euler_residual_fd(rig, cm, R, V, w, ab, abd, tau, s, T)
+        worst = np.maximum(worst, [np.abs(r).max() for r in res])
+        mu_dot, lam = _kkt_solve(cm, R, V, w, ab, abd, tau, tension=T)
+        assert np.allclose(lam, s.lam, atol=1e-10 * (1 + np.abs(lam).max()))
+        assert np.allclose(mu_dot, s.mu_dot, atol=1e-9 * (1 + np.abs(mu_dot).max()))
+        assert np.isfinite(s.cond) and 1 < s.cond < 1e6
+    # force, moment (N, N m): exact; modal (N, FD Jacobians) and tip acceleration (m/s², FD) to FD accuracy
+    assert worst[0] < 1e-10 and worst[1] < 1e-10
+    assert worst[2] < 1e-7 and worst[3] < 1e-6
+
+
+def test_exact_differs_from_second_order_at_large_bending():
+    cm_s, cm_e = ContactModel(RIG), ContactModel(RIG, axial_shortening="exact")
+    z = np.zeros(3)
+    ab = np.array([0.08, 0.0])  # q/L = 0.32
+    tau = np.r_[0.5, 0, 0, 0, 0, 0]
+    ls, le = cm_s.solve(np.eye(3), z, z, ab, z[:2], tau).lam, cm_e.solve(np.eye(3), z, z, ab, z[:2], tau).lam
+    assert np.abs(le - ls).max() > 1e-2  # N: a real difference at this bending
+    small = np.array([1e-3, 0.0])
+    ls, le = cm_s.solve(np.eye(3), z, z, small, z[:2], tau).lam, cm_e.solve(np.eye(3), z, z, small, z[:2], tau).lam
+    assert np.abs(le - ls).max() < 1e-6
+
+
+@pytest.mark.parametrize("shape", ["clamped_free", "tensioned"])
+def test_exact_batch_equals_per_sample(shape):
+    cm = ContactModel(RIG2, mode_shape=shape, axial_shortening="exact")
+    rng = np.random.default_rng(16)
+    states = [_state_big(rng) for _ in range(50)]
+    arr = [np.array([st[k] for st in states]) for k in range(6)]
+    out = cm.solve_batch(*arr)
+    for i, st in enumerate(states):
+        s = cm.solve(*st)
+        assert np.allclose(out["lam"][i], s.lam, atol=1e-12, rtol=0)
+        assert np.allclose(out["lam_body"][i], s.lam_body, atol=1e-12, rtol=0)
+        assert np.allclose(out["mu_dot"][i], s.mu_dot, atol=1e-12, rtol=0)
+        assert abs(out["cond"][i] - s.cond) <= 1e-12 * s.cond
+        assert abs(out["tension"][i] - s.tension) <= 1e-12
+    T = rng.uniform(0, 30, 50)
+    out = cm.solve_batch(*arr, tension=T)
+    for i in (3, 17):
+        s = cm.solve(*states[i], tension=T[i])
+        assert np.allclose(out["lam"][i], s.lam, atol=1e-12, rtol=0)
+    # an over-stretched sample is rejected in both paths
+    arr[3] = arr[3].copy()
+    arr[3][5] = [0.3, 0.0]
+    with pytest.raises(ModelError, match="stretch"):
+        cm.solve_batch(*arr)
+    with pytest.raises(ModelError, match="stretch"):
+        cm.solve(*(x[5] for x in arr))
+
+
+def test_exact_constraint_jacobian_fd():
+    for rig, shape in ((RIG, "clamped_free"), (RIG2, "tensioned")):
+        cm = ContactModel(rig, mode_shape=shape, axial_shortening="exact")
+        rng = np.random.default_rng(17)
+        for _ in range(5):
+            R, V, w, ab, abd, _ = _state_big(rng)
+            Ro = rng.normal(size=3)
+            _, _, _, A, _ = cm.matrices(R, V, w, ab, abd)
+            h = 1e-6
+            J = np.zeros((3, 8))
+            for j in range(8):
+                e = np.zeros(8)
+                e[j] = h
+                def om(e, cm=cm, Ro=Ro, R=R, ab=ab):
+                    return cm.constraint(Ro + R @ e[:3], R @ so3_exp(e[3:6]), ab + e[6:])
+                J[:, j] = (om(e) - om(-e)) / (2 * h)
+            assert np.allclose(J, A, atol=1e-9)
+
+
+@pytest.mark.parametrize("shape", ["cubic", "tensioned"])
+def test_exact_constraint_second_derivative_along_trajectory(shape):
+    """A μ̇ + B equals Ω̈ of a smooth trajectory with large bending (q up to ~0.09 m), exact shortening."""
+    cm = ContactModel(RIG2, mode_shape=shape, axial_shortening="exact")
+    V = lambda t: np.array([0.2 * math.sin(2 * t), -0.1 + 0.3 * t, 0.15 * math.cos(3 * t)])  # noqa: E731
+    dV = lambda t: np.array([0.4 * math.cos(2 * t), 0.3, -0.45 * math.sin(3 * t)])  # noqa: E731
+    w = lambda t: np.array([1.0 * math.cos(t), 0.5 + 0.4 * math.sin(2 * t), -0.8 * t])  # noqa: E731
+    dw = lambda t: np.array([-1.0 * math.sin(t), 0.8 * math.cos(2 * t), -0.8])  # noqa: E731
+    ab = lambda t: np.array([0.07 * math.sin(3 * t) + 0.02, 0.05 * math.cos(2 * t) - 0.01])  # noqa: E731
+    abd = lambda t: np.array([0.21 * math.cos(3 * t), -0.1 * math.sin(2 * t)])  # noqa: E731
+    abdd = lambda t: np.array([-0.63 * math.sin(3 * t), -0.2 * math.cos(2 * t)])  # noqa: E731
+    xs, dt = _rk4_traj(V, w, ab, 1.0, 4000)
+    cs = ContactModel(RIG2, mode_shape=shape)
+    k = 20
+    h = k * dt
+    worst = 0.0
+    for i0 in (800, 2000, 3100):
+        om = [cm.constraint(xs[i0 + j * k][:3], xs[i0 + j * k][3:].reshape(3, 3), ab((i0 + j * k) * dt))
+              for j in (-2, -1, 0, 1, 2)]
+        acc = (-om[0] + 16 * om[1] - 30 * om[2] + 16 * om[3] - om[4]) / (12 * h * h)
+        t = i0 * dt
+        R = xs[i0][3:].reshape(3, 3)
+        _, _, _, A, B = cm.matrices(R, V(t), w(t), ab(t), abd(t))
+        pred = A @ np.r_[dV(t), dw(t), abdd(t)] + B
+        worst = max(worst, np.abs(acc - pred).max())
+        # the bending is large enough for eq. (5) and the exact shortening to differ (tip z, m)
+        assert np.abs(cs.link.tip_position(cs.link.coeffs(), ab(t))
+                      - cm.link.tip_position(cm.link.coeffs(), ab(t))).max() > 1e-5
+    assert worst < 1e-8
+
+
+@pytest.mark.parametrize("qL", [0.2, 0.35, 0.5])
+def test_taut_string_force_ratio(qL):
+    """Straight tensioned rod at angle θ (sin θ = q/L): λ_lateral/λ_axial = tan θ (exact), ≈ sin θ (eq. 5)."""
+    rig = RigParams.from_params({"link.flexural_rigidity": 1e-5, "link.mass": 0.0})
+    L = rig.link_length
+    q = qL * L
+    T = 100.0
+    z = np.zeros(3)
+    tau = np.r_[0.0, 0.0, -(T - rig.body_mass * G), 0.0, 0.0, 0.0]  # pull the body away from the stand
+    th = math.asin(qL)
+    ratios = {}
+    for axial in ("second_order", "exact"):
+        cm = ContactModel(rig, mode_shape="tensioned", axial_shortening=axial)
+        assert cm.link.kappa(T) > 500
+        lb = cm.solve(np.eye(3), z, z, np.array([q, 0.0]), np.zeros(2), tau, tension=T).lam_body
+        assert lb[2] < -0.5 * T and abs(lb[1]) < 1e-12
+        ratios[axial] = lb[0] / lb[2]
+    assert ratios["exact"] / math.tan(th) == pytest.approx(1.0, abs=0.01)
+    assert ratios["second_order"] / math.sin(th) == pytest.approx(1.0, abs=0.01)
+    assert ratios["second_order"] / math.tan(th) < 0.985  # eq. (5) is low by ~1 - cos θ
+
+
+def test_axial_shortening_from_rig_and_kwarg():
+    rig = RigParams.from_params({"link.axial_shortening": "exact"})
+    assert ContactModel(rig).link.axial_exact
+    assert not ContactModel(rig, axial_shortening="second_order").link.axial_exact
+    assert not ContactModel(RIG).link.axial_exact
+    with pytest.raises(ModelError):
+        ContactModel(RIG, axial_shortening="bogus")

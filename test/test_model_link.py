@@ -160,3 +160,194 @@ def test_link_jacobians_fd(shape):
 def test_unknown_shape_raises():
     with pytest.raises(ModelError):
         LinkModel(RIG, "bogus")
+
+
+# ---------------------------------------------------------------------------------------------
+# exact axial shortening (our extension of eq. 5)
+# ---------------------------------------------------------------------------------------------
+
+
+def _quad_shortening(lm, T, s_end, rho, weight=None):
+    """f_s(ρ), f_s'(ρ), f_s''(ρ) by adaptive quadrature (scipy.integrate.quad) of the definition."""
+    from scipy.integrate import quad
+
+    def d2(x):
+        return float(lm.shape(x, T)[1]) ** 2
+
+    wfun = (lambda x: 1.0) if weight is None else weight
+    pts = [s_end * 2.0**-k for k in range(1, 12)] + [s_end * (1 - 2.0**-k) for k in range(2, 10)]
+    kw = {"epsabs": 1e-300, "epsrel": 1e-13, "limit": 1000, "points": pts}
+    f0 = quad(lambda x: wfun(x) * (math.sqrt(1 - rho * d2(x)) - 1), 0, s_end, **kw)[0]
+    f1 = quad(lambda x: wfun(x) * -0.5 * d2(x) / math.sqrt(1 - rho * d2(x)), 0, s_end, **kw)[0]
+    f2 = quad(lambda x: wfun(x) * -0.25 * d2(x) ** 2 / (1 - rho * d2(x)) ** 1.5, 0, s_end, **kw)[0]
+    return np.array([f0, f1, f2])
+
+
+@pytest.mark.parametrize(("shape", "tension"), [("clamped_free", 0.0), ("cubic", 0.0), ("tensioned", 0.05),
+                                                ("tensioned", 13.66), ("tensioned", 300.0)])
+def test_exact_shortening_against_adaptive_quadrature(shape, tension):
+    rig = RigParams.from_params({"markers.arclengths": [0.252, 0.126, 0.03]})
+    lm = LinkModel(rig, shape, axial_shortening="exact")
+    co = lm.coeffs_exact(tension)
+    dmax = float(lm.shape(L, tension)[1]) ** 2
+    assert co.dphi2_max == pytest.approx(dmax, rel=1e-12)
+    worst = 0.0
+    for frac in (0.01, 0.2, 0.5, 0.9):
+        rho = frac / dmax
+        f, f1, f2 = lm.shortening(co, rho)
+        ends = [L, *rig.marker_arclengths]
+        refs = [_quad_shortening(lm, tension, se, rho) for se in ends]
+        refs.append(_quad_shortening(lm, tension, L, rho, weight=lambda x: (L - x) / L))  # mean over s
+        for k, ref in enumerate(refs):
+            worst = max(worst, *(abs(v / r - 1) for v, r in zip((f[k], f1[k], f2[k]), ref, strict=True)))
+        # the kinematics use the same f
+        ab = math.sqrt(rho) * np.array([0.6, -0.8])
+        assert lm.tip_position(co, ab)[2] == pytest.approx(lm.root_z + L + f[0], abs=1e-15)
+        assert np.allclose(lm.marker_positions(co, ab)[:, 2], lm.root_z + np.asarray(ends[1:]) + f[1:-1],
+                           atol=1e-15, rtol=0)
+        assert lm.mean_position(co, ab)[2] == pytest.approx(lm.root_z + L / 2 + f[-1], abs=1e-15)
+    print(f"max relative error of f, f', f'' vs scipy quad: {worst:.2e}")
+    assert worst < 1e-10  # measured ~1e-13
+
+
+def test_exact_hot_path_equals_kinematics_and_table():
+    lm = LinkModel(RIG, "tensioned", axial_shortening="exact")
+    rng = np.random.default_rng(21)
+    for _ in range(5):
+        T = rng.uniform(0.0, 60.0)
+        rho = rng.uniform(0.0, 0.02)
+        co = lm.coeffs(T)
+        f, f1, f2 = lm.shortening(co, rho)
+        u, c, c2, um, cm = lm.dyn_axial(T, rho)
+        assert np.allclose([u, c, c2, um, cm], [f[0], -2 * f1[0], -4 * f2[0], f[-1], -2 * f1[-1]], rtol=1e-13, atol=0)
+        ub = lm.dyn_axial_batch(np.array([T, T]), np.array([rho, rho]))
+        assert np.allclose([x[1] for x in ub], [u, c, c2, um, cm], rtol=1e-13, atol=0)
+        # table (linear in T) against exact nodes at T: as accurate as the other tension coefficients
+        ce = lm.coeffs_exact(T)
+        fe = lm.shortening(ce, rho)[0]
+        assert np.allclose(f, fe, rtol=2e-5, atol=0)
+    # at ρ -> 0 the exact terms reduce to the tabulated second-order coefficients (same linear interpolation)
+    for T in (0.0, 1.0, lm.hanging_tension, 200.0):
+        co = lm.coeffs(T)
+        u, c, c2, um, cm = lm.dyn_axial(T, 0.0)
+        assert u == 0.0 and um == 0.0
+        assert c == pytest.approx(co.c_tip, rel=1e-12) and cm == pytest.approx(co.c_mean, rel=1e-12)
+
+
+@pytest.mark.parametrize("shape", ["clamped_free", "cubic", "tensioned"])
+def test_exact_reduces_to_second_order_as_q_to_0(shape):
+    """z_exact - z_eq5 = -⅛ q⁴ ∫0^s φ'⁴ + O(q⁶): the paper's eq. (5) is the second-order truncation."""
+    from scipy.integrate import quad
+
+    ex = LinkModel(RIG, shape, axial_shortening="exact")
+    so = LinkModel(RIG, shape)
+    T = ex.hanging_tension
+    ce, cs = ex.coeffs_exact(T), so.coeffs_exact(T)
+    m4 = [quad(lambda x: float(ex.shape(x, T)[1]) ** 4, 0, se, epsrel=1e-13, limit=500)[0]
+          for se in (L, *RIG.marker_arclengths)]
+    d = np.array([0.6, 0.8])
+    prev = None
+    for qL in (0.02, 0.01, 0.005):
+        ab = qL * L * d
+        q4 = (qL * L) ** 4
+        dz = np.r_[ex.tip_position(ce, ab)[2] - so.tip_position(cs, ab)[2],
+                   ex.marker_positions(ce, ab)[:, 2] - so.marker_positions(cs, ab)[:, 2]]
+        # lateral coordinates are identical; the difference is fourth order
+        assert np.array_equal(ex.tip_position(ce, ab)[:2], so.tip_position(cs, ab)[:2])
+        assert np.allclose(dz / q4, -np.array(m4) / 8, rtol=20 * qL**2)
+        if prev is not None:
+            assert abs(prev / dz[0]) == pytest.approx(16.0, rel=0.01)  # halving q: /16
+        prev = dz[0]
+        # Jacobians differ at third order
+        dH = ex.tip_jacobian(ce, ab) - so.tip_jacobian(cs, ab)
+        assert np.abs(dH).max() < 2 * (qL * L) ** 3 * m4[0]
+
+
+@pytest.mark.parametrize("shape", ["clamped_free", "cubic", "tensioned"])
+def test_exact_link_jacobians_fd(shape):
+    rig = RigParams.from_params({"markers.arclengths": [0.252, 0.126, 0.05]})
+    lm = LinkModel(rig, shape, axial_shortening="exact")
+    co = lm.coeffs(lm.hanging_tension)
+    rng = np.random.default_rng(14)
+    h = 1e-6
+    for _ in range(6):
+        ab = rng.normal(size=2) * 0.04
+        ab *= min(1.0, 0.1 / np.hypot(*ab))  # q <= 0.1 m, q/L <= 0.4
+        J = np.zeros((3, 2))
+        Jm = np.zeros((lm.arclengths.size, 3, 2))
+        Jr = np.zeros((3, 2))
+        for j in range(2):
+            e = np.zeros(2)
+            e[j] = h
+            J[:, j] = (lm.tip_position(co, ab + e) - lm.tip_position(co, ab - e)) / (2 * h)
+            Jm[:, :, j] = (lm.marker_positions(co, ab + e) - lm.marker_positions(co, ab - e)) / (2 * h)
+            Jr[:, j] = (lm.mean_position(co, ab + e) - lm.mean_position(co, ab - e)) / (2 * h)
+        assert np.allclose(J, lm.tip_jacobian(co, ab), atol=1e-9, rtol=0)
+        assert np.allclose(Jm, lm.marker_jacobian(co, ab), atol=1e-9, rtol=0)
+        assert np.allclose(Jr, lm.mean_jacobian(co, ab), atol=1e-9, rtol=0)
+        assert np.allclose(lm.marker_positions(co, ab)[0], lm.tip_position(co, ab), atol=1e-15)
+        # second time derivative along ab(t) = ab + ȧb t + ½ äb t² (4th-order stencil)
+        abd, abdd = rng.normal(size=2) * 0.3, rng.normal(size=2) * 2.0
+        dt = 1e-3
+
+        def tip_t(t, ab=ab, abd=abd, abdd=abdd):
+            return lm.tip_position(co, ab + abd * t + 0.5 * abdd * t * t)
+
+        acc = (-tip_t(2 * dt) + 16 * tip_t(dt) - 30 * tip_t(0) + 16 * tip_t(-dt) - tip_t(-2 * dt)) / (12 * dt * dt)
+        ref = lm.tip_jacobian(co, ab) @ abdd + lm.tip_acceleration_bias(co, ab, abd)
+        assert np.allclose(acc, ref, atol=1e-8, rtol=0)
+        # polar forms (eqs. 43a-b, 45a-c) with the exact shortening
+        q, al = math.hypot(*ab), math.atan2(ab[1], ab[0])
+        tip = lambda q_, a_: lm.tip_position(co, [q_ * math.cos(a_), q_ * math.sin(a_)])  # noqa: E731
+        assert np.allclose((tip(q + h, al) - tip(q - h, al)) / (2 * h), lm.H_qe(co, q, al), atol=1e-9)
+        assert np.allclose((tip(q, al + h) - tip(q, al - h)) / (2 * h), lm.H_alpha_e(co, q, al), atol=1e-9)
+        qd, ad, qdd, add = rng.normal(size=4) * 0.1
+        f = lambda t, tip=tip, q=q, al=al, qd=qd, ad=ad, qdd=qdd, add=add: tip(  # noqa: E731
+            q + qd * t + 0.5 * qdd * t * t, al + ad * t + 0.5 * add * t * t)
+        acc = (-f(2 * dt) + 16 * f(dt) - 30 * f(0.0) + 16 * f(-dt) - f(-2 * dt)) / (12 * dt * dt)
+        ref = lm.K1(co, q, al) * qdd + lm.K2(co, q, al) * add + lm.K3(co, q, al, qd, ad)
+        assert np.allclose(acc, ref, atol=1e-8)
+
+
+def test_exact_taut_string_is_the_chord():
+    """Large kL: the tensioned shape is the straight chord; exact gives z = sqrt(L² - q²), eq. (5) L - q²/(2L)."""
+    rig = RigParams.from_params({"link.flexural_rigidity": 1e-5})
+    ex = LinkModel(rig, "tensioned", axial_shortening="exact")
+    so = LinkModel(rig, "tensioned")
+    T = 400.0  # kL ~ 1600
+    for qL in (0.2, 0.4, 0.6):
+        q = qL * L
+        ze = ex.tip_position(ex.coeffs(T), [q, 0.0])[2] - ex.root_z
+        zs = so.tip_position(so.coeffs(T), [q, 0.0])[2] - so.root_z
+        assert ze == pytest.approx(math.sqrt(L * L - q * q), rel=2e-3)
+        assert zs == pytest.approx(L - q * q / (2 * L), rel=2e-3)
+
+
+def test_exact_rejects_overstretch_and_bad_names():
+    lm = LinkModel(RIG, "clamped_free", axial_shortening="exact")
+    co = lm.coeffs()
+    qmax = 1.0 / math.sqrt(co.dphi2_max)  # = 1 / φ'(L)
+    assert qmax == pytest.approx(L / 1.3765, rel=1e-3)
+    ok, bad = [0.999 * qmax, 0.0], [1.0001 * qmax, 0.0]
+    lm.tip_position(co, ok)
+    for fn in (lm.tip_position, lm.tip_jacobian, lm.marker_positions, lm.marker_jacobian, lm.mean_position):
+        with pytest.raises(ModelError, match="stretch"):
+            fn(co, bad)
+    with pytest.raises(ModelError):
+        lm.dyn_axial(0.0, qmax**2)
+    with pytest.raises(ModelError):
+        lm.dyn_axial_batch(np.zeros(2), np.array([0.0, 1.5 * qmax**2]))
+    with pytest.raises(ModelError):  # coefficients of a second-order model carry no exact nodes
+        lm.tip_position(LinkModel(RIG, "clamped_free").coeffs(), [0.01, 0.0])
+    with pytest.raises(ModelError):
+        LinkModel(RIG, "clamped_free", axial_shortening="third_order")
+    # rig parameter threads through; default is the paper's eq. (5)
+    assert not LinkModel(RIG).axial_exact
+    assert RIG.link_axial_shortening == "second_order"
+    assert LinkModel(RigParams.from_params({"link.axial_shortening": "exact"})).axial_exact
+    assert not LinkModel(RigParams.from_params({"link.axial_shortening": "exact"}),
+                         axial_shortening="second_order").axial_exact
+    from flexmanip_estimator.params import ParamError
+
+    with pytest.raises(ParamError):
+        RigParams.from_params({"link.axial_shortening": "exactly"})

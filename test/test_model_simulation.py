@@ -20,13 +20,13 @@ def _project(cm, co, Ro, R, ab, V, w, abd):
     return Ro, R, V
 
 
-def simulate(shape, t_end=10.0, dt=2.5e-3):
-    cm = ContactModel(RIG, mode_shape=shape)
+def simulate(shape, t_end=10.0, dt=2.5e-3, *, axial="second_order", ab0=(0.02, -0.015), abd0=(0.03, 0.02)):
+    cm = ContactModel(RIG, mode_shape=shape, axial_shortening=axial)
     co = cm.link.coeffs()
     R = so3_exp([0.15, -0.1, 0.3])
-    ab = np.array([0.02, -0.015])
+    ab = np.array(ab0, dtype=float)
     w = np.array([0.4, -0.3, 0.5])
-    abd = np.array([0.03, 0.02])
+    abd = np.array(abd0, dtype=float)
     Ro, R, V = _project(cm, co, np.zeros(3), R, ab, np.zeros(3), w, abd)
     tau = np.zeros(6)
 
@@ -63,3 +63,12 @@ def test_energy_conserved_and_tip_fixed(shape):
     assert Tmax > 1e-3 and qmax > 0.01  # the motion is not trivial
     assert rel < 1e-6  # max |E(t) - E(0)| / max kinetic energy over 10 s
     assert drift < 1e-9  # m, per RK4 step before projection
+
+
+@pytest.mark.parametrize("shape", ["clamped_free", "cubic"])
+def test_energy_conserved_and_tip_fixed_exact_shortening(shape):
+    """Exact axial shortening (our extension of eq. 5) at large bending: still a conservative constrained system."""
+    rel, drift, Tmax, qmax = simulate(shape, t_end=5.0, axial="exact", ab0=(0.06, -0.04), abd0=(0.05, 0.03))
+    assert Tmax > 1e-3 and qmax > 0.06  # q/L > 0.24
+    assert rel < 1e-6
+    assert drift < 1e-9

@@ -17,6 +17,13 @@ differentiated constraint Ω = R R_e + R_o - P_C (eqs. 11, 20, 44)::
     A μ̇ + B = 0,  A = R [I, -S(R_e), H] = Fᵀ,
     B = R (ω×V + ω×(ω×R_e) + 2 ω×Ṙ_e + [0, 0, -c (ȧ² + ḃ²)]),  Ṙ_e = H (ȧ, ḃ).
 
+Axial shortening (``axial_shortening=`` / ``rig.link_axial_shortening``): ``second_order`` is the
+paper's eq. (5), c = C(L_a) constant. ``exact`` (our extension of eq. 5, see
+:mod:`flexmanip_estimator.model.link`) uses u = f(ρ), ρ = a² + b², everywhere eq. (5) entered:
+R_e,z = Lz/2 + L_a + f_La(ρ), c = -2 f_La'(ρ) in H and Ṙ_e, the extra term -c₂ (a ȧ + b ḃ)²
+(c₂ = -4 f_La''(ρ)) in B_z (eq. 44/45c), and r̄_z, ∂r̄_z/∂(a, b) of the link weight from the mean of
+f_s. U_E (eq. 16) is unchanged.
+
 The rotational constraint term (J_dᵀ)⁻¹ (∂Ω/∂θ)ᵀ λ of eq. (41b) is written in its singularity-free
 form R_e × λ_b. Potential: U = EI/2 (H_φ1 q² + H_φ2 q⁴) - m gᵀR_o - gᵀ R S - m_l gᵀ(R_o + R r̄)
 (eqs. 16-18 plus the link weight, our extension; ``link_weight=False`` or ``link.mass = 0`` is the
@@ -76,8 +83,13 @@ def _vmax_batch(*xs: Any) -> Any:
     return reduce(np.maximum, xs)
 
 
-def _core(r: Any, v: Any, w: Any, ab: Any, abd: Any, tau: Any, co: Any, K: Any, vmax: Any) -> tuple:  # noqa: PLR0917
-    """Closed-form solve in scalar components; every argument is a float or an (n,) array."""
+def _core(r: Any, v: Any, w: Any, ab: Any, abd: Any, tau: Any, co: Any, K: Any, vmax: Any,  # noqa: PLR0917
+          ax: Any = None) -> tuple:
+    """Closed-form solve in scalar components; every argument is a float or an (n,) array.
+
+    ``ax``: None for eq. (5), else ``LinkModel.dyn_axial`` terms (u_tip, c, c₂, u_mean, c_mean) of the
+    exact shortening (our extension), which replace -½ c ρ, c, 0, -½ c_mean ρ and c_mean.
+    """
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = r
     vx, vy, vz = v
     wx, wy, wz = w
@@ -91,10 +103,18 @@ def _core(r: Any, v: Any, w: Any, ab: Any, abd: Any, tau: Any, co: Any, K: Any, 
     gby = r01 * gx + r11 * gy + r21 * gz
     gbz = r02 * gx + r12 * gy + r22 * gz
     q2 = a * a + b * b
+    if ax is None:  # eq. (5)
+        c2 = None
+        ez = z0 - 0.5 * c * q2
+        rz = zb - 0.5 * cb * q2
+    else:  # exact shortening (our extension of eq. 5)
+        uz, c, c2, uzm, cb = ax
+        ez = z0 + uz
+        rz = zb + uzm
     ca = c * a
     cbb = c * b
     # tip R_e^B (eq. 8) and its rate H ab_dot
-    ex, ey, ez = a, b, z0 - 0.5 * c * q2
+    ex, ey = a, b
     edz = -(ca * ad + cbb * bd)
     # momenta p = m V + ω×S, h = I ω + S×V
     px = m * vx + (wy * sz - wz * sy)
@@ -104,8 +124,8 @@ def _core(r: Any, v: Any, w: Any, ab: Any, abd: Any, tau: Any, co: Any, K: Any, 
     hy = iyx * wx + iyy * wy + iyz * wz + (sz * vx - sx * vz)
     hz = izx * wx + izy * wy + izz * wz + (sx * vy - sy * vx)
     mt = m + ml
-    # link weight centre r̄
-    rx, ry, rz = pb * a, pb * b, zb - 0.5 * cb * q2
+    # link weight centre r̄ (rz above)
+    rx, ry = pb * a, pb * b
     # tau - N (body rows)
     e0 = f0 - ((wy * pz - wz * py) - mt * gbx)
     e1 = f1 - ((wz * px - wx * pz) - mt * gby)
@@ -141,6 +161,8 @@ def _core(r: Any, v: Any, w: Any, ab: Any, abd: Any, tau: Any, co: Any, K: Any, 
     Bx = wy * tz - wz * ty
     By = wz * tx - wx * tz
     Bz = wx * ty - wy * tx - c * (ad * ad + bd * bd)
+    if c2 is not None:  # exact shortening: 4 f'' (a ȧ + b ḃ)²
+        Bz = Bz - c2 * (a * ad + b * bd) ** 2
     # r1 = -B_b - Gᵀ y, Gᵀ y = y_V + y_ω × R_e
     r1x = -Bx - (y[0] + (y[4] * ez - y[5] * ey))
     r1y = -By - (y[1] + (y[5] * ex - y[3] * ez))
@@ -212,11 +234,15 @@ class ContactModel:
         mode_shape: assumed mode (see :mod:`flexmanip_estimator.model.link`); None: ``rig.link_mode_shape``.
         link_weight: include the weight of link + end-effector (``rig.link_mass``) as a distributed
             load (our extension; False, or ``link.mass = 0``, reproduces the paper exactly).
+        axial_shortening: ``second_order`` (the paper's eq. 5) or ``exact`` (our extension of eq. 5);
+            None: ``rig.link_axial_shortening``.
     """
 
-    def __init__(self, rig: RigParams, *, mode_shape: str | None = None, link_weight: bool = True) -> None:
+    def __init__(self, rig: RigParams, *, mode_shape: str | None = None, link_weight: bool = True,
+                 axial_shortening: str | None = None) -> None:
         self.rig = rig
-        self.link = LinkModel(rig, mode_shape)
+        self.link = LinkModel(rig, mode_shape, axial_shortening=axial_shortening)
+        self.axial_exact = self.link.axial_exact
         self.link_weight = bool(link_weight)
         self.m = float(rig.body_mass)
         self.S = np.array(rig.body_first_moment, dtype=float)
@@ -295,12 +321,25 @@ class ContactModel:
         if not math.isfinite(sum(x)):
             raise ModelError("non-finite input to ContactModel.solve")
         r, v, w, q, qd, t = x[0:9], x[9:12], x[12:15], x[15:17], x[17:19], x[19:25]
+        try:
+            L, lb, md, cond = self._solve_scalar(r, v, w, q, qd, t, tension)
+        except ArithmeticError as exc:  # 1/0 of a degenerate (e.g. overflowed) saddle matrix
+            raise ModelError(f"solve failed: {type(exc).__name__}: {exc} (input out of range?)") from None
+        if not math.isfinite(sum(L) + sum(md) + cond):
+            raise ModelError("solve produced a non-finite result (input out of range?)")
+        return Solution(np.array(L), np.array(lb), np.array(md), cond, max(0.0, -lb[2]))
+
+    def _solve_scalar(self, r: list, v: list, w: list, q: list, qd: list, t: list,  # noqa: PLR0917
+                      tension: float | None) -> tuple:
         link = self.link
+        exact = link.axial_exact
+        rho = q[0] * q[0] + q[1] * q[1]
         if link.tension_dependent and tension is None:
             T = link.hanging_tension
             T_prev = r_prev = 0.0
             for k in range(TENSION_ITERATIONS):
-                L, lb, md, cond = _core(r, v, w, q, qd, t, link.dyn_coeffs(T), self._K, max)
+                ax = link.dyn_axial(T, rho) if exact else None
+                L, lb, md, cond = _core(r, v, w, q, qd, t, link.dyn_coeffs(T), self._K, max, ax)
                 if k == TENSION_ITERATIONS - 1:
                     break
                 res = max(0.0, -lb[2]) - T
@@ -311,10 +350,9 @@ class ContactModel:
             if tension is not None and not math.isfinite(tension):
                 raise ModelError("tension must be finite")
             T0 = 0.0 if tension is None else float(tension)
-            L, lb, md, cond = _core(r, v, w, q, qd, t, link.dyn_coeffs(T0), self._K, max)
-        if not math.isfinite(sum(L) + sum(md) + cond):
-            raise ModelError("solve produced a non-finite result (input out of range?)")
-        return Solution(np.array(L), np.array(lb), np.array(md), cond, max(0.0, -lb[2]))
+            ax = link.dyn_axial(T0, rho) if exact else None
+            L, lb, md, cond = _core(r, v, w, q, qd, t, link.dyn_coeffs(T0), self._K, max, ax)
+        return L, lb, md, cond
 
     def solve_batch(  # noqa: PLR0917
         self,
@@ -349,11 +387,14 @@ class ContactModel:
         r = list(np.ascontiguousarray(Ra.reshape(n, 9).T))
         v, w, q, qd, t = (list(np.ascontiguousarray(z.T)) for z in (Va, Wa, Qa, Qd, Ta))
         link = self.link
+        exact = link.axial_exact
+        rho = q[0] * q[0] + q[1] * q[1]
         if link.tension_dependent and tension is None:
             T = np.full(n, link.hanging_tension)
             T_prev = r_prev = np.zeros(n)
             for k in range(TENSION_ITERATIONS):
-                L, lb, md, cond = _core(r, v, w, q, qd, t, link.dyn_coeffs_batch(T), self._K, _vmax_batch)
+                ax = link.dyn_axial_batch(T, rho) if exact else None
+                L, lb, md, cond = _core(r, v, w, q, qd, t, link.dyn_coeffs_batch(T), self._K, _vmax_batch, ax)
                 if k == TENSION_ITERATIONS - 1:
                     break
                 res = np.maximum(0.0, -lb[2]) - T
@@ -365,7 +406,8 @@ class ContactModel:
             T0 = np.zeros(n) if tension is None else np.broadcast_to(np.asarray(tension, dtype=float), (n,))
             if not np.all(np.isfinite(T0)):
                 raise ModelError("tension must be finite")
-            L, lb, md, cond = _core(r, v, w, q, qd, t, link.dyn_coeffs_batch(T0), self._K, _vmax_batch)
+            ax = link.dyn_axial_batch(T0, rho) if exact else None
+            L, lb, md, cond = _core(r, v, w, q, qd, t, link.dyn_coeffs_batch(T0), self._K, _vmax_batch, ax)
         out = {
             "lam": np.stack(L, axis=-1).reshape(n, 3),
             "lam_body": np.stack(lb, axis=-1).reshape(n, 3),
@@ -415,13 +457,13 @@ class ContactModel:
         N[:3] = np.cross(w, p) - (self.m + ml) * gb
         N[3:6] = np.cross(V, p) + np.cross(w, h) - np.cross(self.S, gb) - ml * np.cross(rbar, gb)
         q2 = float(q @ q)
-        drbar = np.array([[co.phi_mean, 0.0], [0.0, co.phi_mean], [-co.c_mean * q[0], -co.c_mean * q[1]]])
+        drbar = self.link.mean_jacobian(co, q)
         N[6:] = self.link.ei * (co.h1 + 2.0 * co.h2 * q2) * q - ml * (drbar.T @ gb)
         Ab = np.hstack([np.eye(3), -skew(Re), H])
         A = R @ Ab
         F = A.T.copy()
         Bb = np.cross(w, V) + np.cross(w, np.cross(w, Re)) + 2.0 * np.cross(w, Red)
-        Bb[2] -= co.c_tip * float(qd @ qd)
+        Bb += self.link.tip_acceleration_bias(co, q, qd)  # [0, 0, -c (ȧ² + ḃ²)] (eq. 45c) or its exact form
         return M, N, F, A, R @ Bb
 
     def constraint(

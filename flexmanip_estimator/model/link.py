@@ -9,6 +9,23 @@ at arclength s is, in body axes (m),
 
 and the tip ``R_e^B = p(L_a)`` (eq. 8) with ``φ(L_a) = 1``.
 
+Axial shortening (``rig.link_axial_shortening`` / ``axial_shortening=``), with ρ = a² + b² = q²:
+
+* ``second_order`` (default): the paper's eq. (5), ``u(s) = -½ ρ C(s)``, the second-order
+  truncation of the inextensibility condition.
+* ``exact`` (**our extension of eq. 5, not in the paper**): the exact inextensibility of the
+  assumed lateral shape w = φ q, ``u(s) = f_s(ρ) = ∫0^s (sqrt(1 - ρ φ'(σ)²) - 1) dσ``, with
+  ``f_s'(ρ) = -½ ∫0^s φ'² / sqrt(1 - ρ φ'²)`` and ``f_s''(ρ) = -¼ ∫0^s φ'⁴ / (1 - ρ φ'²)^{3/2}``,
+  so p_z(s) = Lz/2 + s + f_s(ρ), ∂p_z/∂a = 2 a f_s'(ρ) and
+  d²p_z/dt² = 2 f_s' (a ä + b b̈ + ȧ² + ḃ²) + 4 f_s'' (a ȧ + b ḃ)². For a straight (taut) link
+  this is the chord z = sqrt(L² - q²), where eq. (5) gives L - q²/(2L). Configurations with
+  ρ max φ'² >= 1 (the link would have to stretch) raise :class:`ModelError`. The elastic energy
+  U_E (eq. 16) is unchanged. f, f', f'' are evaluated by a fixed composite Gauss-Legendre rule
+  (:data:`AXIAL_RULE_LEVELS` intervals graded towards the clamp, :data:`AXIAL_RULE_TIP_LEVELS`
+  towards s, order :data:`AXIAL_RULE_ORDER`) on precomputed φ'² nodes, one rule on [0, L_a] and
+  one on [0, s_i] per marker; for ``tensioned`` the φ'² nodes are tabulated on the tension grid
+  and interpolated linearly in T (so f'(0) stays -½ × the interpolated C).
+
 Mode shapes (``rig.link_mode_shape``), all normalised to φ(L_a) = 1:
 
 * ``clamped_free``: the Euler-Bernoulli cantilever's first eigenmode (β L = 1.8751...), the paper's.
@@ -39,6 +56,10 @@ from flexmanip_estimator.model.errors import ModelError
 from flexmanip_estimator.rig import RigParams
 
 MODE_SHAPES: tuple[str, ...] = ("clamped_free", "cubic", "tensioned")
+AXIAL_SHORTENINGS: tuple[str, ...] = ("second_order", "exact")  # eq. (5) / our exact extension of it
+AXIAL_RULE_LEVELS: int = 10  # intervals [2^-k, 2^-(k-1)], k = 10..2, graded towards the clamp
+AXIAL_RULE_TIP_LEVELS: int = 6  # intervals [1 - 2^-(k-1), 1 - 2^-k], k = 2..6, graded towards s
+AXIAL_RULE_ORDER: int = 10  # Gauss-Legendre points per interval
 BETA_L: float = 1.8751040687119611  # first root of 1 + cos x cosh x = 0
 SERIES_KAPPA: float = 1.0  # kL at and below which the tensioned shape uses its power series
 TENSION_GRID_FACTOR: float = 32.0  # the tension table spans [0, 32 × total weight]
@@ -59,6 +80,9 @@ class LinkCoeffs:
         c_mean: (1/L_a) ∫0^La C(s) ds = (1/L_a) ∫0^La (L_a - s) φ'² ds, 1/m (mean axial shortening; link weight).
         tension: axial tension T (N) the coefficients belong to (0 for the tension-independent shapes).
         phi_tip: φ(L_a) = 1 (normalisation).
+        dphi2: (1 + n, N) φ'² (1/m²) at the nodes of the exact-shortening rule: row 0 on [0, L_a],
+            row 1 + i on [0, s_i]; None unless the LinkModel uses ``axial_shortening="exact"``.
+        dphi2_max: max over [0, L_a] of φ'² (1/m²) (NaN with ``dphi2`` None); ρ dphi2_max < 1 is required.
     """
 
     c_tip: float
@@ -70,6 +94,8 @@ class LinkCoeffs:
     c_mean: float
     tension: float = 0.0
     phi_tip: float = 1.0
+    dphi2: np.ndarray | None = None
+    dphi2_max: float = math.nan
 
 
 # ---------------------------------------------------------------------------------------------
@@ -132,7 +158,25 @@ def _graded_rule(n_int: int = 48, order: int = 12, x_first: float = 1e-6) -> tup
     return x, w
 
 
+def _axial_rule(levels: int = AXIAL_RULE_LEVELS, tip_levels: int = AXIAL_RULE_TIP_LEVELS,
+                order: int = AXIAL_RULE_ORDER) -> tuple[np.ndarray, np.ndarray]:
+    """Composite Gauss-Legendre nodes/weights on [0, 1] for the exact shortening (our extension of eq. 5).
+
+    Graded geometrically towards 0 (the tensioned shape's boundary layer) and towards 1 (where φ'²
+    has its maximum, so 1 - ρ φ'² is smallest).
+    """
+    lo_edges = [2.0**-k for k in range(levels, 1, -1)]
+    hi_edges = [1.0 - 2.0**-k for k in range(2, tip_levels + 1)]
+    edges = np.array([0.0, *lo_edges, 0.5, *hi_edges, 1.0])
+    xg, wg = np.polynomial.legendre.leggauss(order)
+    lo, hi = edges[:-1, None], edges[1:, None]
+    x = (lo + 0.5 * (hi - lo) * (xg + 1.0)).ravel()
+    w = (0.5 * (hi - lo) * wg).ravel()
+    return x, w
+
+
 _XQ, _WQ = _graded_rule()
+_XA, _WA = _axial_rule()
 # tension tables are pure functions of (L, EI, hanging weight, marker arclengths): built once per process
 _TABLE_CACHE: dict[tuple, np.ndarray] = {}
 
@@ -143,12 +187,21 @@ class LinkModel:
     Args:
         rig: the rig (uses link_length, link_ei, body_size[2], marker_arclengths, total_mass, gravity).
         mode_shape: one of :data:`MODE_SHAPES`; ``None`` takes ``rig.link_mode_shape``.
+        axial_shortening: one of :data:`AXIAL_SHORTENINGS`: ``second_order`` (the paper's eq. 5) or
+            ``exact`` (our extension of eq. 5, see the module doc); ``None`` takes
+            ``rig.link_axial_shortening``.
     """
 
-    def __init__(self, rig: RigParams, mode_shape: str | None = None) -> None:
+    def __init__(self, rig: RigParams, mode_shape: str | None = None, *,
+                 axial_shortening: str | None = None) -> None:
         name = rig.link_mode_shape if mode_shape is None else mode_shape
         if name not in MODE_SHAPES:
             raise ModelError(f"unknown link mode shape {name!r}; expected one of {list(MODE_SHAPES)}")
+        axial = getattr(rig, "link_axial_shortening", "second_order") if axial_shortening is None else axial_shortening
+        if axial not in AXIAL_SHORTENINGS:
+            raise ModelError(f"unknown axial shortening {axial!r}; expected one of {list(AXIAL_SHORTENINGS)}")
+        self.axial_shortening: str = axial
+        self.axial_exact: bool = axial == "exact"
         self.rig = rig
         self.mode_shape: str = name
         self.length: float = float(rig.link_length)
@@ -157,6 +210,12 @@ class LinkModel:
         self.arclengths: np.ndarray = np.array(rig.marker_arclengths, dtype=float)
         self.hanging_tension: float = float(rig.total_mass * np.linalg.norm(rig.gravity))
         self.tension_dependent: bool = name == "tensioned"
+        # exact-shortening rule (our extension of eq. 5): row 0 on [0, L], row 1 + i on [0, s_i]
+        self._ax_w: np.ndarray = np.concatenate(([self.length], self.arclengths))[:, None] * _WA[None, :]
+        self._ax_w_tip: np.ndarray = np.ascontiguousarray(self._ax_w[0])
+        self._ax_w_mean: np.ndarray = self.length * _WA * (1.0 - _XA)  # (1/L) ∫0^L (L - σ) (.) dσ
+        self._ax_w2: np.ndarray = np.vstack((self._ax_w_tip, self._ax_w_mean))
+        self._ax_m_last: tuple | None = None
         if self.tension_dependent:
             tmax = TENSION_GRID_FACTOR * self.hanging_tension
             grid = np.concatenate(([0.0], np.geomspace(1e-5 * self.hanging_tension, tmax, TENSION_GRID_POINTS - 1)))
@@ -173,9 +232,27 @@ class LinkModel:
             self._table_list: list[list[float]] = self._table.tolist()
             self._dtable_list: list[list[float]] = self._dtable.tolist()
             self.tension_max: float = float(grid[-1])
+            if self.axial_exact:
+                akey = (*key, "axial", _XA.size)
+                atab = _TABLE_CACHE.get(akey)
+                if atab is None:
+                    atab = np.array([self._axial_vector(float(t)) for t in grid])
+                    atab.setflags(write=False)
+                    _TABLE_CACHE[akey] = atab
+                na = _XA.size
+                self._ax_table = atab  # (nT, 1 + (1 + n) N): [dphi2_max, dphi2 rows...]
+                self._ax_dtable = np.diff(atab, axis=0)
+                self._ax_tip_table = np.ascontiguousarray(atab[:, 1 : 1 + na])
+                self._ax_tip_dtable = np.ascontiguousarray(self._ax_dtable[:, 1 : 1 + na])
+                self._ax_max_list: list[float] = atab[:, 0].tolist()
+                self._ax_dmax_list: list[float] = self._ax_dtable[:, 0].tolist()
         else:
-            self._fixed = self._make_coeffs(self._coeff_vector(0.0), 0.0)
+            v = self._coeff_vector(0.0)
+            self._fixed = self._make_coeffs(v, 0.0, self._axial_vector(0.0) if self.axial_exact else None)
             self.tension_max = math.inf
+            if self.axial_exact:
+                self._ax_tip_fixed = np.array(self._fixed.dphi2[0])
+                self._ax_max_fixed = self._fixed.dphi2_max
 
     # -- shape --------------------------------------------------------------------------------
     def kappa(self, tension: float) -> float:
@@ -217,15 +294,28 @@ class LinkModel:
         c_m = si * ((d1m * d1m) @ _WQ)
         return np.concatenate(([c_tip, h1, h2, phi_mean, c_mean], phi_m, c_m))
 
-    def _make_coeffs(self, v: np.ndarray, tension: float) -> LinkCoeffs:
+    def _axial_vector(self, tension: float) -> np.ndarray:
+        """[max φ'², φ'² at the exact-shortening nodes (row 0 on [0, L], then [0, s_i])...] at one tension."""
+        s = np.concatenate(([self.length], self.arclengths))[:, None] * _XA[None, :]
+        d1 = self.shape(s, tension)[1]
+        d1_tip = float(self.shape(self.length, tension)[1])  # φ' is largest at the (moment-free) tip
+        d2 = d1 * d1
+        return np.concatenate(([max(d1_tip * d1_tip, float(d2.max()))], d2.ravel()))
+
+    def _make_coeffs(self, v: np.ndarray, tension: float, ax: np.ndarray | None = None) -> LinkCoeffs:
         n = self.arclengths.size
         phi_m = np.array(v[5 : 5 + n])
         c_m = np.array(v[5 + n : 5 + 2 * n])
         phi_m.setflags(write=False)
         c_m.setflags(write=False)
+        dphi2, dmax = None, math.nan
+        if ax is not None:
+            dphi2 = np.array(ax[1:]).reshape(1 + n, _XA.size)
+            dphi2.setflags(write=False)
+            dmax = float(ax[0])
         return LinkCoeffs(
             c_tip=float(v[0]), h1=float(v[1]), h2=float(v[2]), phi_m=phi_m, c_m=c_m,
-            phi_mean=float(v[3]), c_mean=float(v[4]), tension=float(tension),
+            phi_mean=float(v[3]), c_mean=float(v[4]), tension=float(tension), dphi2=dphi2, dphi2_max=dmax,
         )
 
     def coeffs(self, tension: float = 0.0) -> LinkCoeffs:
@@ -239,14 +329,15 @@ class LinkModel:
         t = self._clamp_tension(tension)
         i, w = self._interp_index(t)
         v = self._table[i] + w * self._dtable[i]
-        return self._make_coeffs(v, t)
+        ax = self._ax_table[i] + w * self._ax_dtable[i] if self.axial_exact else None
+        return self._make_coeffs(v, t, ax)
 
     def coeffs_exact(self, tension: float = 0.0) -> LinkCoeffs:
         """As :meth:`coeffs` but by quadrature at exactly ``tension`` (N), no table."""
         if not self.tension_dependent:
             return self._fixed
         t = max(float(tension), 0.0)
-        return self._make_coeffs(self._coeff_vector(t), t)
+        return self._make_coeffs(self._coeff_vector(t), t, self._axial_vector(t) if self.axial_exact else None)
 
     def _clamp_tension(self, tension: float) -> float:
         t = float(tension)
@@ -281,17 +372,178 @@ class LinkModel:
         r0, d = self._table[i], self._dtable[i]
         return tuple(r0[:, k] + w * d[:, k] for k in range(5))
 
+    # -- exact axial shortening (our extension of eq. 5) ---------------------------------------
+    def _infeasible(self, rho: float, dmax: float) -> ModelError:
+        return ModelError(
+            f"link bent beyond its length: rho = a^2 + b^2 = {rho:.6g} m^2, rho * max phi'^2 = {rho * dmax:.6g} >= 1 "
+            "(exact axial shortening; the inextensible link would have to stretch)")
+
+    def dyn_axial(self, tension: float, rho: float) -> tuple[float, float, float, float, float]:
+        """Hot path of the ``exact`` shortening at one sample (our extension of eq. 5).
+
+        Args:
+            tension: T (N, clamped like :meth:`dyn_coeffs`; ignored unless ``tensioned``).
+            rho: ρ = a² + b² (m²).
+
+        Returns:
+            ``(u_tip, c_tip, c2_tip, u_mean, c_mean)`` as floats: u_tip = f_La(ρ) (m), c_tip =
+            -2 f_La'(ρ) (1/m; the ``c`` of H's third row, eq. 43a), c2_tip = -4 f_La''(ρ) (1/m³),
+            u_mean = (1/L_a) ∫ f_s(ρ) ds (m; link weight r̄_z) and c_mean = -2 u_mean'(ρ) (1/m).
+            As ρ -> 0 they tend to (-½ ρ c_tip, c_tip, ∫φ'⁴, -½ ρ c_mean, c_mean) of eq. (5).
+            Raises ModelError if ρ max φ'² >= 1.
+        """
+        if self.tension_dependent:
+            t = min(max(tension, 0.0), self.tension_max)
+            i, w = self._interp_index(t)
+            d = self._ax_tip_table[i] + w * self._ax_tip_dtable[i]
+            dmax = self._ax_max_list[i] + w * self._ax_dmax_list[i]
+        else:
+            d, dmax = self._ax_tip_fixed, self._ax_max_fixed
+        if not rho * dmax < 1.0:
+            raise self._infeasible(rho, dmax)
+        x = rho * d
+        y = 1.0 - x
+        sq = np.sqrt(y)
+        G = np.empty((3, d.size))  # rows: 1 - sqrt(1 - x) (without cancellation), φ'²/sqrt, φ'⁴/()^{3/2}
+        np.divide(x, 1.0 + sq, out=G[0])
+        np.divide(d, sq, out=G[1])
+        np.multiply(G[1], d, out=G[2])
+        G[2] /= y
+        (u_tip, c_tip, c2), (u_mean, c_mean, _) = (self._ax_w2 @ G.T).tolist()
+        return -u_tip, c_tip, c2, -u_mean, c_mean
+
+    def dyn_axial_batch(self, tension: np.ndarray, rho: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Vectorised :meth:`dyn_axial` (same arithmetic); tension, rho (n,) -> five (n,) arrays."""
+        rho = np.asarray(rho, dtype=float)
+        if self.tension_dependent:
+            t = np.minimum(np.maximum(np.asarray(tension, dtype=float), 0.0), self.tension_max)
+            g_ = self._tgrid
+            i = np.clip(np.searchsorted(g_, t, side="right") - 1, 0, g_.size - 2)
+            w = (t - g_[i]) / (g_[i + 1] - g_[i])
+            d = self._ax_tip_table[i] + w[:, None] * self._ax_tip_dtable[i]
+            dmax = self._ax_table[i, 0] + w * self._ax_dtable[i, 0]
+        else:
+            d, dmax = self._ax_tip_fixed[None, :], np.full(rho.shape, self._ax_max_fixed)
+        bad = ~(rho * dmax < 1.0)
+        if np.any(bad):
+            k = int(np.flatnonzero(bad)[0])
+            raise self._infeasible(float(rho[k]), float(dmax[k]))
+        x = rho[:, None] * d
+        y = 1.0 - x
+        sq = np.sqrt(y)
+        g1 = d / sq
+        W = self._ax_w2.T
+        u = (x / (1.0 + sq)) @ W
+        c = g1 @ W
+        c2 = (g1 * d / y) @ self._ax_w_tip
+        return -u[:, 0], c[:, 0], c2, -u[:, 1], c[:, 1]
+
+    def shortening(self, co: LinkCoeffs, rho: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The axial shortening u = f(ρ) and its ρ-derivatives, at the tip, the markers and on average.
+
+        Rows ``[tip (s = L_a), marker s_1, ..., marker s_n, mean over s]``; ρ = a² + b² (m²).
+        ``second_order`` (eq. 5): f = -½ ρ C(s), f' = -½ C(s), f'' = 0. ``exact`` (our extension
+        of eq. 5): f_s(ρ) = ∫0^s (sqrt(1 - ρ φ'²) - 1) dσ and its derivatives by the fixed rule
+        (ModelError if ρ max φ'² >= 1). Returns (f (m), f' (1/m), f'' (1/m³)), each (n + 2,).
+        """
+        rho = float(rho)
+        if not self.axial_exact:
+            C = np.concatenate(([co.c_tip], co.c_m, [co.c_mean]))
+            return -0.5 * C * rho, -0.5 * C, np.zeros_like(C)
+        D = self._dphi2(co)
+        if not rho * co.dphi2_max < 1.0:
+            raise self._infeasible(rho, co.dphi2_max)
+        x = rho * D
+        sq = np.sqrt(1.0 - x)
+        g = x / (1.0 + sq)
+        g1 = D / sq
+        g2 = g1 * (D / (sq * sq))
+        f = -np.einsum("ij,ij->i", self._ax_w, g)
+        f1 = -0.5 * np.einsum("ij,ij->i", self._ax_w, g1)
+        f2 = -0.25 * np.einsum("ij,ij->i", self._ax_w, g2)
+        wm = self._ax_w_mean
+        return (np.append(f, -(wm @ g[0])), np.append(f1, -0.5 * (wm @ g1[0])), np.append(f2, -0.25 * (wm @ g2[0])))
+
+    @staticmethod
+    def _dphi2(co: LinkCoeffs) -> np.ndarray:
+        if co.dphi2 is None:
+            raise ModelError("these LinkCoeffs carry no exact-shortening nodes; take them from coeffs() of a "
+                             "LinkModel with axial_shortening='exact'")
+        return co.dphi2
+
+    def _axial_tip(self, co: LinkCoeffs, rho: float) -> tuple[float, float, float]:
+        """(f_La(ρ), -2 f_La'(ρ), -4 f_La''(ρ)) for the ``exact`` shortening (our extension of eq. 5)."""
+        d = self._dphi2(co)[0]
+        if not rho * co.dphi2_max < 1.0:
+            raise self._infeasible(rho, co.dphi2_max)
+        x = rho * d
+        sq = np.sqrt(1.0 - x)
+        g1 = d / sq
+        w = self._ax_w_tip
+        return -float(w @ (x / (1.0 + sq))), float(w @ g1), float(w @ (g1 * (d / (sq * sq))))
+
+    def _axial_markers(self, co: LinkCoeffs, rho: float) -> tuple[np.ndarray, np.ndarray]:
+        """(f_si(ρ), -2 f_si'(ρ)) (n,) at the marker arclengths (exact shortening).
+
+        The last (co, ρ) is memoised: the marker fit asks for positions and Jacobian at the same point.
+        """
+        last = self._ax_m_last
+        if last is not None and last[0] is co and last[1] == rho:
+            return last[2], last[3]
+        D = self._dphi2(co)[1:]
+        if not rho * co.dphi2_max < 1.0:
+            raise self._infeasible(rho, co.dphi2_max)
+        x = rho * D
+        sq = np.sqrt(1.0 - x)
+        s = self.arclengths
+        f = -((x / (1.0 + sq)) @ _WA) * s
+        c = ((D / sq) @ _WA) * s
+        f.setflags(write=False)
+        c.setflags(write=False)
+        self._ax_m_last = (co, rho, f, c)  # one tuple store: safe to share between threads
+        return f, c
+
+    def _axial_mean(self, co: LinkCoeffs, rho: float) -> tuple[float, float]:
+        """((1/L) ∫ f_s(ρ) ds, -2 d/dρ of it) for the link weight (exact shortening)."""
+        d = self._dphi2(co)[0]
+        if not rho * co.dphi2_max < 1.0:
+            raise self._infeasible(rho, co.dphi2_max)
+        x = rho * d
+        sq = np.sqrt(1.0 - x)
+        w = self._ax_w_mean
+        return -float(w @ (x / (1.0 + sq))), float(w @ (d / sq))
+
     # -- kinematics ---------------------------------------------------------------------------
     def tip_position(self, co: LinkCoeffs, ab: ArrayLike) -> np.ndarray:
-        """R_e^B (3,) m, eq. (8), body axes, incl. the root [0, 0, Lz/2]; ab (2,) m."""
+        """R_e^B (3,) m, eq. (8), body axes, incl. the root [0, 0, Lz/2]; ab (2,) m.
+
+        z = Lz/2 + L_a + u(L_a): u of eq. (5), or f_La(ρ) for ``exact`` (our extension).
+        """
         a, b = np.asarray(ab, dtype=float).reshape(2)
+        if self.axial_exact:
+            return np.array([a, b, self.root_z + self.length + self._axial_tip(co, a * a + b * b)[0]])
         return np.array([a, b, self.root_z + self.length - 0.5 * co.c_tip * (a * a + b * b)])
 
     def tip_jacobian(self, co: LinkCoeffs, ab: ArrayLike) -> np.ndarray:
-        """H = [∂R_e^B/∂a, ∂R_e^B/∂b] (3, 2), dimensionless; ab (2,) m."""
+        """H = [∂R_e^B/∂a, ∂R_e^B/∂b] (3, 2), dimensionless; ab (2,) m.
+
+        Third row [-c a, -c b]: c = C(L_a) (eq. 5), or c = -2 f_La'(ρ) for ``exact``.
+        """
         a, b = np.asarray(ab, dtype=float).reshape(2)
-        c = co.c_tip
+        c = self._axial_tip(co, a * a + b * b)[1] if self.axial_exact else co.c_tip
         return np.array([[1.0, 0.0], [0.0, 1.0], [-c * a, -c * b]])
+
+    def tip_acceleration_bias(self, co: LinkCoeffs, ab: ArrayLike, ab_dot: ArrayLike) -> np.ndarray:
+        """d²R_e^B/dt² - H (ä, b̈) (3,) m/s²: the velocity-quadratic term of eq. (45c) in (a, b).
+
+        [0, 0, -c (ȧ² + ḃ²)] for eq. (5); [0, 0, 2 f' (ȧ² + ḃ²) + 4 f'' (a ȧ + b ḃ)²] for ``exact``.
+        """
+        a, b = np.asarray(ab, dtype=float).reshape(2)
+        ad, bd = np.asarray(ab_dot, dtype=float).reshape(2)
+        if self.axial_exact:
+            _, c, c2 = self._axial_tip(co, a * a + b * b)
+            return np.array([0.0, 0.0, -c * (ad * ad + bd * bd) - c2 * (a * ad + b * bd) ** 2])
+        return np.array([0.0, 0.0, -co.c_tip * (ad * ad + bd * bd)])
 
     def marker_positions(self, co: LinkCoeffs, ab: ArrayLike) -> np.ndarray:
         """Points p(s_i) (n, 3) m at the marker arclengths, body axes; ab (2,) m."""
@@ -299,30 +551,47 @@ class LinkModel:
         out = np.empty((self.arclengths.size, 3))
         out[:, 0] = co.phi_m * a
         out[:, 1] = co.phi_m * b
-        out[:, 2] = self.root_z + self.arclengths - 0.5 * co.c_m * (a * a + b * b)
+        if self.axial_exact:
+            out[:, 2] = self.root_z + self.arclengths + self._axial_markers(co, a * a + b * b)[0]
+        else:
+            out[:, 2] = self.root_z + self.arclengths - 0.5 * co.c_m * (a * a + b * b)
         return out
 
     def marker_jacobian(self, co: LinkCoeffs, ab: ArrayLike) -> np.ndarray:
         """∂p(s_i)/∂(a, b) (n, 3, 2), dimensionless; ab (2,) m."""
         a, b = np.asarray(ab, dtype=float).reshape(2)
         n = self.arclengths.size
+        c = self._axial_markers(co, a * a + b * b)[1] if self.axial_exact else co.c_m
         out = np.zeros((n, 3, 2))
         out[:, 0, 0] = co.phi_m
         out[:, 1, 1] = co.phi_m
-        out[:, 2, 0] = -co.c_m * a
-        out[:, 2, 1] = -co.c_m * b
+        out[:, 2, 0] = -c * a
+        out[:, 2, 1] = -c * b
         return out
 
     def mean_position(self, co: LinkCoeffs, ab: ArrayLike) -> np.ndarray:
         """r̄(a, b) (3,) m: the mean over s of p(s), body axes (the link's centre of weight)."""
         a, b = np.asarray(ab, dtype=float).reshape(2)
-        zb = self.root_z + 0.5 * self.length - 0.5 * co.c_mean * (a * a + b * b)
+        if self.axial_exact:
+            zb = self.root_z + 0.5 * self.length + self._axial_mean(co, a * a + b * b)[0]
+        else:
+            zb = self.root_z + 0.5 * self.length - 0.5 * co.c_mean * (a * a + b * b)
         return np.array([co.phi_mean * a, co.phi_mean * b, zb])
+
+    def mean_jacobian(self, co: LinkCoeffs, ab: ArrayLike) -> np.ndarray:
+        """∂r̄/∂(a, b) (3, 2), dimensionless; ab (2,) m."""
+        a, b = np.asarray(ab, dtype=float).reshape(2)
+        c = self._axial_mean(co, a * a + b * b)[1] if self.axial_exact else co.c_mean
+        return np.array([[co.phi_mean, 0.0], [0.0, co.phi_mean], [-c * a, -c * b]])
 
     # -- the paper's polar forms (q, α), for equivalence tests -----------------------------------
     def H_qe(self, co: LinkCoeffs, q: float, alpha: float) -> np.ndarray:
-        """H_qe = ∂R_e^B/∂q (3,), eq. (43a), dimensionless; q in m, α in rad (equals K1 of eq. 45a)."""
-        return np.array([co.phi_tip * math.cos(alpha), co.phi_tip * math.sin(alpha), -q * co.c_tip])
+        """H_qe = ∂R_e^B/∂q (3,), eq. (43a), dimensionless; q in m, α in rad (equals K1 of eq. 45a).
+
+        For ``exact`` (our extension of eq. 5) the third entry is 2 q f_La'(q²) instead of -q C(L_a).
+        """
+        c = self._axial_tip(co, q * q)[1] if self.axial_exact else co.c_tip
+        return np.array([co.phi_tip * math.cos(alpha), co.phi_tip * math.sin(alpha), -q * c])
 
     def H_alpha_e(self, co: LinkCoeffs, q: float, alpha: float) -> np.ndarray:
         """H_αe = ∂R_e^B/∂α (3,) m/rad, eq. (43b) (equals K2 of eq. 45b)."""
@@ -337,12 +606,20 @@ class LinkModel:
         return self.H_alpha_e(co, q, alpha)
 
     def K3(self, co: LinkCoeffs, q: float, alpha: float, q_dot: float, alpha_dot: float) -> np.ndarray:
-        """K3 (3,) m/s², eq. (45c): the velocity-quadratic part of d²R_e^B/dt²."""
+        """K3 (3,) m/s², eq. (45c): the velocity-quadratic part of d²R_e^B/dt².
+
+        For ``exact`` (our extension of eq. 5) the third entry is (2 f' + 4 f'' q²) q̇² (f at ρ = q²).
+        """
         pe, sa, ca = co.phi_tip, math.sin(alpha), math.cos(alpha)
+        if self.axial_exact:
+            _, c, c2 = self._axial_tip(co, q * q)
+            kz = -(c + c2 * q * q) * q_dot**2
+        else:
+            kz = -(q_dot**2) * co.c_tip
         return np.array(
             [
                 -pe * (2.0 * q_dot * alpha_dot * sa + q * alpha_dot**2 * ca),
                 pe * (2.0 * q_dot * alpha_dot * ca - q * alpha_dot**2 * sa),
-                -(q_dot**2) * co.c_tip,
+                kz,
             ]
         )
