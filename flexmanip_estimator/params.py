@@ -209,6 +209,11 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        low_open=True, read_only=False),
     _p("estimator.cond_max", 1.0e10, "float", "",
        "reject a solve whose condition number exceeds this (ill_conditioned)", low=1.0, read_only=False),
+    _p("estimator.ab_noise_ref", 4.0e-4, "float", "m",
+       "noise of the fitted (a, b) at which estimator.ab_rate_cutoff holds for 240 Hz markers (typical optical "
+       "mocap: 0.2 mm, 0.05 deg give ~0.4 mm). The noise is estimated online and the Kalman filter keeps its "
+       "process noise, so noisier or slower markers get a lower bandwidth ~ (sigma^2 dt)^(-1/6). 0: fixed "
+       "bandwidth", low=0.0, high=0.1, read_only=False),
     _p("estimator.lag_pose", 0.0, "float", "s",
        "alignment lag of the pose: an estimate at F/T stamp t uses only poses captured at or before t - lag, "
        "extrapolated to t. 0: whatever has arrived. Above the mocap transport delay, estimates no longer depend "

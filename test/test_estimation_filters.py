@@ -106,3 +106,42 @@ def test_accel_filter_parabola_exact_and_gaps():
     pos, rate = _run(AccelTrackingFilter(1, 15.0), t, 0.01 + 0.3 * t - 0.4 * t**2)
     np.testing.assert_allclose(rate[300:], 0.3 - 0.8 * t[300:], atol=1e-7)
     np.testing.assert_allclose(pos[300:], 0.01 + 0.3 * t[300:] - 0.4 * t[300:] ** 2, atol=1e-9)
+
+
+def test_noise_estimator_recovers_white_noise_on_smooth_motion():
+    from flexmanip_estimator.estimation.filters import NoiseEstimator
+
+    rng = np.random.default_rng(3)
+    dt = 1.0 / 240.0
+    for sigma in (2e-4, 1.2e-3):
+        ne = NoiseEstimator(2, (4e-4) ** 2, alpha=0.01)
+        for k in range(4000):
+            t = k * dt
+            y = np.array([0.05 * np.sin(2 * np.pi * 1.5 * t), 0.03 * np.cos(2 * np.pi * 0.7 * t)])
+            var = ne.update(round(t * 1e9), y + rng.normal(0.0, sigma, 2))
+        assert abs(np.sqrt(var) / sigma - 1.0) < 0.15, (sigma, np.sqrt(var))
+
+
+def test_adaptive_bandwidth_follows_noise_like_a_kalman_filter():
+    """Fixed process noise: 9x the variance at half the rate is the loop of 15 Hz / 18^(1/6) = 9.3 Hz."""
+    from flexmanip_estimator.estimation.filters import AccelTrackingFilter
+
+    rng = np.random.default_rng(5)
+    adapted = AccelTrackingFilter(1, 15.0, dt_nominal=1.0 / 240.0)
+    adapted.set_noise_var(9.0)
+    fixed = AccelTrackingFilter(1, 15.0 / 18.0 ** (1.0 / 6.0))
+    dt = 1.0 / 120.0
+    for k in range(600):
+        t = k * dt
+        z = np.array([np.sin(2 * np.pi * 2.0 * t) + rng.normal(0.0, 0.01)])
+        a = adapted.update(round(t * 1e9), z)
+        b = fixed.update(round(t * 1e9), z)
+    np.testing.assert_allclose(a[1], b[1], rtol=1e-9)
+    # and with the nominal noise at the nominal rate it is the 15 Hz loop
+    nominal = AccelTrackingFilter(1, 15.0, dt_nominal=1.0 / 240.0)
+    plain = AccelTrackingFilter(1, 15.0)
+    for k in range(600):
+        t = k / 240.0
+        z = np.array([np.sin(2 * np.pi * 2.0 * t)])
+        a, b = nominal.update(round(t * 1e9), z), plain.update(round(t * 1e9), z)
+    np.testing.assert_allclose(a[1], b[1], rtol=1e-9)

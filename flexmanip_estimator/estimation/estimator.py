@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from flexmanip_estimator.estimation.filters import AccelTrackingFilter, TrackingFilter
+from flexmanip_estimator.estimation.filters import AccelTrackingFilter, NoiseEstimator, TrackingFilter
 from flexmanip_estimator.estimation.markers import MarkerFitter
 from flexmanip_estimator.estimation.so3 import quat_to_matrix
 from flexmanip_estimator.estimation.timeline import Timeline
@@ -52,6 +52,8 @@ REASONS: tuple[str, ...] = (
 """Every reason a :class:`Rejection` can carry."""
 
 _INPUTS = ("pose", "twist", "markers", "wrench")
+_AB_DT_REF = 1.0 / 240.0  # marker interval at which estimator.ab_rate_cutoff holds (with ab_noise_ref)
+_WARM_START_NS = 20_000_000  # reuse the previous estimate's link tension if it is at most 20 ms old
 _FUTURE_RESET_COUNT = 20  # consecutive future stamps accepted as a forward time jump
 
 
@@ -78,6 +80,7 @@ class EstimatorConfig:
     torque_max: float = 200.0
     cond_max: float = 1e10
     buffer_size: int = 512
+    ab_noise_ref: float = 4e-4
     lag_pose: float = 0.0
     lag_twist: float = 0.0
     lag_markers: float = 0.0
@@ -155,9 +158,11 @@ class Estimator:
         self.timeline = Timeline(config.buffer_size, config.max_input_age)
         self.timeline.set_lags(config.lag_pose, config.lag_twist, config.lag_markers)
         self._twist_filter = TrackingFilter(6, config.twist_cutoff) if config.twist_cutoff > 0.0 else None
+        adaptive = config.ab_noise_ref > 0.0 and config.ab_rate_model == "ca"
         self._ab_filter: TrackingFilter | AccelTrackingFilter = (
-            AccelTrackingFilter(2, config.ab_rate_cutoff) if config.ab_rate_model == "ca"
-            else TrackingFilter(2, config.ab_rate_cutoff))
+            AccelTrackingFilter(2, config.ab_rate_cutoff, _AB_DT_REF if adaptive else None)
+            if config.ab_rate_model == "ca" else TrackingFilter(2, config.ab_rate_cutoff))
+        self._ab_noise = NoiseEstimator(2, config.ab_noise_ref**2) if adaptive else None
         try:
             from flexmanip_estimator.model.errors import ModelError
 
@@ -175,6 +180,8 @@ class Estimator:
         self.counters["pending_dropped"] = 0
         # rejections of queued samples found later (counted by reason, never returned to a caller)
         self.counters["deferred_rejections"] = 0
+        # marker samples with every marker occluded (NaN): neither used nor refused, the last fit is held
+        self.counters["markers_occluded"] = 0
         self._age_ns = round(config.max_input_age * 1e9)
         self._future_ns = round(config.future_tolerance * 1e9)
         self._reset_ns = round(config.time_reset_threshold * 1e9)
@@ -197,6 +204,8 @@ class Estimator:
         if self._twist_filter is not None:
             self._twist_filter.reset()
         self._ab_filter.reset()
+        if self._ab_noise is not None:
+            self._ab_noise.reset()
         self.fitter.reset()
         self._last: dict[str, int | None] = dict.fromkeys(_INPUTS)
         self._dt: dict[str, float] = dict.fromkeys(_INPUTS, 0.0)
@@ -206,6 +215,9 @@ class Estimator:
         self._alpha_last = 0.0
         self._last_fit: Any = None
         self._last_solution: tuple[Any, ...] | None = None
+        # Link tension of the previous estimate and its stamp: warm start of the "tensioned" shape's
+        # fixed point (one solve instead of four; the tension moves little in one F/T period).
+        self._tension: tuple[int, float] | None = None
 
     def _reset(self, stamp_ns: int, why: str) -> None:
         self._last_reset = {"stamp_ns": stamp_ns, "from_ns": self._newest, "why": why}
@@ -233,6 +245,10 @@ class Estimator:
                 self._reset(t, f"{kind} stamp jumped back {(own - t) * 1e-9:.3f} s")
                 reset = True
             elif t > newest + self._future_ns:
+                # A forward jump is confirmed by _FUTURE_RESET_COUNT future stamps in a row only. (Tried and
+                # dropped: "3 inputs agreeing" recovers a restarted publisher in ~1 mocap period instead of
+                # ~20 messages, but the node's stamp-sorted batches put corrupt future stamps of several
+                # inputs next to each other, and those then reset the filters again and again.)
                 self._future_run += 1
                 if self._future_run < _FUTURE_RESET_COUNT:
                     return self._reject(t, "future_stamp",
@@ -395,7 +411,9 @@ class Estimator:
         ab = md[:2]  # md is a fresh array: views, no copies needed
         ab_dot = md[2:]
         try:
-            sol = self.model.solve(R, tw[:3], tw[3:], ab, ab_dot, tau)
+            warm = self._tension
+            tension = warm[1] if warm is not None and 0 < t - warm[0] <= _WARM_START_NS else None
+            sol = self.model.solve(R, tw[:3], tw[3:], ab, ab_dot, tau, tension=tension)
         except self._model_errors as exc:
             return self._reject(t, "ill_conditioned", f"model: {exc}")
         lam = np.asarray(sol.lam, dtype=float)
@@ -414,6 +432,7 @@ class Estimator:
         else:
             res, used = self._no_residual, self._no_used
         self._last_solution = (cond, q, self._alpha_last, defined, t, R, pos, ab)
+        self._tension = (t, float(sol.tension))
         self.counters["estimates"] += 1
         return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, ab_dot, tau, used)
 
@@ -488,6 +507,7 @@ class Estimator:
 
     def _ingest_markers(self, t: int, P: np.ndarray, pos: np.ndarray, R: np.ndarray) -> Rejection | None:
         if not np.isfinite(P).any():
+            self.counters["markers_occluded"] += 1
             return None  # all occluded: the last fit is held (stale after max_input_age)
         fit = self.fitter.fit_world(P, pos, R)
         if not fit.ok:
@@ -497,6 +517,9 @@ class Estimator:
         ring = self.timeline.modes
         if ring.n and t <= ring.t[ring.head]:
             return None
+        if self._ab_noise is not None:
+            var = self._ab_noise.update(t, fit.ab)
+            self._ab_filter.set_noise_var(var / self.config.ab_noise_ref**2)  # type: ignore[union-attr]
         _, ab_dot = self._ab_filter.update(t, fit.ab)
         ring.push(t, (fit.ab[0], fit.ab[1], ab_dot[0], ab_dot[1]))
         fit.residual.setflags(write=False)

@@ -114,13 +114,22 @@ class AccelTrackingFilter:
     ``update`` returns (filtered value (k,), rate (k,)).
     """
 
-    def __init__(self, k: int, cutoff_hz: float) -> None:
+    def __init__(self, k: int, cutoff_hz: float, dt_nominal: float | None = None) -> None:
         if not cutoff_hz > 0.0:
             raise ValueError("cutoff_hz must be > 0")
         self.k = int(k)
         self.cutoff_hz = float(cutoff_hz)
         self._wn6 = (2.0 * math.pi * self.cutoff_hz) ** 6
+        # dt_nominal given: the process noise (the motion's jerk spectrum) is fixed at the value that
+        # gives cutoff_hz at that sample interval and unit noise; the bandwidth then follows the data
+        # as (var·Δt)^(-1/6), as a Kalman filter's should (see set_noise_var).
+        self._dt_nominal = dt_nominal
+        self.noise_var = 1.0
         self.reset()
+
+    def set_noise_var(self, var_ratio: float) -> None:
+        """Measurement variance relative to the one cutoff_hz was set for (only with dt_nominal)."""
+        self.noise_var = max(float(var_ratio), 1e-6)
 
     def reset(self) -> None:
         """Forget the state (next samples re-initialise)."""
@@ -168,7 +177,10 @@ class AccelTrackingFilter:
             return self.x[0].copy(), self.x[1].copy()
         dt = (t_ns - self._t_ns) * 1e-9
         self._dt_ref += 0.05 * (min(dt, 4.0 * self._dt_ref) - self._dt_ref)
-        q = self._wn6 * self._dt_ref
+        if self._dt_nominal is None:
+            q = self._wn6 * self._dt_ref
+        else:
+            q = self._wn6 * self._dt_nominal / self.noise_var
         F = np.array(((1.0, dt, 0.5 * dt * dt), (0.0, 1.0, dt), (0.0, 0.0, 1.0)))
         d2, d3, d4, d5 = dt * dt, dt**3, dt**4, dt**5
         Q = q * np.array(((d5 / 20, d4 / 8, d3 / 6), (d4 / 8, d3 / 3, d2 / 2), (d3 / 6, d2 / 2, dt)))
@@ -184,3 +196,38 @@ class AccelTrackingFilter:
         self._t_ns = t_ns
         self._n += 1
         return self.x[0].copy(), self.x[1].copy()
+
+
+class NoiseEstimator:
+    """Running estimate of the white measurement noise of a smooth k-channel signal.
+
+    The second difference of equally spaced samples, d = y₊ − 2y + y₋, has variance 6σ² from the
+    noise and only ÿΔt² from the motion (≈ 10⁻⁵ m for this rig's modes at 240 Hz, far below σ),
+    so an exponential average of |d|²/(6k) estimates σ². Unequal spacing (an occlusion gap) skips
+    a sample; a single |d|² above 25 × the estimate is clipped so that outliers cannot run away.
+    """
+
+    def __init__(self, k: int, var0: float, alpha: float = 0.01) -> None:
+        self.k = int(k)
+        self.var0 = float(var0)
+        self.alpha = float(alpha)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the prior variance."""
+        self.var = self.var0
+        self._hist: list[tuple[int, np.ndarray]] = []
+
+    def update(self, t_ns: int, y: np.ndarray) -> float:
+        """Add sample ``y`` (k,) at ``t_ns``; returns the current variance estimate."""
+        h = self._hist
+        h.append((t_ns, np.array(y, dtype=float)))
+        if len(h) > 3:
+            h.pop(0)
+        if len(h) == 3:
+            dt1, dt2 = h[1][0] - h[0][0], h[2][0] - h[1][0]
+            if dt1 > 0 and abs(dt2 - dt1) <= 0.1 * dt1:
+                d = h[2][1] - 2.0 * h[1][1] + h[0][1]
+                e = float(d @ d) / (6.0 * self.k)
+                self.var += self.alpha * (min(e, 25.0 * self.var) - self.var)
+        return self.var
