@@ -1,0 +1,355 @@
+"""Live tests of the node ``contact_force_estimator``: a subprocess of ``python -m flexmanip_estimator.ros.node``.
+
+The test process plays the rig: a body hanging at rest under the stand (pose, twist and
+markers at 240 Hz, the input wrench at 1 kHz) and listens to the estimate and
+/diagnostics. The DDS domain is private (conftest.py) and inherited by the node.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from builtin_interfaces.msg import Time  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, WrenchStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+
+from flexmanip_estimator.rig import RigParams  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+RIG = RigParams.default()
+G = 9.81
+LZ = float(RIG.body_size[2])
+LA = RIG.link_length
+LAM_Z = -(RIG.body_mass + RIG.link_mass) * G
+MAX_AGE = 0.05
+MOCAP_HZ = 240.0
+FT_HZ = 1000.0
+NS = 1_000_000_000
+
+# The node, as the console script runs it. FLEXMANIP_TEST_NAIVE=1 swaps in the naive
+# baseline (same interface) for developing the node before estimation/ exists.
+NODE_CODE = (
+    "import os, sys\n"
+    "from flexmanip_estimator.ros import node\n"
+    "if os.environ.get('FLEXMANIP_TEST_NAIVE') == '1':\n"
+    "    from flexmanip_estimator.baselines.naive import NaiveEstimator\n"
+    "    node.default_estimator_factory = lambda rig, values: NaiveEstimator(rig, values)\n"
+    "sys.exit(node.main(sys.argv))\n"
+)
+
+PARAMS_YAML = f"""\
+contact_force_estimator:
+  ros__parameters:
+    max_input_age: {MAX_AGE}
+    qos:
+      # the default best effort (a reliable stream stalls behind a lost sample until DDS retransmits it:
+      # measured, >1 s of stale_pose on this loaded machine), with a deep queue so that a node that is
+      # behind does not drop input wrenches
+      inputs: sensor_data
+      depth: 2000
+      estimate_depth: 2000
+    diagnostics:
+      period: 0.25
+    log:
+      throttle: 0.5
+    tare:
+      window: 0.3
+"""
+
+
+def _time(ns: int) -> Time:
+    return Time(sec=ns // NS, nanosec=ns % NS)
+
+
+def _ns(t: Time) -> int:
+    return t.sec * NS + t.nanosec
+
+
+class Rig(Node):
+    """Publishes the hanging-at-rest inputs from a thread; records estimates and diagnostics."""
+
+    def __init__(self) -> None:
+        super().__init__("fake_rig")
+        qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
+        self.pub_pose = self.create_publisher(PoseStamped, "/flexmanip/body/pose", qos)
+        self.pub_twist = self.create_publisher(TwistStamped, "/flexmanip/body/twist", qos)
+        self.pub_markers = self.create_publisher(PoseArray, "/flexmanip/arm/markers", qos)
+        self.pub_wrench = self.create_publisher(WrenchStamped, "/flexmanip/input_wrench", qos)
+        self.lock = threading.Lock()
+        self.estimates: list[tuple[int, int, tuple[float, float, float], str]] = []  # stamp, rx ns, force, frame
+        self.diags: list[tuple[int, dict[str, DiagnosticStatus]]] = []
+        self.sent_wrench: list[int] = []
+        self.pose_stamps: list[int] = []
+        self.create_subscription(WrenchStamped, "/flexmanip/contact_wrench/estimate", self._on_estimate,
+                                 QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
+        self.tare = self.create_client(Trigger, "/contact_force_estimator/tare")
+        self.publish_pose = True
+        self.bias = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _on_estimate(self, msg: WrenchStamped) -> None:
+        rx = time.time_ns()
+        f = msg.wrench.force
+        with self.lock:
+            self.estimates.append((_ns(msg.header.stamp), rx, (f.x, f.y, f.z), msg.header.frame_id))
+
+    def _on_diag(self, msg: DiagnosticArray) -> None:
+        with self.lock:
+            self.diags.append((time.time_ns(), {s.name: s for s in msg.status}))
+
+    def start(self) -> None:
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(5.0)
+
+    def _run(self) -> None:
+        pose, twist, markers, wrench = PoseStamped(), TwistStamped(), PoseArray(), WrenchStamped()
+        pose.header.frame_id = "world"
+        pose.pose.orientation.w = 1.0
+        twist.header.frame_id = "body"
+        markers.header.frame_id = "world"
+        markers.poses = [Pose(), Pose()]
+        markers.poses[0].position.z = LZ / 2 + LA
+        markers.poses[1].position.z = LZ / 2 + LA / 2
+        markers.poses[0].orientation.w = markers.poses[1].orientation.w = 1.0
+        wrench.header.frame_id = "handle_ft"
+        t0 = time.monotonic()
+        k_ft = 0
+        k_mocap = 0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            due_ft = t0 + k_ft / FT_HZ
+            due_mocap = t0 + k_mocap / MOCAP_HZ
+            due = min(due_ft, due_mocap)
+            if due > now:
+                time.sleep(min(due - now, 0.005))
+                continue
+            stamp = time.time_ns()
+            if due_mocap <= due_ft:
+                k_mocap += 1
+                st = _time(stamp)
+                twist.header.stamp = markers.header.stamp = st
+                if self.publish_pose:
+                    pose.header.stamp = st
+                    self.pub_pose.publish(pose)
+                    with self.lock:
+                        self.pose_stamps.append(stamp)
+                self.pub_twist.publish(twist)
+                self.pub_markers.publish(markers)
+            else:
+                k_ft += 1
+                wrench.header.stamp = _time(stamp)
+                b = self.bias
+                f, t = wrench.wrench.force, wrench.wrench.torque
+                f.x, f.y, f.z, t.x, t.y, t.z = b
+                self.pub_wrench.publish(wrench)
+                with self.lock:
+                    self.sent_wrench.append(stamp)
+
+    def estimates_since(self, stamp_ns: int) -> list[tuple[int, int, tuple[float, float, float], str]]:
+        with self.lock:
+            return [e for e in self.estimates if e[0] >= stamp_ns]
+
+    def latest_diag(self, after_ns: int) -> dict[str, DiagnosticStatus] | None:
+        with self.lock:
+            for rx, d in reversed(self.diags):
+                if rx >= after_ns:
+                    return d
+        return None
+
+
+def wait_for(pred, timeout: float, period: float = 0.02):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        value = pred()
+        if value:
+            return value
+        time.sleep(period)
+    return pred()
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory):
+    params = tmp_path_factory.mktemp("node") / "params.yaml"
+    params.write_text(PARAMS_YAML)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", NODE_CODE, "--ros-args", "--params-file", str(params)],
+        cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    output: list[str] = []
+    reader = threading.Thread(target=lambda: output.extend(proc.stdout), daemon=True)
+    reader.start()
+    rclpy.init()
+    rig = Rig()
+    executor = SingleThreadedExecutor()
+    executor.add_node(rig)
+    spin = threading.Thread(target=executor.spin, daemon=True)
+    spin.start()
+    try:
+        matched = wait_for(
+            lambda: all(p.get_subscription_count() > 0 for p in
+                        (rig.pub_pose, rig.pub_twist, rig.pub_markers, rig.pub_wrench))
+            and rig.count_publishers("/flexmanip/contact_wrench/estimate") > 0
+            and rig.tare.service_is_ready(),
+            timeout=30.0,
+        )
+        assert matched, "node did not come up:\n" + "".join(output)
+        rig.start()
+        first = wait_for(lambda: rig.estimates_since(0), timeout=15.0)
+        assert first, "no estimate within 15 s:\n" + "".join(output)
+        yield rig, proc, output
+    finally:
+        rig.stop()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(15.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5.0)
+        executor.shutdown()
+        rig.destroy_node()
+        rclpy.try_shutdown()
+
+
+def test_one_estimate_per_wrench_at_rest(live) -> None:
+    rig, _, output = live
+    time.sleep(0.3)  # past start-up transients (first mocap samples, derivative windows)
+    t_start = time.time_ns()
+    time.sleep(2.0)
+    t_end = time.time_ns()
+    # let the tail arrive (the node may be behind on a loaded machine)
+    wait_for(lambda: rig.estimates_since(t_end), timeout=15.0)
+    with rig.lock:
+        sent = [s for s in rig.sent_wrench if t_start <= s < t_end]
+        est = [e for e in rig.estimates if t_start <= e[0] < t_end]
+    stamps = [e[0] for e in est]
+    assert len(set(stamps)) == len(stamps), "duplicate estimates for one input wrench"
+    assert set(stamps) <= set(sent), "an estimate carries a stamp that no input wrench had"
+    # One estimate per input wrench. On a loaded machine a best-effort sample can be lost, or a mocap
+    # sample reach the node more than max_input_age after the wrenches that follow it: those wrenches
+    # are rightly refused as stale_pose and warned about; allow 2 % for that.
+    missed = len(sent) - len(est)
+    print(f"\n{missed} of {len(sent)} input wrenches without an estimate")
+    assert missed <= 0.02 * len(sent), (
+        f"{missed} of {len(sent)} input wrenches got no estimate:\n" + "".join(output[-20:]))
+    for _, _, (fx, fy, fz), frame in est:
+        assert frame == "world"
+        assert abs(fx) < 0.05 and abs(fy) < 0.05
+        assert fz == pytest.approx(LAM_Z, abs=0.05)
+    rate = len(est) / ((t_end - t_start) * 1e-9)
+    lat_ms = [(rx - s) * 1e-6 for s, rx, _, _ in est]
+    med = statistics.median(lat_ms)
+    p99 = sorted(lat_ms)[int(0.99 * (len(lat_ms) - 1))]
+    print(f"\nestimates/s sustained {rate:.0f} (input 1000 Hz); wrench->estimate latency "
+          f"median {med:.2f} ms, p99 {p99:.2f} ms, max {max(lat_ms):.2f} ms over {len(est)} samples")
+    assert rate > 0.8 * FT_HZ
+    assert med < 50.0
+
+
+def test_stale_pose_stops_estimates_and_reports_error(live) -> None:
+    rig, _, output = live
+    rig.publish_pose = False
+    try:
+        t_stop = time.time_ns()
+        time.sleep(0.05)
+        with rig.lock:
+            last_pose = max(rig.pose_stamps)
+        # diagnostics: the pose turns ERROR and is named
+        def status(name: str):
+            d = rig.latest_diag(t_stop + int(0.3 * NS))
+            st = None if d is None else d.get(f"contact_force_estimator: {name}")
+            return st if st is not None and st.level == DiagnosticStatus.ERROR else None
+
+        st = wait_for(lambda: status("body pose"), timeout=15.0)
+        assert st is not None, "no ERROR diagnostics for the stopped pose"
+        assert st.hardware_id == "flexmanip" and "/flexmanip/body/pose" in st.message
+        # a period that straddles the stop still has estimates; a later one is all ERROR
+        found = wait_for(lambda: status("estimator"), timeout=15.0)
+        assert found, "estimator diagnostics did not turn ERROR"
+        assert "stale_pose" in found.message
+        # no estimate stamped later than max_input_age after the last pose
+        late = [e for e in rig.estimates_since(last_pose) if e[0] > last_pose + int(MAX_AGE * NS) + 1]
+        assert not late, f"{len(late)} estimates with a stale pose"
+        assert any("pose" in line and "WARN" in line for line in output), "no warning naming the pose"
+    finally:
+        rig.publish_pose = True
+    t_back = time.time_ns()
+    assert wait_for(lambda: rig.estimates_since(t_back), timeout=15.0), "estimates did not resume"
+
+    def pose_ok():
+        d = rig.latest_diag(time.time_ns() - int(0.2 * NS))
+        return d is not None and d["contact_force_estimator: body pose"].level == DiagnosticStatus.OK
+
+    assert wait_for(pose_ok, timeout=15.0), "pose diagnostics did not return to OK"
+
+
+def test_tare_removes_constant_input_bias(live) -> None:
+    rig, _, _ = live
+    bias = (0.8, -0.5, 2.0, 0.01, 0.02, -0.03)
+    rig.bias = bias
+    time.sleep(0.3)
+    t0 = time.time_ns()
+    biased = wait_for(lambda: (e := rig.estimates_since(t0)) and len(e) >= 100 and e, timeout=15.0)
+    assert biased, "no estimates with the biased input"
+    fz = statistics.mean(e[2][2] for e in biased)
+    assert abs(fz - LAM_Z) > 1.0, "the injected bias did not show in the estimate"
+    fut = rig.tare.call_async(Trigger.Request())
+    assert wait_for(fut.done, timeout=15.0), "~/tare did not answer"
+    resp = fut.result()
+    assert resp.success, resp.message
+    assert "tare" in resp.message
+    time.sleep(0.3 + 0.4)  # tare window + margin
+    t1 = time.time_ns()
+    tared = wait_for(lambda: (e := rig.estimates_since(t1)) and len(e) >= 100 and e, timeout=15.0)
+    assert tared, "no estimates after the tare"
+    for _, _, (fx, fy, fz), _ in tared:
+        assert abs(fx) < 0.05 and abs(fy) < 0.05
+        assert fz == pytest.approx(LAM_Z, abs=0.05)
+
+
+def test_sigint_exits_zero(live) -> None:
+    _, proc, output = live
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(15.0) == 0, "".join(output)
+    assert not any("Traceback" in line for line in output), "".join(output)
+
+
+def test_bad_parameter_stops_startup_with_one_line(tmp_path: Path) -> None:
+    params = tmp_path / "bad.yaml"
+    params.write_text("contact_force_estimator:\n  ros__parameters:\n    body:\n      mass: -1.0\n")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    res = subprocess.run(
+        [sys.executable, "-m", "flexmanip_estimator.ros.node", "--ros-args", "--params-file", str(params)],
+        cwd=ROOT, env=env, capture_output=True, text=True, timeout=60, check=False,
+    )
+    text = res.stdout + res.stderr
+    assert res.returncode != 0
+    assert "body.mass" in text
+    assert "Traceback" not in text
+    assert len([line for line in text.splitlines() if "body.mass" in line]) == 1

@@ -1,0 +1,130 @@
+"""The node's ROS parameters (declared from params.py), run-time changes and the diagnostics it builds.
+
+In-process, no spinning and no traffic: fast.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
+from rcl_interfaces.msg import ParameterType  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+
+from flexmanip_estimator.params import PARAMETERS, SPECS, ParamError  # noqa: E402
+from flexmanip_estimator.ros.node import ContactForceEstimatorNode  # noqa: E402
+from flexmanip_estimator.ros.parameters import declare_from_table, descriptor_for  # noqa: E402
+
+
+@pytest.fixture
+def ros():
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+def make(ros, **kw):
+    return ContactForceEstimatorNode(context=ros, **kw)
+
+
+def test_every_table_parameter_declared_with_its_descriptor(ros) -> None:
+    node = make(ros)
+    try:
+        for spec in PARAMETERS:
+            assert node.has_parameter(spec.name), spec.name
+            d = node.describe_parameter(spec.name)
+            assert d.read_only == spec.read_only, spec.name
+            if spec.unit:
+                assert f"[{spec.unit}]" in d.description, spec.name
+        mass = node.describe_parameter("body.mass")
+        assert mass.type == ParameterType.PARAMETER_DOUBLE
+        assert mass.floating_point_range[0].from_value == 0.0
+        assert "> 0" in mass.additional_constraints
+        age = node.describe_parameter("max_input_age")
+        assert not age.read_only
+        assert (age.floating_point_range[0].from_value, age.floating_point_range[0].to_value) == (0.0, 10.0)
+        samples = node.describe_parameter("contact_point.auto_samples")
+        assert samples.integer_range[0].from_value == 1
+        assert node.describe_parameter("body.size").type == ParameterType.PARAMETER_DOUBLE_ARRAY
+        assert node.get_parameter("body.mass").value == SPECS["body.mass"].default
+    finally:
+        node.destroy_node()
+
+
+def test_integer_override_of_a_float_is_accepted(ros) -> None:
+    node = make(ros, parameter_overrides=[Parameter("body.mass", value=2),
+                                          Parameter("body.first_moment", value=[0, 0, 0])])
+    try:
+        assert node.get_parameter("body.mass").value == 2.0
+        assert node.rig.body_mass == 2.0
+        assert list(node.get_parameter("body.first_moment").value) == [0.0, 0.0, 0.0]
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.parametrize(("name", "value"), [
+    ("body.mass", -1.0), ("body.mass", "heavy"), ("body.size", [0.1, 0.1]), ("link.mode_shape", "wobbly"),
+    ("max_input_age", 0.0), ("qos.inputs", "fast"), ("body.inertia", [1.0, 2.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]),
+])
+def test_bad_override_raises_naming_the_parameter(ros, name, value) -> None:
+    with pytest.raises(ParamError, match=name.replace(".", r"\.")):
+        make(ros, parameter_overrides=[Parameter(name, value=value)])
+
+
+def test_unknown_override_reported(ros) -> None:
+    node = rclpy.create_node("contact_force_estimator", context=ros,
+                             parameter_overrides=[Parameter("body.mas", value=1.0)])
+    try:
+        _, unknown = declare_from_table(node)
+        assert unknown == ["body.mas"]
+    finally:
+        node.destroy_node()
+
+
+def test_run_time_changes_checked_and_applied(ros) -> None:
+    node = make(ros)
+    try:
+        node.estimator.wrench_map.bias = [1.0, 2.0, 3.0, 0.1, 0.2, 0.3]
+        res = node.set_parameters([Parameter("max_input_age", value=0.2)])[0]
+        assert res.successful, res.reason
+        assert node.estimator.config.max_input_age == pytest.approx(0.2)
+        assert list(node.estimator.wrench_map.bias) == [1.0, 2.0, 3.0, 0.1, 0.2, 0.3]  # tare kept
+        res = node.set_parameters([Parameter("max_input_age", value=20.0)])[0]
+        assert not res.successful
+        res = node.set_parameters([Parameter("body.mass", value=2.0)])[0]
+        assert not res.successful and "read-only" in res.reason
+        res = node.set_parameters([Parameter("diagnostics.period", value=0.5)])[0]
+        assert res.successful, res.reason
+        assert node._diag_timer.timer_period_ns == 500_000_000
+        res = node.set_parameters([Parameter("log.throttle", value=0.1)])[0]
+        assert res.successful, res.reason
+        res = node.set_parameters([Parameter("tare.window", value=-1.0)])[0]
+        assert not res.successful
+    finally:
+        node.destroy_node()
+
+
+def test_descriptor_open_bound_in_constraints() -> None:
+    d = descriptor_for(SPECS["link.length"])
+    assert "> 0" in d.additional_constraints and d.read_only
+
+
+def test_diagnostics_without_inputs_are_errors(ros) -> None:
+    node = make(ros)
+    try:
+        arr = node.diagnostics()
+        names = {s.name: s for s in arr.status}
+        for human in ("body pose", "body twist", "arm markers", "input wrench"):
+            st = names[f"contact_force_estimator: {human}"]
+            assert st.level == DiagnosticStatus.ERROR
+            assert "no message received" in st.message
+            assert st.hardware_id == "flexmanip"
+        est = names["contact_force_estimator: estimator"]
+        assert est.level == DiagnosticStatus.ERROR
+        keys = {kv.key for kv in est.values}
+        assert {"estimates_published", "input_wrenches_dropped", "tare.state"} <= keys
+    finally:
+        node.destroy_node()
