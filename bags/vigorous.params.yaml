@@ -1,4 +1,4 @@
-# Estimator params for the simulated bag vigorous (written by flexmanip-simulate from /tmp/tmpdtxhb6_t/contract_defaults.yaml).
+# Estimator params for the simulated bag vigorous (written by flexmanip-simulate from /work/main/config/paper_rig.yaml).
 contact_force_estimator:
   ros__parameters:
     body:
@@ -25,7 +25,8 @@ contact_force_estimator:
       length: 0.252
       diameter: 0.008
       flexural_rigidity: 0.00068
-      mode_shape: clamped_free
+      mode_shape: tensioned
+      axial_shortening: exact
       mass: 0.0152
     contact_point:
       auto: false
@@ -63,7 +64,7 @@ contact_force_estimator:
     max_input_age: 0.05
     qos:
       inputs: sensor_data
-      depth: 10
+      depth: 100
       estimate_depth: 100
     tare:
       window: 0.5
@@ -91,4 +92,8 @@ contact_force_estimator:
       force_max: 2000.0
       torque_max: 200.0
       cond_max: 10000000000.0
+      ab_noise_ref: 0.0004
+      lag_pose: 0.0
+      lag_twist: 0.0
+      lag_markers: 0.0
       buffer_size: 512

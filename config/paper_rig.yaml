@@ -75,7 +75,7 @@ contact_force_estimator:
     # --- node (QoS, ~/tare, /diagnostics, logging) -------------------------------------------
     qos:
       inputs: sensor_data               # sensor_data (best effort) | reliable
-      depth: 10                         # keep-last depth of each input subscription
+      depth: 100                        # keep-last depth of each input subscription (rides out ~0.1 s stalls at 1 kHz)
       estimate_depth: 100               # keep-last depth of the reliable estimate publisher
     tare:
       window: 0.5                       # s, averaging window of ~/tare (handle unloaded, rig at rest)

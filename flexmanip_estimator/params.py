@@ -150,7 +150,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _p("qos.inputs", "sensor_data", "str", "",
        "QoS of the four input subscriptions: sensor_data (best effort, keep last; matches every publisher) "
        "or reliable (keep last; a best-effort publisher then does not connect)", choices=("sensor_data", "reliable")),
-    _p("qos.depth", 10, "int", "messages", "keep-last depth of each input subscription", low=1, high=100000),
+    _p("qos.depth", 100, "int", "messages",
+       "keep-last depth of each input subscription (100: rides out scheduling stalls of ~0.1 s at 1 kHz)",
+       low=1, high=100000),
     _p("qos.estimate_depth", 100, "int", "messages",
        "keep-last depth of the reliable estimate publisher", low=1, high=100000),
     _p("tare.window", 0.5, "float", "s", "averaging window of the input F/T tare started by the ~/tare service",

@@ -10,8 +10,9 @@ and none missing. The bars are the issue's; they are not to be loosened.
 from pathlib import Path
 
 import pytest
+import yaml
 
-from flexmanip_estimator.params import load_params_file
+from flexmanip_estimator.params import NODE_NAME, load_params_file
 from flexmanip_estimator.replay import core
 
 BAGS_DIR = Path(__file__).resolve().parents[1] / "bags"
@@ -21,6 +22,7 @@ THROUGH_NODE_S = 3.0  # > tare window; keeps the through-node tests to a few sec
 RMSE_MAX = 0.15
 P99_Z_MAX = 0.5
 NAIVE_RATIO_MAX = 0.5
+ALIGNMENT_LAGS = {"lag_pose": 0.02, "lag_twist": 0.04, "lag_markers": 0.02}  # s, > the bags' transport delays
 
 pytestmark = pytest.mark.skipif(not BAGS, reason="no bundled bags in bags/ yet (sim/ writes them)")
 
@@ -64,11 +66,17 @@ def test_offline_coverage(offline):
 
 
 @pytest.fixture(scope="module", params=BAGS, ids=[b.name for b in BAGS])
-def through_node(request):
+def through_node(request, tmp_path_factory):
     from flexmanip_estimator.replay.through_node import run_through_node
 
     bag = request.param
-    pfile = params_of(bag)
+    # Live, topics interleave differently from the recording (mocap is 3-8 ms late, the tracker's
+    # twist another half window); alignment lags above those delays make every estimate use the same
+    # samples whatever the arrival order, so node and replay must agree to the last bit.
+    pfile = tmp_path_factory.mktemp("params") / f"{bag.name}.lagged.yaml"
+    doc = yaml.safe_load(params_of(bag).read_text(encoding="utf-8"))
+    doc[NODE_NAME]["ros__parameters"].setdefault("estimator", {}).update(ALIGNMENT_LAGS)
+    pfile.write_text(yaml.safe_dump(doc), encoding="utf-8")
     params = load_params_file(pfile)
     data = core.run_replay(bag, params, tare_window_s=TARE_S, until_s=THROUGH_NODE_S, baseline=False)
     rep = run_through_node(bag, pfile, params, data, rate=1.0, tare_window_s=TARE_S, until_s=THROUGH_NODE_S,
