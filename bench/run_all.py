@@ -1,0 +1,283 @@
+"""``make bench``: every benchmark of issue 7 in one run; a table on stdout, out/bench.json.
+
+1. core:   Estimator state update + solve per F/T sample (bench_core.py), and the model's
+           solve from bench/bench_model.py; baseline numpy's 11x11 solve.
+2. live:   the node vs the pass-through floor at 1/2/5 kHz and a rate sweep (bench_live.py);
+           SingleThreadedExecutor vs EventsExecutor for both.
+3. replay: offline replay of the largest bag vs rosbags read+deserialize (bench_replay.py).
+
+Every number that is compared is a ratio against a baseline measured in the same run.
+``--quick`` shortens the live windows (for development). ``--skip core,replay`` skips parts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import common
+
+# Targets of issue 7.
+T_P99_US = 1000.0
+T_P50_RATIO = 1.5
+T_NOMISS_RATIO = 0.7
+T_REPLAY_RATIO = 0.5
+PUB_OK = 0.97   # the publisher "achieves" a rate when it publishes >= 97 % of it
+
+
+def _f(x: Any, fmt: str = ".0f") -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return format(x, fmt)
+
+
+def _seg(live: dict[str, Any], target: str, rate: float) -> dict[str, Any] | None:
+    """The standard-rate segments of one target and rate, repeats merged: counts summed,
+    latency percentiles and rates the median over the repeats, max the max."""
+    segs = [s for s in live.get("segments", []) if s["target"] == target and s["rate"] == rate and s.get("standard")]
+    if not segs:
+        return None
+
+    def med(xs: list[float]) -> float:
+        xs = sorted(x for x in xs if x is not None and math.isfinite(x))
+        return xs[len(xs) // 2] if len(xs) % 2 else (0.5 * (xs[len(xs) // 2 - 1] + xs[len(xs) // 2]) if xs
+                                                     else float("nan"))
+
+    out = dict(segs[0])
+    out["repeats"] = len(segs)
+    for k in ("published", "missing", "estimates"):
+        out[k] = sum(s[k] for s in segs)
+    for k in ("publisher_rate", "estimate_rate", "node_cpu_pct", "publisher_cpu_pct"):
+        out[k] = med([s[k] for s in segs])
+    out["latency_us"] = {q: med([s["latency_us"][q] for s in segs]) for q in ("p50", "p90", "p99")}
+    out["latency_us"]["max"] = max((s["latency_us"]["max"] for s in segs), default=float("nan"))
+    out["publisher_lag_us"] = {"p99": med([s["publisher_lag_us"]["p99"] for s in segs])}
+    out["mean_force_z"] = med([s.get("mean_force_z", float("nan")) for s in segs])
+    return out
+
+
+def highest_no_miss(live: dict[str, Any], target: str, fails_to_stop: int = 2,
+                    tolerance: float = 0.0) -> float | None:
+    """Highest ladder rate at which one of its runs missed <= tolerance * published (with the
+    publisher at the rate), scanning upwards until ``fails_to_stop`` failing rates in a row."""
+    by_rate: dict[float, list[dict[str, Any]]] = {}
+    for s in live.get("segments", []):
+        if s["target"] == target:
+            by_rate.setdefault(s["rate"], []).append(s)
+    best, fails = None, 0
+    for rate in sorted(by_rate):
+        ok = any(s["missing"] <= tolerance * s["published"] and s["publisher_rate"] >= PUB_OK * s["rate"]
+                 for s in by_rate[rate])
+        if ok:
+            best, fails = rate, 0
+        else:
+            fails += 1
+            if fails >= fails_to_stop:
+                break
+    return best
+
+
+def _ratio(a: Any, b: Any) -> float:
+    try:
+        return float(a) / float(b)
+    except (TypeError, ValueError, ZeroDivisionError):
+        return float("nan")
+
+
+def _verdict(ok: bool | None) -> str:
+    return "n/a" if ok is None else ("PASS" if ok else "FAIL")
+
+
+def table(res: dict[str, Any]) -> str:
+    L: list[str] = []
+    m = res["machine"]
+    L.append(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, rclpy {m['rclpy']}, {m['rmw']}, "
+             f"numpy {m['numpy']}; load average at start {', '.join(f'{x:.2f}' for x in m['loadavg_start'])}; "
+             f"ROS_DOMAIN_ID {res['ros_domain_id']}")
+    checks: list[tuple[str, str, str, bool | None]] = []
+    # ---------------------------------------------------------------- core
+    core = res.get("core")
+    if core:
+        base = core["linalg_11x11_us"]["p50"]
+        L += ["", "1. pure core, per sample (µs); baseline np.linalg.solve 11x11 p50 = "
+              f"{base:.2f} µs", f"{'path':58s} {'p50':>8s} {'p99':>8s} {'p50/base':>9s}"]
+        for key in ("bag", "rest"):
+            c = core.get(key)
+            if not c:
+                continue
+            label = f"bag {c['bag']} {c['seconds']:g} s" if key == "bag" else f"rest {c['seconds']:g} s"
+            w, mo = c["on_wrench_us"], c["mocap_call_us"]
+            L.append(f"{'Estimator.on_wrench (update+solve), ' + label:58s} {w['p50']:8.1f} {w['p99']:8.1f} "
+                     f"{w['p50'] / base:9.1f}")
+            L.append(f"{'Estimator.on_pose/twist/markers, ' + label:58s} {mo['p50']:8.1f} {mo['p99']:8.1f} "
+                     f"{mo['p50'] / base:9.1f}")
+            L.append(f"{'  all Estimator calls per F/T sample (mean), ' + label:58s} {c['total_per_wrench_us']:8.1f} "
+                     f"{'':8s} {c['total_per_wrench_us'] / base:9.1f}   ({c['estimates']}/{c['wrenches']} estimates)")
+        mb = core.get("model", {})
+        if "rows" in mb:
+            for name, r in mb["rows"].items():
+                L.append(f"{'bench_model: ' + name:58s} {r['p50']:8.2f} {r['p99']:8.2f} {r['vs_linalg']:9.2f}")
+        elif mb:
+            L.append(f"bench_model: {mb.get('error')}")
+    cb = res.get("callbacks")
+    if cb and "error" not in cb:
+        d = cb["deserialize_wrench_us"]["p50"]
+        L += ["", f"   the node's own callbacks in-process (no executor); baseline rclpy deserialize of one "
+              f"WrenchStamped p50 = {d:.1f} µs", f"{'callback':58s} {'p50':>8s} {'p99':>8s} {'p50/deser':>9s}"]
+        wh = cb.get("wrench_handler", "_on_wrench")
+        for key, label in (("on_wrench_us", f"node.{wh} (convert, estimate, publish)"),
+                           ("mocap_callback_us", "node._on_pose/_on_twist/_on_markers"),
+                           ("publish_wrench_us", "publish one WrenchStamped (the pass-through's work)"),
+                           ("deserialize_wrench_us", "deserialize one WrenchStamped"),
+                           ("struct_parse_wrench_us", "  vs struct.unpack of its CDR + 2 arrays (raw=True)")):
+            r = cb.get(key)
+            if r is None:
+                continue
+            L.append(f"{label:58s} {r['p50']:8.1f} {r['p99']:8.1f} {r['p50'] / d:9.1f}")
+        for k, r in cb.get("deserialize_mocap_us", {}).items():
+            L.append(f"{'deserialize one ' + k + ' message':58s} {r['p50']:8.1f} {r['p99']:8.1f} {r['p50'] / d:9.1f}")
+    elif cb:
+        L.append(f"   node callbacks: {cb['error']}")
+    # ---------------------------------------------------------------- live
+    live = res.get("live")
+    if live:
+        node_ex = live.get("node_executor") or "single"
+        floor = f"pt_{node_ex}"
+        L += ["", f"2. live, wrench-published -> estimate-received (µs, DDS receive stamps); the node's executor: "
+              f"{node_ex}, so its floor is {floor}; niceness {live.get('nice', 0)}; each standard rate "
+              f"{max((s.get('rep', 0) for s in live.get('segments', [])), default=0) + 1}x interleaved "
+              "(counts summed, percentiles the median of the repeats); λz = mean estimated force z (at rest about "
+              f"{_f(live.get('expected_force_z'), '.2f')} N; the pass-through echoes the zero input wrench)",
+              f"{'target':12s} {'rate':>6s} {'pub/s':>7s} {'est/s':>7s} {'missing':>8s} {'p50':>7s} {'p99':>7s} "
+              f"{'max':>7s} {'cpu %':>6s} {'cpu µs/est':>10s} {'pubcpu%':>7s} {'pub lag p99':>11s} {'λz N':>6s}"]
+        names = list(live.get("targets", {}))
+        for rate in sorted({s["rate"] for s in live.get("segments", []) if s.get("standard")}):
+            for n in names:
+                s = _seg(live, n, rate)
+                if s is None:
+                    continue
+                lat = s["latency_us"]
+                flag = "" if s["publisher_rate"] >= PUB_OK * rate else "  <- publisher short of the rate"
+                L.append(f"{n:12s} {rate:6.0f} {s['publisher_rate']:7.0f} {s['estimate_rate']:7.0f} "
+                         f"{s['missing']:8d} {_f(lat['p50']):>7s} {_f(lat['p99']):>7s} {_f(lat['max']):>7s} "
+                         f"{_f(s['node_cpu_pct'], '.1f'):>6s} "
+                         f"{_f(_ratio(s['node_cpu_pct'] * 1e4, s['estimate_rate'])):>10s} "
+                         f"{_f(s['publisher_cpu_pct'], '.1f'):>7s} "
+                         f"{_f(s['publisher_lag_us']['p99']):>11s} {_f(s.get('mean_force_z'), '.2f'):>6s}{flag}")
+        L += ["", "   ratios node / pass-through (same executor, same run):",
+              f"   {'pair':24s} {'rate':>6s} {'p50':>6s} {'p99':>6s} {'cpu':>6s} {'missing node/pt':>16s}"]
+        pairs = [("node", floor), ("node", "pt_single"), ("node_events", "pt_events"),
+                 ("node", f"ptm_{node_ex}"), ("node_events", "ptm_events"), ("node_events", "node"),
+                 ("pt_events", "pt_single"), ("ptm_events", "ptm_single")]
+        for a, b in dict.fromkeys(pairs):
+            for rate in (1000.0, 2000.0, 5000.0):
+                sa, sb = _seg(live, a, rate), _seg(live, b, rate)
+                if sa is None or sb is None:
+                    continue
+                L.append(f"   {a + ' / ' + b:24s} {rate:6.0f} "
+                         f"{_f(_ratio(sa['latency_us']['p50'], sb['latency_us']['p50']), '.2f'):>6s} "
+                         f"{_f(_ratio(sa['latency_us']['p99'], sb['latency_us']['p99']), '.2f'):>6s} "
+                         f"{_f(_ratio(sa['node_cpu_pct'], sb['node_cpu_pct']), '.2f'):>6s} "
+                         f"{sa['missing']:>8d}/{sb['missing']:<7d}")
+        L += ["", "   sweep: highest rate at which a run missed nothing (and <= 0.1 %); a failing rate is run twice; "
+              "ladder "
+              + "/".join(f"{r / 1000:g}" for r in sorted({s['rate'] for s in live.get('segments', [])})) + " kHz"]
+        hn = {n: highest_no_miss(live, n) for n in names}
+        ht = {n: highest_no_miss(live, n, tolerance=1e-3) for n in names}
+        for n in names:
+            L.append(f"   {n:12s} {_f(hn[n]):>6s} Hz   ({_f(ht[n]):>6s} Hz)")
+        for a, b in dict.fromkeys([("node", floor), ("node_events", "pt_events"), ("node", f"ptm_{node_ex}"),
+                                   ("node_events", "ptm_events"), ("pt_events", "pt_single"),
+                                   ("ptm_events", "ptm_single"), ("node_events", "node")]):
+            if a in hn and b in hn:
+                L.append(f"   {a + ' / ' + b:24s} no-miss ratio {_f(_ratio(hn[a], hn[b]), '.2f')} "
+                         f"(<=0.1 %: {_f(_ratio(ht[a], ht[b]), '.2f')})")
+        s1, p1 = _seg(live, "node", 1000.0), _seg(live, floor, 1000.0)
+        if s1:
+            checks.append(("1 kHz: no estimate missing", f"{s1['missing']} missing of {s1['published']}",
+                           "0", s1["missing"] == 0))
+            checks.append(("1 kHz: latency p99", f"{_f(s1['latency_us']['p99'])} µs", f"<= {T_P99_US:.0f} µs",
+                           s1["latency_us"]["p99"] <= T_P99_US))
+            if p1:
+                r = _ratio(s1["latency_us"]["p50"], p1["latency_us"]["p50"])
+                checks.append((f"1 kHz: p50 node / {floor}", f"{_f(r, '.2f')}", f"<= {T_P50_RATIO}",
+                               r <= T_P50_RATIO if math.isfinite(r) else None))
+            r = _ratio(hn.get("node"), hn.get(floor))
+            checks.append((f"highest no-miss rate node / {floor}", f"{_f(r, '.2f')} ({_f(hn.get('node'))} / "
+                           f"{_f(hn.get(floor))} Hz)", f">= {T_NOMISS_RATIO}",
+                           r >= T_NOMISS_RATIO if math.isfinite(r) else None))
+        for note in live.get("notes", []):
+            L.append(f"   note: {note}")
+    # ---------------------------------------------------------------- replay
+    rp = res.get("replay")
+    if rp:
+        L += ["", f"3. offline replay of the largest bag ({rp.get('bag')})"]
+        if "error" in rp:
+            L.append(f"   {rp['error']}")
+        else:
+            L.append(f"   rosbags read + deserialize only: {rp['read_only_samples_per_s']:9.0f} samples/s "
+                     f"({rp['messages']} messages, {rp['wrenches']} wrenches, best of {rp['read_only_s']})")
+            L.append(f"   run_replay (estimator path):     {rp['replay_samples_per_s']:9.0f} samples/s "
+                     f"({rp['estimates']}/{rp['inputs']} estimates); ratio {rp['ratio']:.2f}; "
+                     f"estimator adds {rp['estimator_us_per_sample']:.0f} µs/sample")
+            checks.append(("replay / read-only throughput", f"{rp['ratio']:.2f}", f">= {T_REPLAY_RATIO}",
+                           rp["ratio"] >= T_REPLAY_RATIO))
+    L += ["", "targets (issue 7):"]
+    for name, got, want, ok in checks:
+        L.append(f"   {_verdict(ok):4s}  {name:42s} {got:34s} target {want}")
+    L.append(f"total {res['seconds']:.0f} s")
+    return "\n".join(L)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--skip", default="", help="comma-separated: core,live,replay")
+    ap.add_argument("--nice", type=int, default=0, help="niceness of the live processes (e.g. -10 on a busy box)")
+    ap.add_argument("--repeats", type=int, default=2, help="repeats of each standard-rate live segment")
+    ap.add_argument("--out", default=str(common.ROOT / "out" / "bench.json"))
+    args = ap.parse_args(argv)
+    skip = set(filter(None, args.skip.split(",")))
+    t0 = time.monotonic()
+    common.ros_env()
+    res: dict[str, Any] = {"machine": common.machine_info(), "ros_domain_id": os.environ["ROS_DOMAIN_ID"],
+                           "params_file": str(common.PARAMS_FILE)}
+    if "core" not in skip:
+        print("core ...", file=sys.stderr, flush=True)
+        import bench_core
+
+        res["core"] = bench_core.run()
+        try:
+            import bench_callbacks
+
+            res["callbacks"] = bench_callbacks.run()
+        except Exception as exc:
+            res["callbacks"] = {"error": repr(exc)}
+    if "replay" not in skip:
+        print("replay ...", file=sys.stderr, flush=True)
+        import bench_replay
+
+        res["replay"] = bench_replay.run(with_baseline=False)
+    if "live" not in skip:
+        print("live ...", file=sys.stderr, flush=True)
+        import bench_live
+
+        res["live"] = bench_live.run(quick=args.quick, nice=args.nice, repeats=args.repeats)
+    res["seconds"] = time.monotonic() - t0
+    res["machine"]["loadavg_end"] = os.getloadavg()
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(res, indent=1))
+    print(table(res))
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
