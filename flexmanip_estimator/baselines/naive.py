@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from flexmanip_estimator.estimation import so3
 from flexmanip_estimator.rig import RigParams
 
 REASONS: tuple[str, ...] = ("no_pose", "no_twist", "stale_pose", "stale_twist", "too_few_samples", "bad_input")
@@ -65,12 +66,8 @@ class NaiveRejection:
 
 
 def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    q = np.asarray(q, dtype=float)
+    return so3.quat_to_matrix(q / np.linalg.norm(q))
 
 
 @dataclass

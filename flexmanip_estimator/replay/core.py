@@ -196,7 +196,7 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
     tracks = {name: Track(name) for name in estimators}
     ests = list(estimators.items())
     topics = role_topics(params, measured_topic, truth_topic)
-    from flexmanip_estimator.model.rotations import quat_to_matrix
+    from flexmanip_estimator.estimation.so3 import quat_to_matrix  # closed form: scipy costs ~50 µs a call
 
     with BagReader(bag, topics) as reader:
         info = reader.info(INPUT_ROLES)
@@ -243,10 +243,9 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
                 st, p, quat = convert.pose_from_msg(msg)
                 for _, est in ests:
                     est.on_pose(st, p, quat)
-                try:
-                    R = quat_to_matrix(quat)
-                except Exception:  # a bad quaternion is the estimator's business; keep the last R
-                    pass
+                n = float(np.linalg.norm(quat))
+                if 0.5 < n < 1.5:  # a bad quaternion is the estimator's business; keep the last R
+                    R = quat_to_matrix(quat / n)
             elif role == "twist":
                 st, frame, lin, ang = convert.twist_from_msg(msg)
                 for _, est in ests:
