@@ -6,8 +6,7 @@ ladder and interleaves the targets at each rate so that they see the same machin
 Targets:
 
 - ``node``        the real node (``python -m flexmanip_estimator.ros.node``, its own executor)
-- ``node_events`` the real node's code with rclpy.experimental.EventsExecutor
-                  (``node_with_executor.py``; the node has no executor parameter)
+- ``node_events`` the real node with ``-p executor:=events`` (rclpy.experimental.EventsExecutor)
 - ``pt_single``   ``passthrough_node.py --executor single``
 - ``pt_events``   ``passthrough_node.py --executor events``
 - ``ptm_single``, ``ptm_events``  the same plus the three mocap subscriptions with no-op callbacks
@@ -69,16 +68,10 @@ def node_available() -> str | None:
 
 
 def node_executor_name() -> str:
-    """The executor class that ``ros/node.py``'s make_executor() builds (without ROS init)."""
-    try:
-        from flexmanip_estimator.ros import node
+    """The node's default executor (parameter ``executor`` of the table)."""
+    from flexmanip_estimator.params import SPECS
 
-        src = Path(node.__file__).read_text()
-        body = src[src.index("def make_executor"):]
-        body = body[: body.index("\ndef ", 5)]
-        return "events" if "EventsExecutor" in body.split('"""')[-1] else "single"
-    except Exception:
-        return "single"
+    return str(SPECS["executor"].default)
 
 
 def target_commands(include_node: bool) -> dict[str, dict[str, Any]]:
@@ -91,8 +84,8 @@ def target_commands(include_node: bool) -> dict[str, dict[str, Any]]:
         out["node"] = {"cmd": [py, "-m", "flexmanip_estimator.ros.node", "--ros-args", *params],
                        "topics": t, "wait_mocap": True}
         t = _topics("node_events")
-        out["node_events"] = {"cmd": [py, str(BENCH / "node_with_executor.py"), "--executor", "events",
-                                      "--ros-args", *params, *_topic_args(t)],
+        out["node_events"] = {"cmd": [py, "-m", "flexmanip_estimator.ros.node", "--ros-args", *params,
+                                      "-p", "executor:=events", *_topic_args(t)],
                               "topics": t, "wait_mocap": True}
     for pre, extra in (("pt", []), ("ptm", ["--mocap"])):
         for ex in ("single", "events"):

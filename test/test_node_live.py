@@ -189,15 +189,16 @@ def wait_for(pred, timeout: float, period: float = 0.02):
     return pred()
 
 
-@pytest.fixture(scope="module")
-def live(tmp_path_factory: pytest.TempPathFactory):
+@pytest.fixture(scope="module", params=["single", "events"])
+def live(request, tmp_path_factory: pytest.TempPathFactory):
     params = tmp_path_factory.mktemp("node") / "params.yaml"
     params.write_text(PARAMS_YAML)
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env.setdefault("PYTHONUNBUFFERED", "1")
     proc = subprocess.Popen(
-        [sys.executable, "-c", NODE_CODE, "--ros-args", "--params-file", str(params)],
+        [sys.executable, "-c", NODE_CODE, "--ros-args", "--params-file", str(params),
+         "-p", f"executor:={request.param}"],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
     output: list[str] = []

@@ -236,8 +236,9 @@ class ContactForceEstimatorNode(Node):
             (PoseStamped, "body_pose"), (TwistStamped, "body_twist"), (PoseArray, "markers"),
             (WrenchStamped, "input_wrench"),
         )):
+            cb = self._callback(kind) if values["executor"] == "single" else self._handlers[kind]
             self._subs.append(_topic_checked(INPUTS[key][0], values, self.create_subscription, msg_type,
-                                             self._callback(kind), in_qos))
+                                             cb, in_qos))
         self._takers = [(sub.handle, sub.msg_type) for sub in self._subs]
         self._seq = [_SeqGap() for _ in self._subs]
         self._tare_srv = self.create_service(Trigger, "~/tare", self._on_tare)
@@ -594,8 +595,13 @@ def _status(name: str, hw: str, level: bytes, message: str, values: list[tuple[s
     return s
 
 
-def make_executor() -> rclpy.executors.Executor:
-    """The executor the node spins in: rclpy's SingleThreadedExecutor, chosen by measurement.
+def make_executor(kind: str = "single") -> rclpy.executors.Executor:
+    """The executor the node spins in (parameter ``executor``); SingleThreadedExecutor by default.
+
+    ``events``: rclpy.experimental.EventsExecutor with one plain ``callback(msg)`` per message
+    and no drain. In the rclpy 7.1 PyPI wheels its ``spin()`` never dispatches (so :func:`main`
+    spins it with ``spin_once``) and a ``callback(msg, info)`` raises SystemError; bench/
+    measures it against the default.
 
     Measured on the 2-core development machine (rclpy 7.1.x PyPI wheels, Fast DDS, shared
     with other work, load ~3), node subprocess fed over loopback DDS:
@@ -614,6 +620,10 @@ def make_executor() -> rclpy.executors.Executor:
     No MultiThreadedExecutor: the Estimator is sequential by nature (every input updates one
     state) and the GIL would serialise it anyway; one thread also needs no locks.
     """
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor()
     return rclpy.executors.SingleThreadedExecutor()
 
 
@@ -631,9 +641,14 @@ def main(args: list[str] | None = None) -> int:
         except ParamError as exc:
             rclpy.logging.get_logger(NODE_NAME).fatal(f"invalid parameter: {exc}")
             return 1
-        executor = make_executor()
+        kind = str(node.values["executor"])
+        executor = make_executor(kind)
         executor.add_node(node)
-        executor.spin()
+        if kind == "events":
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=0.1)
+        else:
+            executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
