@@ -20,9 +20,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- replay and plots (not needed by the node itself) -->
+  <!-- replay plots (not needed by the node itself); the replay also needs `pip install rosbags`,
+       which has no rosdep key -->
   <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
