@@ -201,7 +201,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        "reject a stamp more than this ahead of the newest stamp seen (future_stamp)", low=0.0, low_open=True,
        read_only=False),
     _p("estimator.time_reset_threshold", 1.0, "float", "s",
-       "a stamp this far behind the newest seen (bag loop, sim reset) resets buffers and filters (time_reset)",
+       "a stamp this far behind its own stream's last (bag loop, sim reset) resets buffers and filters (time_reset)",
        low=0.0, low_open=True, read_only=False),
     _p("estimator.position_max", 100.0, "float", "m", "largest admissible |position| of pose and markers",
        low=0.0, low_open=True, read_only=False),

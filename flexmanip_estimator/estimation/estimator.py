@@ -16,8 +16,9 @@ frame not frames.body/frames.world; wrench frame not estimator.input_ft_frame), 
 ``too_large`` (estimator.*_max limits),
 ``bad_quaternion`` (| |q| − 1 | > estimator.quat_norm_tol; else normalised), ``bad_markers``
 (wrong count), ``out_of_order``/``duplicate`` (stamp not after the stream's last; dropped),
-``future_stamp`` (> estimator.future_tolerance ahead of the newest stamp seen; 20 in a row
-are taken as a forward time jump), ``time_reset`` (a stamp more than
+``future_stamp`` (> estimator.future_tolerance ahead of the newest stamp seen, 20 in a row
+are taken as a forward time jump; or ahead of its own stream's last, 3 in a row are a gap in
+it), ``time_reset`` (a stamp more than
 estimator.time_reset_threshold behind its stream's last: buffers and filters reset, the sample kept),
 ``out_of_reach`` (a marker beyond the inextensible link's reach or a fit residual above
 estimator.marker_residual_max), ``ill_conditioned`` (ModelError or cond > estimator.cond_max),
@@ -55,6 +56,7 @@ _INPUTS = ("pose", "twist", "markers", "wrench")
 _AB_DT_REF = 1.0 / 240.0  # marker interval at which estimator.ab_rate_cutoff holds (with ab_noise_ref)
 _WARM_START_NS = 20_000_000  # reuse the previous estimate's link tension if it is at most 20 ms old
 _FUTURE_RESET_COUNT = 20  # consecutive future stamps accepted as a forward time jump
+_STREAM_JUMP_COUNT = 3  # consecutive samples of one input far ahead of its last, taken as a gap in it
 
 
 @dataclass(frozen=True)
@@ -211,6 +213,7 @@ class Estimator:
         self._dt: dict[str, float] = dict.fromkeys(_INPUTS, 0.0)
         self._newest: int | None = None
         self._future_run = 0
+        self._jump: dict[str, tuple[int, int]] = {}  # input -> (count, stamp) of its run of stamps far ahead of it
         self._pending: list[tuple[int, str, Any]] = []
         self._alpha_last = 0.0
         self._last_fit: Any = None
@@ -255,6 +258,20 @@ class Estimator:
                                         f"{kind} stamp {(t - newest) * 1e-9:.3f} s ahead of the newest seen")
                 self._reset(t, f"{kind} stamps jumped ahead {(t - newest) * 1e-9:.3f} s")
                 reset = True
+        if not reset and own is not None and t > own + self._future_ns:
+            # Ahead of its *own* stream by more than the tolerance, though not of the newest stamp seen
+            # (the node handled other inputs ahead of this one): one such outlier accepted would refuse
+            # the stream's next future_tolerance of samples as out_of_order (measured in
+            # test_robust_node.py: 400 ms of wrenches lost to one corrupt stamp). Taken as the stream
+            # resuming after a gap only when _STREAM_JUMP_COUNT consecutive samples of it agree.
+            n, t_prev = self._jump.get(kind, (0, 0))
+            n = n + 1 if 0 < t - t_prev <= self._future_ns else 1
+            if n < _STREAM_JUMP_COUNT:
+                self._jump[kind] = (n, t)
+                return self._reject(t, "future_stamp",
+                                    f"{kind} stamp {(t - own) * 1e-9:.3f} s ahead of the stream's last")
+        if self._jump:
+            self._jump.pop(kind, None)
         if not reset:
             last = self._last[kind]
             if last is not None and t <= last:

@@ -47,6 +47,7 @@ class Track:
     alpha: Any = field(default_factory=list)    # (n,) rad
     rejections: Counter = field(default_factory=Counter)
     bias: list[float] | None = None
+    counters: dict[str, int] = field(default_factory=dict)  # the estimator's own: every input, by reason
 
     def add(self, result: Any) -> None:
         """Record an Estimate (has ``lam``) or a Rejection (has ``reason``)."""
@@ -215,6 +216,10 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
         raw_sum = np.zeros(6)
         raw_n = 0
         model_name = next(iter(estimators))
+        world = str(params.get("frames.world", "world"))
+        # pose/markers frame ids: checked by an estimator that takes them (the node does the same), else here
+        frame_ok = {name: (convert.takes_frame_id(est.on_pose), convert.takes_frame_id(est.on_markers))
+                    for name, est in ests}
         n_msg = 0
         for role, log_ns, msg in reader.messages(roles, stop_ns=stop_ns):
             n_msg += 1
@@ -241,8 +246,12 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
                         tin.values.append(R @ tau[3:])
             elif role == "pose":
                 st, p, quat = convert.pose_from_msg(msg)
-                for _, est in ests:
-                    est.on_pose(st, p, quat)
+                frame = convert.frame_id(msg)
+                for name, est in ests:
+                    if frame_ok[name][0]:
+                        est.on_pose(st, p, quat, frame)
+                    elif frame == world:
+                        est.on_pose(st, p, quat)
                 n = float(np.linalg.norm(quat))
                 if 0.5 < n < 1.5:  # a bad quaternion is the estimator's business; keep the last R
                     R = quat_to_matrix(quat / n)
@@ -252,8 +261,12 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
                     est.on_twist(st, frame, lin, ang)
             elif role == "markers":
                 st, pts = convert.markers_from_msg(msg)
-                for _, est in ests:
-                    est.on_markers(st, pts)
+                frame = convert.frame_id(msg)
+                for name, est in ests:
+                    if frame_ok[name][1]:
+                        est.on_markers(st, pts, frame)
+                    elif frame == world:
+                        est.on_markers(st, pts)
             else:
                 st, _, force, _ = convert.wrench_from_msg(msg)
                 ser = measured if role == "measured" else truth
@@ -266,6 +279,9 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
     for name, est in ests:
         tracks[name].finish()
         tracks[name].bias = find_bias(est)
+        counters = getattr(est, "counters", None)
+        if isinstance(counters, Mapping):
+            tracks[name].counters = {str(k): int(v) for k, v in counters.items()}
     return ReplayData(
         info=info, params_path=params_path, inputs=inputs, first_wrench_ns=first_ns,
         tare_window_s=max(0.0, tare_window_s), input_force=fin.finish(), input_torque=tin.finish(),
@@ -311,6 +327,7 @@ def build_report(data: ReplayData) -> dict[str, Any]:
         "inputs": data.inputs,
         "estimates": model.count,
         "rejections": rep["rejections"],
+        "counters": dict(model.counters),
         "seconds": seconds,
         "wall_seconds": data.wall_s,
         "matched": rep.get("matched", 0),

@@ -21,6 +21,7 @@ hold and handles it in stamp order (:meth:`ContactForceEstimatorNode._pump`).
 
 from __future__ import annotations
 
+import heapq
 import math
 import sys
 import time
@@ -194,6 +195,7 @@ class ContactForceEstimatorNode(Node):
         self._factory = estimator_factory or default_estimator_factory
         self.estimator = self._factory(self.rig, values)
         self._est_on_wrench = self.estimator.on_wrench
+        self._frame_warned: set[str] = set()
 
         self._gate = _Gate(self, float(values["log.throttle"]))
         self._stats = {key: _InputStats() for key in INPUTS}
@@ -303,23 +305,30 @@ class ContactForceEstimatorNode(Node):
         """
         seq = self._seq
         seq[kind].see(info)
-        batch: list[tuple[int, int, Any]] = [(_received(info), kind, msg)]
+        runs: list[list[tuple[int, int, Any]]] = [[] for _ in self._takers]
+        runs[kind].append((_received(info), kind, msg))
+        n = 1
         try:
             for k, (handle, msg_type) in enumerate(self._takers):
                 gap = seq[k]
+                run = runs[k]
                 for _ in range(_DRAIN_MAX):
                     with handle:
                         taken = handle.take_message(msg_type, False)
                     if taken is None:
                         break
                     gap.see(taken[1])
-                    batch.append((_received(taken[1]), k, taken[0]))
+                    run.append((_received(taken[1]), k, taken[0]))
+                    n += 1
         except Exception:  # a subscription destroyed during shutdown: handle what we have
             pass
-        if len(batch) > 1:
-            batch.sort(key=_order)  # stable: equal receive times keep the order taken
         handlers = self._handlers
-        for _, k, m in batch:
+        if n == 1:
+            handlers[kind](msg)
+            return
+        # k-way merge by receive time: never reorders messages of one topic (a sort did: the rmw's
+        # receive stamps are not monotonic in take order, and every swap cost a sample as out_of_order)
+        for _, k, m in heapq.merge(*runs, key=_order):
             handlers[k](m)
 
     def _one_wrench(self, msg: WrenchStamped) -> None:
@@ -348,13 +357,29 @@ class ContactForceEstimatorNode(Node):
         reason = str(getattr(rej, "reason", "rejected"))
         st = self._stats[key]
         st.rejected[reason] = st.rejected.get(reason, 0) + 1
+        if reason == "bad_frame":
+            self._warn_frame_once(key, str(getattr(rej, "detail", "")))
+            return
         self._gate.warn(f"{key}.{reason}", f"{INPUTS[key][1]} ({self.values[INPUTS[key][0]]}) rejected: "
                         f"{reason}: {getattr(rej, 'detail', '')}")
+
+    def _warn_frame_once(self, key: str, detail: str) -> None:
+        """A wrong frame_id is a configuration error: one warning per topic, then only the counters."""
+        if key in self._frame_warned:
+            return
+        self._frame_warned.add(key)
+        self.get_logger().warning(
+            f"{INPUTS[key][1]} on {self.values[INPUTS[key][0]]}: wrong frame ({detail}); every such message "
+            "is rejected (bad_frame, counted in /diagnostics); this warning is not repeated")
 
     def _count_wrench_rejection(self, rej: Any) -> None:
         reason = str(getattr(rej, "reason", "rejected"))
         detail = str(getattr(rej, "detail", ""))
         self._wrench_rejected[reason] = self._wrench_rejected.get(reason, 0) + 1
+        if reason == "bad_frame":
+            self._stats["input_wrench"].rejected[reason] = self._stats["input_wrench"].rejected.get(reason, 0) + 1
+            self._warn_frame_once("input_wrench", detail)
+            return
         key = input_of_reason(reason, detail)
         if key is not None:
             self._stats[key].stale_wrenches += 1
