@@ -1,0 +1,576 @@
+"""Issue 8 against the live node (``python -m flexmanip_estimator.ros.node``, a subprocess, private DDS domain).
+
+* a fuzzed mixture of good and bad messages over DDS: the node stays alive, publishes no non-finite
+  estimate, and shows the rejections by reason in /diagnostics;
+* wrong frame ids on every input: rejected, one warning per topic;
+* a publisher process that is killed (SIGKILL) and comes back: estimates resume (recovery measured);
+* bursts of 10x the sensor rate: the node stays alive, keeps publishing sound estimates, and accounts
+  for every wrench it received (published or dropped by reason).
+
+The rig is the consistent swinging rig of test_robust_estimator.py.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip("rclpy")
+
+from builtin_interfaces.msg import Time  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, WrenchStamped  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
+from test_robust_estimator import (  # noqa: E402
+    CORRUPTIONS,
+    KINDS,
+    NS,
+    T0,
+    corrupt,
+    deliver,
+    fresh,
+    rig_stream,
+)
+
+from flexmanip_estimator.estimation.estimator import REASONS, Rejection  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+TOPICS = {"pose": "/flexmanip/body/pose", "twist": "/flexmanip/body/twist", "markers": "/flexmanip/arm/markers",
+          "wrench": "/flexmanip/input_wrench"}
+TYPES = {"pose": PoseStamped, "twist": TwistStamped, "markers": PoseArray, "wrench": WrenchStamped}
+EST_TOPIC = "/flexmanip/contact_wrench/estimate"
+STATUS = {"pose": "body pose", "twist": "body twist", "markers": "arm markers", "wrench": "input wrench"}
+
+# Every node of this file has its own topics and hardware_id: another test process on this machine that
+# drew the same random ROS_DOMAIN_ID (conftest.py) must not feed it (seen once: 1200 foreign wrenches).
+REL = f"/r{os.getpid()}"
+REL_HW = f"robust{os.getpid()}"
+PARAMS_RELIABLE = f"""\
+contact_force_estimator:
+  ros__parameters:
+    topics:
+      body_pose: {REL}{TOPICS["pose"]}
+      body_twist: {REL}{TOPICS["twist"]}
+      markers: {REL}{TOPICS["markers"]}
+      input_wrench: {REL}{TOPICS["wrench"]}
+      estimate: {REL}{EST_TOPIC}
+    qos:
+      inputs: reliable
+      depth: 5000
+      estimate_depth: 5000
+    diagnostics:
+      period: 0.25
+      hardware_id: {REL_HW}
+    log:
+      throttle: 0.5
+"""
+BURST = f"/b{os.getpid()}"  # the burst node's own topics: the two nodes of this file never hear each other
+BURST_HW = f"burst{os.getpid()}"
+PARAMS_SENSOR = f"""\
+contact_force_estimator:
+  ros__parameters:
+    diagnostics:
+      period: 0.25
+      hardware_id: {BURST_HW}
+    log:
+      throttle: 0.5
+    topics:
+      body_pose: {BURST}{TOPICS["pose"]}
+      body_twist: {BURST}{TOPICS["twist"]}
+      markers: {BURST}{TOPICS["markers"]}
+      input_wrench: {BURST}{TOPICS["wrench"]}
+      estimate: {BURST}{EST_TOPIC}
+"""
+
+
+def _time(ns: int) -> Time:
+    return Time(sec=ns // NS, nanosec=ns % NS)
+
+
+def _ns(t: Time) -> int:
+    return t.sec * NS + t.nanosec
+
+
+def to_msg(t: int, kind: str, payload):
+    """(stamp, kind, payload) of the rig stream -> a ROS message."""
+    m = TYPES[kind]()
+    m.header.stamp = _time(t)
+    if kind == "pose":
+        p, q = payload[0], payload[1]
+        m.header.frame_id = payload[2] if len(payload) > 2 else "world"
+        pp, o = m.pose.position, m.pose.orientation
+        pp.x, pp.y, pp.z = (float(v) for v in p)
+        o.x, o.y, o.z, o.w = (float(v) for v in q)
+    elif kind == "twist":
+        m.header.frame_id = payload[0]
+        lin, ang = m.twist.linear, m.twist.angular
+        lin.x, lin.y, lin.z = (float(v) for v in payload[1])
+        ang.x, ang.y, ang.z = (float(v) for v in payload[2])
+    elif kind == "markers":
+        P, frame = payload if isinstance(payload, tuple) else (payload, "world")
+        m.header.frame_id = frame
+        poses = []
+        for row in P:
+            ps = Pose()
+            ps.position.x, ps.position.y, ps.position.z = (float(v) for v in row)
+            ps.orientation.w = 1.0
+            poses.append(ps)
+        m.poses = poses
+    else:
+        m.header.frame_id = payload[0]
+        f, tq = m.wrench.force, m.wrench.torque
+        f.x, f.y, f.z = (float(v) for v in payload[1])
+        tq.x, tq.y, tq.z = (float(v) for v in payload[2])
+    return m
+
+
+def wait_for(pred, timeout: float, period: float = 0.02):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(period)
+    return pred()
+
+
+class Player(Node):
+    """Publishes rig messages; records the node's estimates and /diagnostics."""
+
+    def __init__(self, name: str, qos, prefix: str = REL, hw: str = REL_HW) -> None:
+        super().__init__(name)
+        self.prefix = prefix
+        self.hw = hw
+        self.pubs = {k: self.create_publisher(TYPES[k], prefix + TOPICS[k], qos) for k in KINDS}
+        self.lock = threading.Lock()
+        self.estimates: list[tuple[int, float, tuple[float, float, float], str]] = []
+        self.diags: list[tuple[float, dict]] = []
+        self.create_subscription(WrenchStamped, prefix + EST_TOPIC, self._on_est,
+                                 QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
+
+    def _on_est(self, m: WrenchStamped) -> None:
+        f = m.wrench.force
+        with self.lock:
+            self.estimates.append((_ns(m.header.stamp), time.monotonic(), (f.x, f.y, f.z), m.header.frame_id))
+
+    def _on_diag(self, m: DiagnosticArray) -> None:
+        hw = self.hw
+        d = {s.name.split(": ", 1)[-1]: (s.level, s.message, {kv.key: kv.value for kv in s.values})
+             for s in m.status if s.hardware_id == hw}
+        if not d:
+            return
+        with self.lock:
+            self.diags.append((time.monotonic(), d))
+
+    def matched(self) -> bool:
+        return all(p.get_subscription_count() > 0 for p in self.pubs.values()) and \
+            self.count_publishers(self.prefix + EST_TOPIC) > 0
+
+    def estimates_after(self, wall: float):
+        with self.lock:
+            return [e for e in self.estimates if e[1] >= wall]
+
+    def diag_after(self, wall: float) -> dict | None:
+        with self.lock:
+            for t, d in reversed(self.diags):
+                if t >= wall:
+                    return d
+        return None
+
+    def play(self, events, rate_msgs: float = 4000.0, chunk: int = 50) -> int:
+        """Publish (stamp, kind, payload) events in order, paced to ``rate_msgs`` messages/s (``chunk`` at once)."""
+        t0 = time.monotonic()
+        for i, (t, kind, payload) in enumerate(events):
+            self.pubs[kind].publish(to_msg(t, kind, payload))
+            if i % chunk == chunk - 1:
+                lag = t0 + (i + 1) / rate_msgs - time.monotonic()
+                if lag > 0:
+                    time.sleep(lag)
+        return len(events)
+
+
+class LiveNode:
+    """The node subprocess plus its output."""
+
+    def __init__(self, params: Path) -> None:
+        env = dict(os.environ)
+        env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+        env["PYTHONUNBUFFERED"] = "1"
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "flexmanip_estimator.ros.node", "--ros-args", "--params-file", str(params)],
+            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.output: list[str] = []
+        threading.Thread(target=lambda: self.output.extend(self.proc.stdout), daemon=True).start()
+
+    def text(self) -> str:
+        return "".join(self.output)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self) -> int | None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(15.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+        return self.proc.returncode
+
+
+@pytest.fixture(scope="module")
+def ros():
+    rclpy.init()
+    ex = SingleThreadedExecutor()
+    th = threading.Thread(target=ex.spin, daemon=True)
+    th.start()
+    yield ex
+    ex.shutdown()
+    rclpy.try_shutdown()
+
+
+def start(ros, tmp_path_factory, params_text: str, qos, name: str, prefix: str = REL, hw: str = REL_HW):
+    params = tmp_path_factory.mktemp(name) / "params.yaml"
+    params.write_text(params_text)
+    node = LiveNode(params)
+    player = Player(name, qos, prefix, hw)
+    ros.add_node(player)
+    assert wait_for(player.matched, 30.0), "node did not come up:\n" + node.text()
+    return node, player
+
+
+@pytest.fixture(scope="module")
+def reliable(ros, tmp_path_factory):
+    node, player = start(ros, tmp_path_factory, PARAMS_RELIABLE,
+                         QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE), "robust_player")
+    yield node, player
+    rc = node.stop()
+    ros.remove_node(player)
+    player.destroy_node()
+    assert rc == 0, node.text()
+    assert "Traceback" not in node.text(), node.text()
+
+
+def fuzz_events(seed: int, t0: int, seconds: float, p_bad: float):
+    """The rig stream with random corruptions (bounded future jumps: int32 seconds on the wire)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    last = dict.fromkeys(KINDS, t0)
+    for t, kind, payload in rig_stream(t0, t0 + round(seconds * NS)):
+        if rng.random() < p_bad:
+            how = str(rng.choice(CORRUPTIONS))
+            c = corrupt(kind, t, payload, how, last[kind], rng)
+            if c is not None:
+                tt, pl = c
+                if tt - t > 100 * NS:
+                    tt = t + 100 * NS
+                out.append((tt, kind, pl))
+        else:
+            out.append((t, kind, payload))
+        last[kind] = t
+    return out
+
+
+def _finite_estimates(ests):
+    bad = [e for e in ests if not all(math.isfinite(v) for v in e[2])]
+    assert not bad, f"{len(bad)} non-finite estimates on {EST_TOPIC}: {bad[:3]}"
+    assert all(e[3] == "world" for e in ests)
+
+
+def test_live_fuzz_mixture(reliable):
+    node, player = reliable
+    t0 = T0 + 10 * NS
+    good = rig_stream(t0 - round(0.3 * NS), t0)
+    events = fuzz_events(8, t0, 2.5, p_bad=0.25)
+    # the same sequence through the pure core, for the expected reasons
+    ref = fresh()
+    ref_reasons: dict[str, int] = {}
+    ref_estimates = 0
+    for ev in good + events:
+        r = deliver(ref, *ev)
+        if isinstance(r, Rejection):
+            ref_reasons[r.reason] = ref_reasons.get(r.reason, 0) + 1
+        elif r is not None:
+            ref_estimates += 1
+    wall0 = time.monotonic()
+    n = player.play(good + events)
+    tail = rig_stream(t0 + round(2.5 * NS), t0 + round(3.0 * NS))  # good input returns
+    wall_tail = time.monotonic()
+    player.play(tail)
+    ok = wait_for(lambda: player.estimates_after(wall_tail), 5.0)
+    time.sleep(0.8)
+    if os.environ.get("ROBUST_DEBUG"):
+        Path(os.environ["ROBUST_DEBUG"]).write_text(repr(player.diag_after(0.0)) + "\n" + node.text())
+    assert ok, "no estimate after good input returned"  # two diagnostics periods
+    assert node.alive(), node.text()
+    ests = player.estimates_after(wall0)
+    _finite_estimates(ests)
+    n_wrench_good = sum(1 for ev in good + events + tail if ev[1] == "wrench")
+    d = player.diag_after(time.monotonic() - 0.3)
+    assert d is not None, "no /diagnostics"
+    est_status = d["estimator"][2]
+    counters = {k[len("counter."):]: int(v) for k, v in est_status.items() if k.startswith("counter.")}
+    rejected = {}
+    for kind in KINDS:
+        for k, v in d[STATUS[kind]][2].items():
+            if k.startswith("rejected."):
+                rejected[(kind, k[len("rejected."):])] = int(v)
+    dropped = {k[len("dropped."):]: int(v) for k, v in est_status.items() if k.startswith("dropped.")}
+    print(f"\nlive fuzz: {n + len(tail)} messages published, {len(ests)} estimates received "
+          f"(pure core on the same sequence without the tail: {ref_estimates}); "
+          f"pure-core reference rejections {dict(sorted(ref_reasons.items()))}")
+    print(f"live fuzz /diagnostics counters: { {r: counters.get(r) for r in REASONS if counters.get(r)} }")
+    print(f"live fuzz /diagnostics per-input rejected: {rejected}; wrench dropped: {dropped}")
+    # rejections visible by reason: every reason the pure core found (>= 3 times) shows in /diagnostics
+    for reason, cnt in ref_reasons.items():
+        if cnt >= 3:
+            assert counters.get(reason, 0) > 0, (reason, counters)
+    assert sum(counters.get(r, 0) for r in REASONS) > 0.5 * sum(ref_reasons.values())
+    assert len(ests) > 0.8 * ref_estimates, (len(ests), ref_estimates, n_wrench_good)
+    assert "estimator raised" not in node.text(), node.text()
+
+
+def test_wrong_frame_rejected_and_warned_once_per_topic(reliable):
+    node, player = reliable
+    t0 = T0 + 20 * NS
+    ev = rig_stream(t0, t0 + round(0.5 * NS))
+    bad = []
+    for t, kind, payload in ev:
+        if kind == "pose":
+            payload = (payload[0], payload[1], "map")  # noqa: PLW2901
+        elif kind == "markers":
+            payload = (payload[0], "camera")  # noqa: PLW2901
+        elif kind == "twist":
+            payload = ("imu", payload[1], payload[2])  # noqa: PLW2901
+        else:
+            payload = ("world", payload[1], payload[2])  # noqa: PLW2901
+        bad.append((t, kind, payload))
+    n_out = len(node.output)
+    wall0 = time.monotonic()
+    player.play(bad)
+    time.sleep(0.8)
+    assert node.alive(), node.text()
+    assert not player.estimates_after(wall0 + 0.2), "estimates from wrong-frame inputs"
+    d = player.diag_after(time.monotonic() - 0.3)
+    for kind in KINDS:
+        vals = d[STATUS[kind]][2]
+        assert int(vals.get("rejected.bad_frame", 0)) > 0, (kind, vals)
+    # once per topic over the node's life (the fuzz before this test had wrong frames too)
+    lines = [ln for ln in node.output if "frame" in ln and "WARN" in ln]
+    print(f"\nwrong-frame warnings ({len(node.output) - n_out} log lines during this test):\n" + "".join(lines))
+    for kind in KINDS:
+        topic_lines = [ln for ln in lines if TOPICS[kind] in ln]
+        assert len(topic_lines) == 1, (kind, topic_lines)
+    # and back to good input: estimates resume
+    t1 = t0 + round(0.5 * NS)
+    wall1 = time.monotonic()
+    player.play(rig_stream(t1, t1 + round(0.3 * NS)))
+    assert wait_for(lambda: player.estimates_after(wall1), 5.0)
+
+
+def test_time_jump_back_resets_and_says_so(reliable):
+    """A bag loop / sim-time reset: the node resets the filters, logs it, counts it, and estimates resume."""
+    node, player = reliable
+    t0 = T0 + 40 * NS
+    player.play(rig_stream(t0, t0 + round(0.5 * NS)))
+    time.sleep(0.6)
+    d = player.diag_after(time.monotonic() - 0.3)
+    resets0 = int(d["estimator"][2]["time_resets"])
+    n_out = len(node.output)
+    wall = time.monotonic()
+    t_loop = t0 - 3 * NS
+    player.play(rig_stream(t_loop, t_loop + round(0.5 * NS)))
+    got = wait_for(lambda: [e for e in player.estimates_after(wall) if e[0] < t0], 5.0)
+    assert got, "no estimate after the time jump back"
+    time.sleep(0.6)
+    d = player.diag_after(time.monotonic() - 0.3)
+    assert int(d["estimator"][2]["time_resets"]) == resets0 + 1
+    assert "jumped back" in d["estimator"][2]["last_reset"]
+    said = [ln for ln in node.output[n_out:] if "reset" in ln and ("WARN" in ln or "INFO" in ln)]
+    assert said, "the node did not say that it reset"
+    print(f"\ntime jump back 3.5 s: first estimate {(got[0][0] - t_loop) / NS * 1e3:.1f} ms (stamp time) after the "
+          f"jump; the node said: {said[0].strip()[:200]}")
+    _finite_estimates(player.estimates_after(wall))
+
+
+PUBLISHER_CODE = r"""
+import sys, time
+sys.path.insert(0, sys.argv[1])
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from test_robust_node import Player, TOPICS, KINDS, to_msg, wait_for
+from test_robust_estimator import rig_state, FT, NS, T0
+import numpy as np
+rclpy.init()
+p = Player("robust_publisher_" + sys.argv[2], QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
+           sys.argv[3], sys.argv[4])
+assert wait_for(lambda: all(x.get_subscription_count() > 0 for x in p.pubs.values()), 30.0)
+print("FIRST", time.time_ns(), flush=True)
+k_ft = k_mc = 0
+w0 = time.monotonic()
+while True:
+    due_ft, due_mc = w0 + k_ft / 1000.0, w0 + k_mc / 240.0
+    due = min(due_ft, due_mc)
+    now = time.monotonic()
+    if due > now:
+        time.sleep(min(due - now, 0.002))
+        continue
+    t = time.time_ns()
+    s = rig_state((t - T0) / NS)
+    if due_mc <= due_ft:
+        k_mc += 1
+        p.pubs["pose"].publish(to_msg(t, "pose", (s.Ro, s.quat, "world")))
+        p.pubs["twist"].publish(to_msg(t, "twist", ("body", s.V, s.w)))
+        p.pubs["markers"].publish(to_msg(t, "markers", (s.markers, "world")))
+    else:
+        k_ft += 1
+        p.pubs["wrench"].publish(to_msg(t, "wrench", (FT, np.zeros(3), np.zeros(3))))
+"""
+
+
+def _publisher(tag: str):
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    p = subprocess.Popen([sys.executable, "-c", PUBLISHER_CODE, str(ROOT / "test"), tag, REL, REL_HW], cwd=ROOT,
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    line = p.stdout.readline()
+    assert line.startswith("FIRST"), line + p.stdout.read() if p.poll() is not None else line
+    return p, int(line.split()[1])
+
+
+def test_publisher_killed_and_back(reliable):
+    """SIGKILL the publishing process mid-stream; a new one starts 1 s later: estimates resume."""
+    node, player = reliable
+    a, _ = _publisher("a")
+    try:
+        assert wait_for(lambda: player.estimates_after(time.monotonic() - 0.2), 10.0), node.text()
+        time.sleep(0.5)
+    finally:
+        a.send_signal(signal.SIGKILL)
+        a.wait(5.0)
+    t_kill = time.monotonic()
+    time.sleep(1.0)
+    assert not player.estimates_after(t_kill + 0.3), "estimates without input"
+    b, first_ns = _publisher("b")
+    t_back = time.monotonic()
+    try:
+        got = wait_for(lambda: [e for e in player.estimates_after(t_back - 1.0) if e[0] >= first_ns], 10.0)
+        assert got, "no estimate after the publisher came back:\n" + node.text()[-2000:]
+        rec_stamp = (got[0][0] - first_ns) / NS
+        time.sleep(0.5)
+        later = [e for e in player.estimates_after(t_back) if e[0] >= first_ns]
+        _finite_estimates(later)
+        d = player.diag_after(time.monotonic() - 0.3)
+        resets = d["estimator"][2].get("time_resets")
+        future = d["estimator"][2].get("counter.future_stamp")
+        dropped = {k: v for k, v in d["estimator"][2].items() if k.startswith("dropped.")}
+        span = (later[-1][0] - later[0][0]) / NS
+        print(f"\npublisher killed and back after 1 s: first estimate {rec_stamp * 1e3:.1f} ms (stamp time) "
+              f"after the new publisher's first message; time_resets {resets}, future_stamp {future}; "
+              f"{len(later)} estimates over {span:.2f} s of stamps; wrenches dropped so far {dropped}")
+        assert rec_stamp < 0.1
+        assert len(later) > 0.5 * 1000 * span
+    finally:
+        b.send_signal(signal.SIGKILL)
+        b.wait(5.0)
+    assert node.alive(), node.text()
+
+
+@pytest.fixture(scope="module")
+def sensor(ros, tmp_path_factory):
+    node, player = start(ros, tmp_path_factory, PARAMS_SENSOR, qos_profile_sensor_data, "robust_burst", BURST, BURST_HW)
+    yield node, player
+    rc = node.stop()
+    ros.remove_node(player)
+    player.destroy_node()
+    assert rc == 0, node.text()
+
+
+def test_burst_10x_sensor_rate(sensor):
+    """Default (sensor-data) QoS; 1 s at 10x the rates (10 kHz F/T, 2.4 kHz mocap): alive, sound, accounted."""
+    node, player = sensor
+    t0 = T0 + 50 * NS
+    warm = rig_stream(t0, t0 + round(0.3 * NS))
+    player.play(warm, rate_msgs=1720.0, chunk=4)
+    time.sleep(0.6)  # the baseline: what the node had received (and counted lost) before the burst
+    d0 = player.diag_after(time.monotonic() - 0.3)
+    received0, lost0 = int(d0["input wrench"][2]["received"]), int(d0["input wrench"][2]["lost_in_transport"])
+    t1 = t0 + round(0.3 * NS)
+    burst = rig_stream(t1, t1 + NS, mocap_hz=2400.0, ft_hz=10000.0)
+    wall_b = time.monotonic()
+    player.play(burst, rate_msgs=len(burst))  # in one second of wall time if the publisher can
+    wall_e = time.monotonic()
+    t2 = t1 + NS
+    after = rig_stream(t2, t2 + round(0.5 * NS))
+    wall_a = time.monotonic()
+    player.play(after, rate_msgs=1720.0, chunk=4)
+    time.sleep(0.8)
+    assert node.alive(), node.text()
+    ests_b = [e for e in player.estimates_after(wall_b) if t1 <= e[0] < t2]
+    ests_a = [e for e in player.estimates_after(wall_a) if e[0] >= t2]
+    _finite_estimates(ests_b + ests_a)
+    # sound: the estimates match the pure core's for the same stamps
+    ref = fresh()
+    ref_lam = {}
+    for ev in warm + burst + after:
+        r = deliver(ref, *ev)
+        if ev[1] == "wrench" and hasattr(r, "lam"):
+            ref_lam[ev[0]] = r.lam
+    err = max((abs(np.array(e[2]) - ref_lam[e[0]]).max() for e in ests_b + ests_a if e[0] in ref_lam), default=0)
+    d = player.diag_after(time.monotonic() - 0.3)
+    w = d["input wrench"][2]
+    est = d["estimator"][2]
+    received = int(w["received"])
+    published = int(est["estimates_published"])
+    dropped = int(est["input_wrenches_dropped"])
+    sent = sum(1 for ev in warm + burst + after if ev[1] == "wrench")
+    print(f"\nburst: published {len(burst)} msgs in {wall_e - wall_b:.2f} s ({sent} wrenches in all); node received "
+          f"{received} wrenches, published {published} estimates, dropped {dropped} "
+          f"({ {k: v for k, v in est.items() if k.startswith('dropped.')} }); lost in transport {sent - received}; "
+          f"estimates in the burst {len(ests_b)}, after {len(ests_a)} of {sum(1 for e in after if e[1] == 'wrench')}; "
+          f"max |lam - pure core| {err:.2e} N")
+    assert ests_b, "no estimate during the burst"
+    assert len(ests_a) > 0.5 * sum(1 for e in after if e[1] == "wrench")
+    assert err < 0.5
+    # nothing silent inside the node: every received wrench is published or counted as dropped by reason
+    assert received == published + dropped, (received, published, dropped)
+    # and what DDS dropped before the node saw it (keep-last overflow) is counted from the publisher's
+    # sequence numbers (rmw message info), not silently lost. Compared from the baseline after the
+    # warm-up: samples a best-effort writer sends before the reader has matched it are lost uncountably.
+    lost = int(w["lost_in_transport"]) - lost0
+    n_sent = sum(1 for ev in burst + after if ev[1] == "wrench")
+    n_missing = n_sent - (received - received0)
+    warm_missing = sum(1 for e in warm if e[1] == "wrench") - received0
+    print(f"burst: node counted {lost} wrenches lost in transport during burst + after (sent - received "
+          f"= {n_missing}); before the burst {lost0} counted, {warm_missing} missing (sent before the reader "
+          f"had matched the writer)")
+    assert abs(lost - n_missing) <= 5, (lost, n_missing)
+
+
+@pytest.mark.parametrize("bad", ["/bad topic", "/flexmanip/{oops}", "9starts_with_digit", ""])
+def test_invalid_topic_name_one_line(tmp_path, bad):
+    """A params file with an invalid topic name: exit != 0 with one line naming it, no traceback."""
+    params = tmp_path / "bad.yaml"
+    params.write_text(f"contact_force_estimator:\n  ros__parameters:\n    topics:\n      markers: '{bad}'\n")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    res = subprocess.run([sys.executable, "-m", "flexmanip_estimator.ros.node", "--ros-args", "--params-file",
+                          str(params)], check=False, cwd=ROOT, env=env, capture_output=True, text=True, timeout=60)
+    text = res.stdout + res.stderr
+    assert res.returncode != 0, text
+    assert "Traceback" not in text, text
+    lines = [ln for ln in text.splitlines() if "topics.markers" in ln]
+    assert len(lines) == 1, text
