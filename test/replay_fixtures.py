@@ -15,6 +15,8 @@ import numpy as np
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
+from flexmanip_estimator.replay.bag import ROLE_TYPES
+
 TS = get_typestore(Stores.ROS2_JAZZY)
 T = TS.types
 MASS = 1.377
@@ -29,14 +31,7 @@ TOPICS = {
     "measured": "/flexmanip/contact_wrench/measured",
     "truth": "/truth/contact_wrench",
 }
-TYPES = {
-    "pose": "geometry_msgs/msg/PoseStamped",
-    "twist": "geometry_msgs/msg/TwistStamped",
-    "markers": "geometry_msgs/msg/PoseArray",
-    "input_wrench": "geometry_msgs/msg/WrenchStamped",
-    "measured": "geometry_msgs/msg/WrenchStamped",
-    "truth": "geometry_msgs/msg/WrenchStamped",
-}
+TYPES = ROLE_TYPES  # the replay's own role -> message type table
 BIAS = (0.3, -0.2, 0.5, 0.01, -0.02, 0.005)
 PARAMS_YAML = """\
 contact_force_estimator:
@@ -145,3 +140,22 @@ def corrupt_bag(bag: Path, seed: int = 0) -> Path:
     data[a:b] = rng.integers(0, 256, size=b - a, dtype=np.uint8).tobytes()
     f.write_bytes(bytes(data))
     return bag
+
+
+def run_cli(args, capsys):
+    """Run ``flexmanip-replay`` in-process: (exit code, stdout, stderr)."""
+    from flexmanip_estimator.replay.cli import main
+
+    rc = main([str(a) for a in args])
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def assert_one_line_error(rc, err, *words):
+    """Exit 2 with exactly one line on stderr that names every word, and no traceback."""
+    assert rc == 2, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    for w in words:
+        assert w in lines[0], lines[0]

@@ -10,8 +10,6 @@ import numpy as np
 import pytest
 import replay_fixtures as fx
 
-from flexmanip_estimator.replay.cli import main
-
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -24,19 +22,8 @@ def work(tmp_path_factory):
     return d
 
 
-def run(args, capsys):
-    rc = main([str(a) for a in args])
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
-def assert_one_line_error(rc, err, *words):
-    assert rc == 2, err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    for w in words:
-        assert w in lines[0], lines[0]
+run = fx.run_cli
+assert_one_line_error = fx.assert_one_line_error
 
 
 @pytest.mark.parametrize("bag", ["rest_mcap", "rest_sqlite"])

@@ -22,8 +22,6 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from test_robust_estimator import CORRUPTIONS, KINDS, NS, T0, corrupt, rig_stream
 
-from flexmanip_estimator.replay.cli import main
-
 REPO = Path(__file__).resolve().parents[1]
 T = fx.T
 TS = fx.TS
@@ -36,19 +34,8 @@ contact_force_estimator:
 """
 
 
-def run(args, capsys):
-    rc = main([str(a) for a in args])
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
-def one_line_exit_2(rc, err, *words):
-    assert rc == 2, err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    for w in words:
-        assert w in lines[0], lines[0]
+run = fx.run_cli
+one_line_exit_2 = fx.assert_one_line_error
 
 
 def rb_msg(t: int, kind: str, payload):
