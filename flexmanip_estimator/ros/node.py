@@ -684,7 +684,10 @@ def main(args: list[str] | None = None) -> int:
     finally:
         if node is not None:
             node.destroy_node()
-        rclpy.try_shutdown()
+        try:
+            rclpy.try_shutdown()
+        except Exception:  # rclpy's SIGINT handler shut the context down in the same instant
+            pass
     return 0
 
 
