@@ -151,13 +151,15 @@ def test_batch_equals_per_sample(shape):
     assert np.allclose(out["lam"][3], s.lam, atol=1e-12, rtol=0)
 
 
-def test_constraint_jacobian_fd():
+@pytest.mark.parametrize("axial", ["second_order", "exact"])
+def test_constraint_jacobian_fd(axial):
     """∂Ω/∂δ: body-frame translation, rotation vector and (a, b) against central differences = A."""
     for rig, shape in ((RIG, "clamped_free"), (RIG2, "tensioned")):
-        cm = ContactModel(rig, mode_shape=shape)
-        rng = np.random.default_rng(7)
+        cm = ContactModel(rig, mode_shape=shape, axial_shortening=axial)
+        rng = np.random.default_rng(7 if axial == "second_order" else 17)
         for _ in range(5):
-            R, V, w, ab, abd, _ = _state(rng)
+            # exact: large bending (q up to 9 cm), where it differs from the paper's eq. (5)
+            R, V, w, ab, abd, _ = _state(rng) if axial == "second_order" else _state_big(rng)
             Ro = rng.normal(size=3)
             _, _, _, A, _ = cm.matrices(R, V, w, ab, abd)
             h = 1e-6
@@ -486,25 +488,6 @@ def test_exact_batch_equals_per_sample(shape):
         cm.solve_batch(*arr)
     with pytest.raises(ModelError, match="stretch"):
         cm.solve(*(x[5] for x in arr))
-
-
-def test_exact_constraint_jacobian_fd():
-    for rig, shape in ((RIG, "clamped_free"), (RIG2, "tensioned")):
-        cm = ContactModel(rig, mode_shape=shape, axial_shortening="exact")
-        rng = np.random.default_rng(17)
-        for _ in range(5):
-            R, V, w, ab, abd, _ = _state_big(rng)
-            Ro = rng.normal(size=3)
-            _, _, _, A, _ = cm.matrices(R, V, w, ab, abd)
-            h = 1e-6
-            J = np.zeros((3, 8))
-            for j in range(8):
-                e = np.zeros(8)
-                e[j] = h
-                def om(e, cm=cm, Ro=Ro, R=R, ab=ab):
-                    return cm.constraint(Ro + R @ e[:3], R @ so3_exp(e[3:6]), ab + e[6:])
-                J[:, j] = (om(e) - om(-e)) / (2 * h)
-            assert np.allclose(J, A, atol=1e-9)
 
 
 @pytest.mark.parametrize("shape", ["cubic", "tensioned"])

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from ros_helpers import wait_for
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -177,16 +178,6 @@ class Rig(Node):
                 if rx >= after_ns:
                     return d
         return None
-
-
-def wait_for(pred, timeout: float, period: float = 0.02):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        value = pred()
-        if value:
-            return value
-        time.sleep(period)
-    return pred()
 
 
 @pytest.fixture(scope="module", params=["single", "events"])

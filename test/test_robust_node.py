@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from ros_helpers import wait_for
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -133,16 +134,6 @@ def to_msg(t: int, kind: str, payload):
         f.x, f.y, f.z = (float(v) for v in payload[1])
         tq.x, tq.y, tq.z = (float(v) for v in payload[2])
     return m
-
-
-def wait_for(pred, timeout: float, period: float = 0.02):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(period)
-    return pred()
 
 
 class Player(Node):
