@@ -35,20 +35,14 @@ class Ring:
         self.x = np.zeros((self.cap, dim))
         self.n = 0
         self.head = -1  # index of the newest row
-        self.dt_ema = 0.0  # running mean sample interval, s
 
     def clear(self) -> None:
         """Empty the buffer (storage kept)."""
         self.n = 0
         self.head = -1
-        self.dt_ema = 0.0
 
     def push(self, t_ns: int, row: np.ndarray | tuple[float, ...]) -> None:
         """Append the newest sample."""
-        if self.n:
-            dt = (t_ns - self.t[self.head]) * 1e-9
-            d = self.dt_ema
-            self.dt_ema = dt if d == 0.0 else d + 0.05 * (min(dt, 4.0 * d) - d)
         self.head = (self.head + 1) % self.cap
         self.t[self.head] = t_ns
         self.x[self.head] = row
