@@ -84,8 +84,9 @@ def _ns(t: Time) -> int:
 class Rig(Node):
     """Publishes the hanging-at-rest inputs from a thread; records estimates and diagnostics."""
 
-    def __init__(self) -> None:
-        super().__init__("fake_rig")
+    def __init__(self, context: rclpy.context.Context | None = None, ft_hz: float = FT_HZ) -> None:
+        super().__init__("fake_rig", context=context)
+        self.ft_hz = ft_hz
         qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_pose = self.create_publisher(PoseStamped, "/flexmanip/body/pose", qos)
         self.pub_twist = self.create_publisher(TwistStamped, "/flexmanip/body/twist", qos)
@@ -140,7 +141,7 @@ class Rig(Node):
         k_mocap = 0
         while not self._stop.is_set():
             now = time.monotonic()
-            due_ft = t0 + k_ft / FT_HZ
+            due_ft = t0 + k_ft / self.ft_hz
             due_mocap = t0 + k_mocap / MOCAP_HZ
             due = min(due_ft, due_mocap)
             if due > now:

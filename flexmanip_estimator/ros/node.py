@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import heapq
 import math
+import signal
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -36,6 +37,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.signals import SignalHandlerOptions
 from std_srvs.srv import Trigger
 
 from flexmanip_estimator import convert
@@ -652,13 +654,44 @@ def make_executor(kind: str = "single") -> rclpy.executors.Executor:
     return rclpy.executors.SingleThreadedExecutor()
 
 
+class _StopOnSignal:
+    """SIGINT/SIGTERM set a flag that the spin loop checks; a second signal raises KeyboardInterrupt.
+
+    rclpy's own handler lets Python raise KeyboardInterrupt wherever the main thread is. When
+    that is inside a pybind11 call (the EventsExecutor converting a message for a callback),
+    the pending exception turns into ``RuntimeError: Unable to convert call argument``, a
+    traceback and exit 1 (seen in CI). A flag only ever stops the node between two wake-ups.
+    """
+
+    def __init__(self) -> None:
+        self.stop = False
+        self.executor: rclpy.executors.Executor | None = None
+        self._previous = {sig: signal.signal(sig, self) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def __call__(self, signum: int, frame: Any) -> None:
+        if self.stop:  # a second Ctrl-C: the user wants out now
+            raise KeyboardInterrupt
+        self.stop = True
+        wake = getattr(self.executor, "wake", None)
+        if wake is not None:
+            try:
+                wake()  # return from the executor's wait now, not at the next timeout
+            except Exception:
+                pass
+
+    def restore(self) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
 def main(args: list[str] | None = None) -> int:
-    """Console script ``contact_force_estimator``: exit 0 on SIGINT, 1 with one line on a bad parameter."""
+    """Console script ``contact_force_estimator``: exit 0 on SIGINT/SIGTERM, 1 with one line on a bad parameter."""
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as exc:  # e.g. an unreadable --params-file: rcl says which
         print(f"{NODE_NAME}: cannot start: {str(exc).strip().splitlines()[0]}", file=sys.stderr)
         return 2
+    stopper = _StopOnSignal()
     node = None
     try:
         try:
@@ -666,30 +699,24 @@ def main(args: list[str] | None = None) -> int:
         except ParamError as exc:
             rclpy.logging.get_logger(NODE_NAME).fatal(f"invalid parameter: {exc}")
             return 1
-        kind = str(node.values["executor"])
-        executor = make_executor(kind)
+        executor = make_executor(str(node.values["executor"]))
         executor.add_node(node)
-        if kind == "events":
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-        else:
-            executor.spin()
+        stopper.executor = executor
+        # spin_once in a loop, not spin(): the EventsExecutor's spin() never dispatches in the
+        # rclpy 7.1 wheels, and the loop is where the stop flag is seen.
+        while not stopper.stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except Exception:
-        # Under load, a SIGINT can land while the executor is taking a message; rclpy then
-        # raises from take_message on the shut-down context. That is a clean shutdown too.
-        if rclpy.ok():
-            raise
     finally:
+        stopper.restore()
         if node is not None:
             node.destroy_node()
         try:
             rclpy.try_shutdown()
-        except Exception:  # rclpy's SIGINT handler shut the context down in the same instant
+        except Exception:  # the context was shut down from elsewhere in the same instant
             pass
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

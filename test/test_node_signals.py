@@ -1,0 +1,82 @@
+"""Ctrl-C and SIGTERM stop the node cleanly while it is busy: exit 0, no traceback.
+
+CI once caught the EventsExecutor node exiting 1 on SIGINT: rclpy's handler let a
+KeyboardInterrupt land inside a pybind11 call, which turned it into ``RuntimeError: Unable
+to convert call argument``. Each case here floods the node at 5 kHz so that the signal lands
+while a message is being taken, and repeats so a race has several chances to show.
+"""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+from ros_helpers import wait_for
+
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from test_node_live import NODE_CODE, PARAMS_YAML, ROOT, Rig  # noqa: E402
+
+REPEATS = int(os.environ.get("FLEXMANIP_SIGNAL_REPEATS", "3"))
+
+
+@pytest.fixture(scope="module")
+def flood():
+    """A rig publishing the at-rest inputs with a 5 kHz input wrench, in its own rclpy context."""
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    rig = Rig(context=ctx, ft_hz=5000.0)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(rig)
+    spin = threading.Thread(target=executor.spin, daemon=True)
+    spin.start()
+    rig.start()
+    try:
+        yield rig
+    finally:
+        rig.stop()
+        executor.shutdown()
+        rig.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("executor", ["single", "events"])
+def test_signal_while_flooded_exits_zero(flood, tmp_path, executor: str, sig: int) -> None:
+    params = tmp_path / "params.yaml"
+    params.write_text(PARAMS_YAML)
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    rnd = random.Random(f"{executor}{sig}")
+    for attempt in range(REPEATS):
+        proc = subprocess.Popen(
+            [sys.executable, "-c", NODE_CODE, "--ros-args", "--params-file", str(params),
+             "-p", f"executor:={executor}"],
+            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )
+        output: list[str] = []
+        reader = threading.Thread(target=lambda p=proc, o=output: o.extend(p.stdout), daemon=True)
+        reader.start()
+        try:
+            n0 = len(flood.estimates)
+            busy = wait_for(lambda n0=n0: len(flood.estimates) > n0 + 200, timeout=30.0)
+            assert busy, "the node never estimated:\n" + "".join(output)
+            time.sleep(rnd.uniform(0.0, 0.3))
+            proc.send_signal(sig)
+            rc = proc.wait(15.0)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(5.0)
+        reader.join(5.0)
+        text = "".join(output)
+        assert rc == 0, f"attempt {attempt}: exit {rc}\n{text}"
+        assert "Traceback" not in text, f"attempt {attempt}:\n{text}"
