@@ -709,14 +709,15 @@ def main(args: list[str] | None = None) -> int:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        stopper.restore()
         if node is not None:
             node.destroy_node()
         try:
             rclpy.try_shutdown()
         except Exception:  # the context was shut down from elsewhere in the same instant
             pass
+        stopper.restore()
     return 0
+
 
 if __name__ == "__main__":
     sys.exit(main())
