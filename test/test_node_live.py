@@ -181,21 +181,26 @@ class Rig(Node):
         return None
 
 
-@pytest.fixture(scope="module", params=["single", "events"])
-def live(request, tmp_path_factory: pytest.TempPathFactory):
-    params = tmp_path_factory.mktemp("node") / "params.yaml"
+def spawn_node(params: Path, executor: str) -> tuple[subprocess.Popen, list[str], threading.Thread]:
+    """Start the node subprocess with ``params`` written from PARAMS_YAML; its output lines collect in a list."""
     params.write_text(PARAMS_YAML)
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env.setdefault("PYTHONUNBUFFERED", "1")
     proc = subprocess.Popen(
         [sys.executable, "-c", NODE_CODE, "--ros-args", "--params-file", str(params),
-         "-p", f"executor:={request.param}"],
+         "-p", f"executor:={executor}"],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
     output: list[str] = []
     reader = threading.Thread(target=lambda: output.extend(proc.stdout), daemon=True)
     reader.start()
+    return proc, output, reader
+
+
+@pytest.fixture(scope="module", params=["single", "events"])
+def live(request, tmp_path_factory: pytest.TempPathFactory):
+    proc, output, _ = spawn_node(tmp_path_factory.mktemp("node") / "params.yaml", request.param)
     rclpy.init()
     rig = Rig()
     executor = SingleThreadedExecutor()

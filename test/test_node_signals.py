@@ -11,8 +11,6 @@ from __future__ import annotations
 import os
 import random
 import signal
-import subprocess
-import sys
 import threading
 import time
 
@@ -22,7 +20,7 @@ from ros_helpers import wait_for
 rclpy = pytest.importorskip("rclpy")
 
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from test_node_live import NODE_CODE, PARAMS_YAML, ROOT, Rig  # noqa: E402
+from test_node_live import Rig, spawn_node  # noqa: E402
 
 REPEATS = int(os.environ.get("FLEXMANIP_SIGNAL_REPEATS", "3"))
 
@@ -50,21 +48,9 @@ def flood():
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 @pytest.mark.parametrize("executor", ["single", "events"])
 def test_signal_while_flooded_exits_zero(flood, tmp_path, executor: str, sig: int) -> None:
-    params = tmp_path / "params.yaml"
-    params.write_text(PARAMS_YAML)
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("PYTHONUNBUFFERED", "1")
     rnd = random.Random(f"{executor}{sig}")
     for attempt in range(REPEATS):
-        proc = subprocess.Popen(
-            [sys.executable, "-c", NODE_CODE, "--ros-args", "--params-file", str(params),
-             "-p", f"executor:={executor}"],
-            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )
-        output: list[str] = []
-        reader = threading.Thread(target=lambda p=proc, o=output: o.extend(p.stdout), daemon=True)
-        reader.start()
+        proc, output, reader = spawn_node(tmp_path / "params.yaml", executor)
         try:
             n0 = len(flood.estimates)
             busy = wait_for(lambda n0=n0: len(flood.estimates) > n0 + 200, timeout=30.0)
