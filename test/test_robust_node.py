@@ -494,12 +494,28 @@ def test_burst_10x_sensor_rate(sensor):
     """Default (sensor-data) QoS; 1 s at 10x the rates (10 kHz F/T, 2.4 kHz mocap): alive, sound, accounted."""
     node, player = sensor
     t0 = T0 + 50 * NS
-    warm = rig_stream(t0, t0 + round(0.3 * NS))
-    player.play(warm, rate_msgs=1720.0, chunk=4)
+    # Warm up in 0.3 s segments until the node has received wrenches, then one segment more. The
+    # publishers' subscription count says the writers matched; a best-effort sample reaches the node
+    # only once its reader has matched the writer too, which took ~2 s once under CI load (the node
+    # then saw nothing before this burst).
+    warm: list = []
+    t1 = t0
+    seen = False
+    deadline = time.monotonic() + 30.0
+    while True:
+        seg = rig_stream(t1, t1 + round(0.3 * NS))
+        player.play(seg, rate_msgs=1720.0, chunk=4)
+        warm += seg
+        t1 += round(0.3 * NS)
+        if seen:
+            break
+        time.sleep(0.3)  # > one diagnostics period
+        d = player.diag_after(time.monotonic() - 0.3)
+        seen = d is not None and int(d["input wrench"][2]["received"]) > 0
+        assert seen or time.monotonic() < deadline, "the node received no input wrench in 30 s:\n" + node.text()
     time.sleep(0.6)  # the baseline: what the node had received (and counted lost) before the burst
     d0 = player.diag_after(time.monotonic() - 0.3)
     received0, lost0 = int(d0["input wrench"][2]["received"]), int(d0["input wrench"][2]["lost_in_transport"])
-    t1 = t0 + round(0.3 * NS)
     burst = rig_stream(t1, t1 + NS, mocap_hz=2400.0, ft_hz=10000.0)
     wall_b = time.monotonic()
     player.play(burst, rate_msgs=len(burst))  # in one second of wall time if the publisher can
