@@ -269,6 +269,16 @@ def test_one_estimate_per_wrench_at_rest(live) -> None:
     assert med < 50.0
 
 
+def test_diagnostics_count_each_inputs_publishers(live) -> None:
+    """Each input's status lists the publishers the node's graph knows: the rig's one on each topic."""
+    rig, _, _ = live
+    d = wait_for(lambda: rig.latest_diag(time.time_ns() - int(0.3 * NS)), timeout=15.0)
+    assert d is not None, "no /diagnostics"
+    for human in ("body pose", "body twist", "arm markers", "input wrench"):
+        values = {kv.key: kv.value for kv in d[f"contact_force_estimator: {human}"].values}
+        assert values.get("publishers") == "1", (human, values)
+
+
 def test_stale_pose_stops_estimates_and_reports_error(live) -> None:
     rig, _, output = live
     rig.publish_pose = False

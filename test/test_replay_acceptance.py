@@ -102,3 +102,23 @@ def test_through_node_same_estimates_as_offline(through_node):
     assert rep["n_diff_over_1e-6"] == 0, (
         f"{bag.name}: {rep['n_diff_over_1e-6']} of {rep['common']} common estimates differ by > 1e-6 N "
         f"(max {rep['max_abs_diff_vs_offline']:.3g} N)")
+
+
+def test_through_node_waits_for_a_publisher_on_each_input() -> None:
+    """The through-node player plays only once the node's /diagnostics list a publisher on all four inputs."""
+    from types import SimpleNamespace as NS
+
+    from flexmanip_estimator.replay.through_node import _inputs_known
+
+    def arr(*counts: str, key: str = "publishers") -> NS:
+        names = ("body pose", "body twist", "arm markers", "input wrench")
+        status = [NS(name=f"{NODE_NAME}: {n}", values=[NS(key="topic", value="/t"), NS(key=key, value=c)])
+                  for n, c in zip(names, counts, strict=False)]
+        status.append(NS(name=f"{NODE_NAME}: estimator", values=[NS(key="estimates_published", value="0")]))
+        status.append(NS(name="other_node: x", values=[NS(key="publishers", value="0")]))
+        return NS(status=status)
+
+    assert _inputs_known(arr("1", "1", "1", "2")) is True
+    assert _inputs_known(arr("1", "0", "1", "1")) is False  # the twist's writer not matched yet
+    assert _inputs_known(arr("1", "1", "1")) is False  # an input missing from the array
+    assert _inputs_known(arr("1", "1", "1", "1", key="other")) is None  # an older node: no such key

@@ -177,7 +177,18 @@ def run_through_node(bag: str | Path, params_path: str | Path, params: Mapping[s
         while rec_sub.get_publisher_count() == 0:
             check_alive("waiting for the recorder to match the estimate publisher")
             time.sleep(0.05)
-        time.sleep(0.3)  # let the reliable/best-effort handshakes settle
+        # The publishers' subscription counts say our writers matched the node's readers; a best-effort
+        # sample is only kept once the node's reader has matched the writer as well (seconds later,
+        # once, under CI load). The node's /diagnostics shows the publishers its graph knows per input.
+        t_ask = time.monotonic_ns()
+        while True:
+            known = [_inputs_known(m) for t, m in list(diags) if t > t_ask]
+            if any(k is not False for k in known):
+                if None in known:  # a node without the "publishers" key: the old fixed wait
+                    time.sleep(0.3)
+                break
+            check_alive("waiting for the node's /diagnostics to list a publisher on each input")
+            time.sleep(0.05)
         tare_answer = None
         if tare_window_s > 0:
             client = node.create_client(Trigger, f"/{NODE_NAME}/tare")
@@ -258,6 +269,15 @@ def run_through_node(bag: str | Path, params_path: str | Path, params: Mapping[s
         shutil.rmtree(log_dir, ignore_errors=True)  # keep the node's log only when something is off
         rep["node_log"] = None
     return rep
+
+
+def _inputs_known(arr: Any) -> bool | None:
+    """Whether the node's DiagnosticArray lists ≥ 1 publisher on each of its inputs (None: no such key)."""
+    counts = [kv.value for st in arr.status if st.name.startswith(NODE_NAME)
+              for kv in st.values if kv.key == "publishers"]
+    if not counts:
+        return None
+    return len(counts) == len(INPUT_ROLES) and all(c.isdigit() and int(c) > 0 for c in counts)
 
 
 _DIAG_KEYS = ("received", "rejected", "estimates_published", "input_wrenches_dropped", "tare",

@@ -472,8 +472,11 @@ class ContactForceEstimatorNode(Node):
 
         wrench_stats = self._stats["input_wrench"]
         wrenches_period = wrench_stats.received - wrench_stats.received_at_diag
-        for key, (topic_param, human) in INPUTS.items():
+        for sub, (key, (topic_param, human)) in zip(self._subs, INPUTS.items(), strict=True):
             st = self._stats[key]
+            # Publishers this node's graph knows on the topic: from the same discovery data that
+            # matches its reader, so a player can wait for it before sending best-effort samples.
+            n_pubs = sub.get_publisher_count()
             n = st.received - st.received_at_diag
             n_rej = sum(st.rejected.values())
             rej_period = n_rej - st.rejected_at_diag
@@ -482,7 +485,7 @@ class ContactForceEstimatorNode(Node):
             age = now - st.last_rx
             topic = str(v[topic_param])
             if st.received == 0:
-                level, msg = ERROR, f"no message received on {topic}"
+                level, msg = ERROR, f"no message received on {topic}" + ("" if n_pubs else " (no publisher)")
             elif age > max_age:
                 level, msg = ERROR, f"stale: last message {age:.2f} s ago on {topic} (max_input_age {max_age:g} s)"
             elif key != "input_wrench" and stale_period > 0 and wrenches_period > 0 and (
@@ -497,6 +500,7 @@ class ContactForceEstimatorNode(Node):
                 level, msg = OK, f"{n / dt:.0f} Hz"
             values = [
                 ("topic", topic),
+                ("publishers", str(n_pubs)),
                 ("rate_hz", f"{n / dt:.1f}"),
                 ("age_s", "never" if st.received == 0 else f"{age:.3f}"),
                 ("received", str(st.received)),
