@@ -131,11 +131,13 @@ def test_tensioned_fixed_point_and_explicit_tension():
     assert worst < 1e-3  # fixed-point residual in N (typically < 1e-8; ~1e-4 when the link is nearly slack)
 
 
+@pytest.mark.parametrize("axial", ["second_order", "exact"])
 @pytest.mark.parametrize("shape", ["clamped_free", "tensioned"])
-def test_batch_equals_per_sample(shape):
-    cm = ContactModel(RIG2, mode_shape=shape)
-    rng = np.random.default_rng(6)
-    states = [_state(rng) for _ in range(50)]
+def test_batch_equals_per_sample(shape, axial):
+    exact = axial == "exact"
+    cm = ContactModel(RIG2, mode_shape=shape, axial_shortening="exact" if exact else None)
+    rng = np.random.default_rng(16 if exact else 6)
+    states = [(_state_big if exact else _state)(rng) for _ in range(50)]
     arr = [np.array([st[k] for st in states]) for k in range(6)]
     out = cm.solve_batch(*arr)
     for i, st in enumerate(states):
@@ -147,8 +149,16 @@ def test_batch_equals_per_sample(shape):
         assert abs(out["tension"][i] - s.tension) <= 1e-12
     T = rng.uniform(0, 30, 50)
     out = cm.solve_batch(*arr, tension=T)
-    s = cm.solve(*states[3], tension=T[3])
-    assert np.allclose(out["lam"][3], s.lam, atol=1e-12, rtol=0)
+    for i in (3, 17) if exact else (3,):
+        s = cm.solve(*states[i], tension=T[i])
+        assert np.allclose(out["lam"][i], s.lam, atol=1e-12, rtol=0)
+    if exact:  # an over-stretched sample is rejected in both paths
+        arr[3] = arr[3].copy()
+        arr[3][5] = [0.3, 0.0]
+        with pytest.raises(ModelError, match="stretch"):
+            cm.solve_batch(*arr)
+        with pytest.raises(ModelError, match="stretch"):
+            cm.solve(*(x[5] for x in arr))
 
 
 @pytest.mark.parametrize("axial", ["second_order", "exact"])
@@ -460,34 +470,6 @@ def test_exact_differs_from_second_order_at_large_bending():
     small = np.array([1e-3, 0.0])
     ls, le = cm_s.solve(np.eye(3), z, z, small, z[:2], tau).lam, cm_e.solve(np.eye(3), z, z, small, z[:2], tau).lam
     assert np.abs(le - ls).max() < 1e-6
-
-
-@pytest.mark.parametrize("shape", ["clamped_free", "tensioned"])
-def test_exact_batch_equals_per_sample(shape):
-    cm = ContactModel(RIG2, mode_shape=shape, axial_shortening="exact")
-    rng = np.random.default_rng(16)
-    states = [_state_big(rng) for _ in range(50)]
-    arr = [np.array([st[k] for st in states]) for k in range(6)]
-    out = cm.solve_batch(*arr)
-    for i, st in enumerate(states):
-        s = cm.solve(*st)
-        assert np.allclose(out["lam"][i], s.lam, atol=1e-12, rtol=0)
-        assert np.allclose(out["lam_body"][i], s.lam_body, atol=1e-12, rtol=0)
-        assert np.allclose(out["mu_dot"][i], s.mu_dot, atol=1e-12, rtol=0)
-        assert abs(out["cond"][i] - s.cond) <= 1e-12 * s.cond
-        assert abs(out["tension"][i] - s.tension) <= 1e-12
-    T = rng.uniform(0, 30, 50)
-    out = cm.solve_batch(*arr, tension=T)
-    for i in (3, 17):
-        s = cm.solve(*states[i], tension=T[i])
-        assert np.allclose(out["lam"][i], s.lam, atol=1e-12, rtol=0)
-    # an over-stretched sample is rejected in both paths
-    arr[3] = arr[3].copy()
-    arr[3][5] = [0.3, 0.0]
-    with pytest.raises(ModelError, match="stretch"):
-        cm.solve_batch(*arr)
-    with pytest.raises(ModelError, match="stretch"):
-        cm.solve(*(x[5] for x in arr))
 
 
 @pytest.mark.parametrize("shape", ["cubic", "tensioned"])
