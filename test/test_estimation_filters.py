@@ -27,20 +27,24 @@ def _run(f, t, y):
     return np.array([o[0][0] for o in out]), np.array([o[1][0] for o in out])
 
 
-@pytest.mark.parametrize("fc", [10.0, 15.0])
-def test_sinusoid_lag_and_gain(fc):
+def _sine_fit(f, w: float):
+    """Feed sin(w t) for 12 s; least-squares [cos, sin] coefficients of the rate and of the position after 3 s."""
     t = np.arange(int(12 * FS)) * DT
-    w = 2 * math.pi * 1.0
-    pos, rate = _run(TrackingFilter(1, fc), t, np.sin(w * t))
+    pos, rate = _run(f, t, np.sin(w * t))
     m = t > 3
     X = np.c_[np.cos(w * t[m]), np.sin(w * t[m])]
-    c, *_ = np.linalg.lstsq(X, rate[m], rcond=None)
+    return np.linalg.lstsq(X, rate[m], rcond=None)[0], np.linalg.lstsq(X, pos[m], rcond=None)[0]
+
+
+@pytest.mark.parametrize("fc", [10.0, 15.0])
+def test_sinusoid_lag_and_gain(fc):
+    w = 2 * math.pi * 1.0
+    c, cp = _sine_fit(TrackingFilter(1, fc), w)
     lag = math.atan2(c[1], c[0]) / w
     design = math.sqrt(2) / (2 * math.pi * fc) - DT / 2
     assert lag == pytest.approx(design, abs=0.6e-3)
     assert math.hypot(*c) / w == pytest.approx(1.0, abs=2e-3)
     # the position output has (almost) no lag at low frequency (type-2 loop)
-    cp, *_ = np.linalg.lstsq(X, pos[m], rcond=None)
     assert abs(math.atan2(cp[0], cp[1]) / w) < 0.5e-3
 
 
@@ -85,12 +89,8 @@ def test_multichannel_and_reset():
 
 @pytest.mark.parametrize(("fc", "lag_max", "noise"), [(10.0, 0.6e-3, 37.1), (15.0, 0.3e-3, 66.8)])
 def test_accel_filter_lag_and_noise(fc, lag_max, noise):
-    t = np.arange(int(12 * FS)) * DT
     w = 2 * math.pi * 1.0
-    _, rate = _run(AccelTrackingFilter(1, fc), t, np.sin(w * t))
-    m = t > 3
-    X = np.c_[np.cos(w * t[m]), np.sin(w * t[m])]
-    c, *_ = np.linalg.lstsq(X, rate[m], rcond=None)
+    c, _ = _sine_fit(AccelTrackingFilter(1, fc), w)
     assert abs(math.atan2(c[1], c[0]) / w) < lag_max
     assert math.hypot(*c) / w == pytest.approx(1.0, abs=0.02)
     n = int(40 * FS)
