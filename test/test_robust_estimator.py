@@ -144,6 +144,14 @@ class Ledger:
         assert new == (1 if isinstance(r, Rejection) else 0) + deferred, (kind, r, new, deferred)
         return r
 
+    def feed_all(self, events) -> int | None:
+        """Feed every (stamp, kind, payload); the stamp of the first one that gave an estimate, or None."""
+        first = None
+        for ev in events:
+            if isinstance(self.feed(*ev), Estimate) and first is None:
+                first = ev[0]
+        return first
+
 
 def fresh(**cfg) -> Estimator:
     return Estimator(RIG, cfg)
@@ -341,11 +349,7 @@ def test_time_jump_backwards_resets_and_says_so():
     assert isinstance(first, Rejection) and first.reason == "time_reset" and "reset" in first.detail
     assert e.health()["time_resets"] == 1 and e.health()["last_reset"]["from_ns"] > t_loop
     n0 = len(led.estimates)
-    t_first = None
-    for ev in stream[1:]:
-        r = led.feed(*ev)
-        if isinstance(r, Estimate) and t_first is None:
-            t_first = ev[0]
+    t_first = led.feed_all(stream[1:])
     assert len(led.estimates) > n0
     rec = (t_first - t_loop) / NS
     print(f"recovery after a bag loop: {rec * 1e3:.2f} ms")
@@ -379,11 +383,7 @@ def test_all_publishers_silent_then_back(gap_s):
     e = fresh()
     led = warm(e, seconds=0.5)
     t = e._newest + round(gap_s * NS)
-    t_first = None
-    for ev in rig_stream(t, t + round(0.2 * NS)):
-        r = led.feed(*ev)
-        if isinstance(r, Estimate) and t_first is None:
-            t_first = ev[0]
+    t_first = led.feed_all(rig_stream(t, t + round(0.2 * NS)))
     rec = (t_first - t) / NS
     print(f"recovery after all inputs were silent for {gap_s:g} s: {rec * 1e3:.2f} ms "
           f"(future_stamp {e.counters['future_stamp']}, time_reset {e.counters['time_reset']})")
@@ -432,11 +432,7 @@ def test_single_backward_glitch_recovers():
     t = e._newest
     s = rig_state((t - T0) / NS)
     assert led.feed(t - 5 * NS, "pose", (s.Ro, s.quat)).reason == "time_reset"
-    t_first = None
-    for ev in rig_stream(t + 1, t + round(0.2 * NS)):
-        r = led.feed(*ev)
-        if isinstance(r, Estimate) and t_first is None:
-            t_first = ev[0]
+    t_first = led.feed_all(rig_stream(t + 1, t + round(0.2 * NS)))
     rec = (t_first - t) / NS
     print(f"recovery after a single message 5 s in the past: {rec * 1e3:.2f} ms "
           f"(resets {e.health()['time_resets']}, future_stamp {e.counters['future_stamp']})")
