@@ -231,6 +231,25 @@ def _rk4_traj(V, w, abf, t_end, n):
     return np.array(out), dt
 
 
+def _omega_ddot_vs_model(cm, V, dV, w, dw, ab, abd, abdd, k: int = 20):
+    """(t, max |Ω̈ − (A μ̇ + B)|) at three instants of the RK4 body trajectory driven by V, w.
+
+    Ω̈ by the 5-point second difference of cm.constraint over k RK4 steps (5 ms), eqs. (11), (19).
+    """
+    xs, dt = _rk4_traj(V, w, ab, 1.0, 4000)
+    h = k * dt
+    out = []
+    for i0 in (800, 2000, 3100):
+        om = [cm.constraint(xs[i0 + j * k][:3], xs[i0 + j * k][3:].reshape(3, 3), ab((i0 + j * k) * dt))
+              for j in (-2, -1, 0, 1, 2)]
+        acc = (-om[0] + 16 * om[1] - 30 * om[2] + 16 * om[3] - om[4]) / (12 * h * h)
+        t = i0 * dt
+        R = xs[i0][3:].reshape(3, 3)
+        _, _, _, A, B = cm.matrices(R, V(t), w(t), ab(t), abd(t))
+        out.append((t, float(np.abs(acc - A @ np.r_[dV(t), dw(t), abdd(t)] - B).max())))
+    return out
+
+
 def test_constraint_second_derivative_along_trajectory():
     """A μ̇ + B equals Ω̈ of a smooth (unconstrained) trajectory, differentiated numerically."""
     cm = ContactModel(RIG2, mode_shape="cubic")
@@ -241,19 +260,7 @@ def test_constraint_second_derivative_along_trajectory():
     ab = lambda t: np.array([0.04 * math.sin(3 * t), 0.03 * math.cos(2 * t) - 0.01])  # noqa: E731
     abd = lambda t: np.array([0.12 * math.cos(3 * t), -0.06 * math.sin(2 * t)])  # noqa: E731
     abdd = lambda t: np.array([-0.36 * math.sin(3 * t), -0.12 * math.cos(2 * t)])  # noqa: E731
-    xs, dt = _rk4_traj(V, w, ab, 1.0, 4000)
-    k = 20  # FD step = 20 RK4 steps = 5 ms
-    h = k * dt
-    worst = 0.0
-    for i0 in (800, 2000, 3100):
-        om = [cm.constraint(xs[i0 + j * k][:3], xs[i0 + j * k][3:].reshape(3, 3), ab((i0 + j * k) * dt))
-              for j in (-2, -1, 0, 1, 2)]
-        acc = (-om[0] + 16 * om[1] - 30 * om[2] + 16 * om[3] - om[4]) / (12 * h * h)
-        t = i0 * dt
-        R = xs[i0][3:].reshape(3, 3)
-        _, _, _, A, B = cm.matrices(R, V(t), w(t), ab(t), abd(t))
-        pred = A @ np.r_[dV(t), dw(t), abdd(t)] + B
-        worst = max(worst, np.abs(acc - pred).max())
+    worst = max(err for _, err in _omega_ddot_vs_model(cm, V, dV, w, dw, ab, abd, abdd))
     assert worst < 1e-8
 
 
@@ -483,20 +490,10 @@ def test_exact_constraint_second_derivative_along_trajectory(shape):
     ab = lambda t: np.array([0.07 * math.sin(3 * t) + 0.02, 0.05 * math.cos(2 * t) - 0.01])  # noqa: E731
     abd = lambda t: np.array([0.21 * math.cos(3 * t), -0.1 * math.sin(2 * t)])  # noqa: E731
     abdd = lambda t: np.array([-0.63 * math.sin(3 * t), -0.2 * math.cos(2 * t)])  # noqa: E731
-    xs, dt = _rk4_traj(V, w, ab, 1.0, 4000)
     cs = ContactModel(RIG2, mode_shape=shape)
-    k = 20
-    h = k * dt
     worst = 0.0
-    for i0 in (800, 2000, 3100):
-        om = [cm.constraint(xs[i0 + j * k][:3], xs[i0 + j * k][3:].reshape(3, 3), ab((i0 + j * k) * dt))
-              for j in (-2, -1, 0, 1, 2)]
-        acc = (-om[0] + 16 * om[1] - 30 * om[2] + 16 * om[3] - om[4]) / (12 * h * h)
-        t = i0 * dt
-        R = xs[i0][3:].reshape(3, 3)
-        _, _, _, A, B = cm.matrices(R, V(t), w(t), ab(t), abd(t))
-        pred = A @ np.r_[dV(t), dw(t), abdd(t)] + B
-        worst = max(worst, np.abs(acc - pred).max())
+    for t, err in _omega_ddot_vs_model(cm, V, dV, w, dw, ab, abd, abdd):
+        worst = max(worst, err)
         # the bending is large enough for eq. (5) and the exact shortening to differ (tip z, m)
         assert np.abs(cs.link.tip_position(cs.link.coeffs(), ab(t))
                       - cm.link.tip_position(cm.link.coeffs(), ab(t))).max() > 1e-5
