@@ -57,21 +57,14 @@ def plot_replay(path: str | Path, data: ReplayData, *, title: str | None = None,
     fig, axes = plt.subplots(4, 2, figsize=(14, 13), sharex=True)
     fig.suptitle(title or f"{Path(str(data.info.path)).name}: contact-force estimate (world)")
     # Fig. 5: input force/torque at the body origin, world axes (tared)
-    a = axes[0, 0]
     s = thin(len(data.input_force.stamps))
-    for k in range(3):
-        a.plot(tt(data.input_force.stamps)[s], data.input_force.values[s, k], color=_COLORS[k], lw=0.8,
-               label=f"F{_AX[k]}")
-    a.set_ylabel("input force [N]")
-    a.set_title("Fig. 5: input force at the body origin (world, tared)")
-    a.legend(loc="upper right", fontsize=8)
-    a = axes[1, 0]
-    for k in range(3):
-        a.plot(tt(data.input_torque.stamps)[s], data.input_torque.values[s, k], color=_COLORS[k], lw=0.8,
-               label=f"M{_AX[k]}")
-    a.set_ylabel("input torque [N m]")
-    a.set_title("Fig. 5: input torque at the body origin (world, tared)")
-    a.legend(loc="upper right", fontsize=8)
+    for a, series, sym, what, unit in ((axes[0, 0], data.input_force, "F", "force", "N"),
+                                       (axes[1, 0], data.input_torque, "M", "torque", "N m")):
+        for k in range(3):
+            a.plot(tt(series.stamps)[s], series.values[s, k], color=_COLORS[k], lw=0.8, label=f"{sym}{_AX[k]}")
+        a.set_ylabel(f"input {what} [{unit}]")
+        a.set_title(f"Fig. 5: input {what} at the body origin (world, tared)")
+        a.legend(loc="upper right", fontsize=8)
     # q and alpha
     sm = thin(model.count)
     tq, qq, aa = _gaps(tt(model.stamps)[sm], model.q[sm], model.alpha[sm])
