@@ -141,6 +141,15 @@ def make_baseline(rig: RigParams, params: Mapping[str, Any], **kw: Any) -> Any:
     return NaiveEstimator(rig, params, **kw)
 
 
+def _six(value: Any) -> list[float] | None:
+    """``value`` as a list of 6 floats (a tare bias), or None if it is not one."""
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        return None
+    return arr.tolist() if arr.size == 6 else None
+
+
 def find_bias(est: Any) -> list[float] | None:
     """The tare bias an estimator found (fx fy fz tx ty tz, sensor frame), if it exposes it."""
     for obj, name in ((est, "bias"), (est, "tare_bias"), (getattr(est, "wrench", None), "bias"),
@@ -148,13 +157,8 @@ def find_bias(est: Any) -> list[float] | None:
         if obj is None:
             continue
         val = getattr(obj, name, None)
-        if val is not None and not callable(val):
-            try:
-                arr = np.asarray(val, dtype=float).reshape(-1)
-            except (TypeError, ValueError):
-                continue
-            if arr.size == 6:
-                return arr.tolist()
+        if val is not None and not callable(val) and (six := _six(val)) is not None:
+            return six
     try:
         h = est.health()
     except Exception:
@@ -167,13 +171,8 @@ def find_bias(est: Any) -> list[float] | None:
         for k, v in d.items():
             if isinstance(v, Mapping):
                 stack.append(v)
-            elif "bias" in str(k).lower():
-                try:
-                    arr = np.asarray(v, dtype=float).reshape(-1)
-                except (TypeError, ValueError):
-                    continue
-                if arr.size == 6:
-                    return arr.tolist()
+            elif "bias" in str(k).lower() and (six := _six(v)) is not None:
+                return six
     return None
 
 
