@@ -127,8 +127,12 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     # --- contact point ----------------------------------------------------
     _p("contact_point.auto", False, "bool", "", "true: P_C is the mean tip marker over the first auto_samples"),
     _p("contact_point.position", [0.0, 0.0, 0.307], "float[]", "m", "contact point P_C in world", length=3),
-    _p("contact_point.auto_samples", 100, "int", "samples", "tip-marker samples averaged for contact_point.auto",
-       low=1, high=100000),
+    _p("contact_point.auto_samples", 100, "int", "samples",
+       "tip-marker samples averaged for contact_point.auto (estimator.state: fit); the filter starts from the "
+       "first tip marker and refines P_C with every marker sample", low=1, high=100000),
+    _p("contact_point.sigma", 5.0e-4, "float", "m",
+       "prior standard deviation of a given contact_point.position; markers, when present, refine P_C "
+       "from it online (without markers P_C is used as given)", low=0.0, low_open=True, high=0.1),
     # --- sensors ----------------------------------------------------------
     _p("input_ft.pose_in_body", [0.0, 0.0, -0.085, 0.0, 0.0, 0.0, 1.0], "float[]", "m, quaternion",
        "pose of the handle F/T sensor frame in body: x y z qx qy qz qw", length=7),
@@ -230,6 +234,29 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        "mid-window and arrives later than its pose", low=0.0, high=1.0, read_only=False),
     _p("estimator.lag_markers", 0.0, "float", "s", "alignment lag of the link markers (see estimator.lag_pose)",
        low=0.0, high=1.0, read_only=False),
+    _p("estimator.state", "filter", "str", "",
+       "how the mocap becomes the model's state: filter (the constrained rig's Kalman filter driven by the "
+       "model and the F/T wrench, corrected by pose, the tip constraint and whichever markers are visible; "
+       "markers optional) or fit (per-sample marker fit + kinematic filters, markers required)",
+       choices=("filter", "fit")),
+    _p("estimator.mocap_lag", -1.0, "float", "s",
+       "filter: an estimate at F/T stamp t uses mocap samples stamped at or before t - lag and predicts the rest "
+       "with the model; negative: measured online (largest mocap arrival delay seen + 1 ms), so that live "
+       "and replayed estimates agree", low=-1.0, high=1.0, read_only=False),
+    _p("estimator.mocap_lag_max", 0.03, "float", "s", "cap of the measured mocap lag", low=0.0, high=1.0,
+       read_only=False),
+    _p("estimator.warmup_rate_sigma", 0.05, "float", "m/s",
+       "filter: no estimate until the standard deviation of the modal rates (a_dot, b_dot) is below this",
+       low=0.0, low_open=True, read_only=False),
+    _p("estimator.warmup_angular_sigma", 0.15, "float", "rad/s",
+       "filter: no estimate until the standard deviation of the body rate omega is below this",
+       low=0.0, low_open=True, read_only=False),
+    _p("estimator.warmup_contact_sigma", 1.0e-3, "float", "m",
+       "filter: no estimate until the standard deviation of an estimated P_C is below this",
+       low=0.0, low_open=True, read_only=False),
+    _p("estimator.input_smoothing", True, "bool", "",
+       "filter: smooth the input F/T with self-tuning constant-velocity Kalman filters (noise measured "
+       "online); the link cannot stretch, so F/T noise would otherwise land in lambda_z", read_only=False),
     _p("estimator.buffer_size", 512, "int", "samples", "ring-buffer length per mocap stream", low=4,
        high=1000000),
 )

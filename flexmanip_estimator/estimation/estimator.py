@@ -38,17 +38,20 @@ from typing import Any
 import numpy as np
 
 from flexmanip_estimator.estimation.filters import AccelTrackingFilter, NoiseEstimator, TrackingFilter
+from flexmanip_estimator.estimation.fusion import FusionConfig, StateFusion
 from flexmanip_estimator.estimation.markers import MarkerFitter
 from flexmanip_estimator.estimation.so3 import quat_to_matrix
 from flexmanip_estimator.estimation.timeline import Timeline
 from flexmanip_estimator.estimation.wrench import WrenchMap
+from flexmanip_estimator.estimation.wrench_filter import WrenchSmoother
 from flexmanip_estimator.params import flatten, validate
 from flexmanip_estimator.rig import RigParams
 
 REASONS: tuple[str, ...] = (
     "no_pose", "stale_pose", "no_twist", "stale_twist", "no_markers", "stale_markers", "too_old",
     "bad_frame", "non_finite", "bad_quaternion", "bad_markers", "out_of_order", "duplicate", "out_of_reach",
-    "ill_conditioned", "future_stamp", "too_large", "awaiting_contact_point", "time_reset",
+    "ill_conditioned", "future_stamp", "too_large", "awaiting_contact_point", "time_reset", "warming_up",
+    "internal_error",
 )
 """Every reason a :class:`Rejection` can carry."""
 
@@ -86,6 +89,14 @@ class EstimatorConfig:
     lag_pose: float = 0.0
     lag_twist: float = 0.0
     lag_markers: float = 0.0
+    state: str = "filter"
+    mocap_lag: float = -1.0
+    mocap_lag_max: float = 0.03
+    warmup_rate_sigma: float = 0.05
+    warmup_angular_sigma: float = 0.15
+    warmup_contact_sigma: float = 1e-3
+    input_smoothing: bool = True
+    contact_point_sigma: float = 5e-4
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any]) -> EstimatorConfig:
@@ -96,6 +107,7 @@ class EstimatorConfig:
             "max_input_age": p["max_input_age"],
             "frame_world": p["frames.world"],
             "frame_body": p["frames.body"],
+            "contact_point_sigma": p["contact_point.sigma"],
         }
         for name in cls.__dataclass_fields__:
             key = "estimator." + name
@@ -193,6 +205,15 @@ class Estimator:
         self._no_used.setflags(write=False)
         self._tip_index = int(np.argmax(rig.marker_arclengths))
         self._tip_is_marker = abs(float(rig.marker_arclengths[self._tip_index]) - rig.link_length) < 1e-6
+        self._filter_mode = config.state == "filter"
+        if self._filter_mode:
+            fcfg = FusionConfig(
+                max_input_age_ns=self._age_ns, mocap_lag=config.mocap_lag, lag_max=config.mocap_lag_max,
+                warmup_rate_sigma=config.warmup_rate_sigma, warmup_angular_sigma=config.warmup_angular_sigma,
+                warmup_contact_sigma=config.warmup_contact_sigma, contact_point_sigma=config.contact_point_sigma,
+                contact_point_auto=bool(rig.contact_point_auto))
+            self._fusion = StateFusion(model, rig, fcfg, self._model_errors)
+            self._smoother = WrenchSmoother() if config.input_smoothing else None
         self._clear_state()
         self._contact_point: np.ndarray | None = None if rig.contact_point_auto else np.array(rig.contact_point)
         self._cp_sum = np.zeros(3)
@@ -202,6 +223,10 @@ class Estimator:
 
     # ---------------------------------------------------------------- state
     def _clear_state(self) -> None:
+        if self._filter_mode:
+            self._fusion.reset()
+            if self._smoother is not None:
+                self._smoother.reset()
         self.timeline.clear()
         if self._twist_filter is not None:
             self._twist_filter.reset()
@@ -320,6 +345,10 @@ class Estimator:
         s = self._stamp("pose", t)
         if isinstance(s, Rejection):
             return s
+        if self._filter_mode:
+            self._fusion.add_pose(t, p, q / nq)
+            self.counters["pose_accepted"] += 1
+            return self._reset_rejection(t) if s is True else None
         self.timeline.push_pose(t, p, q / nq)
         self.counters["pose_accepted"] += 1
         self._process_pending(t, extrapolate=False)
@@ -347,7 +376,10 @@ class Estimator:
         s = self._stamp("twist", t)
         if isinstance(s, Rejection):
             return s
-        if world:
+        if self._filter_mode:
+            self._fusion.add_twist(t, world, v, w)
+            self.counters["twist_accepted"] += 1
+        elif world:
             self._defer_or_run(t, "twist", np.concatenate((v, w)))
         else:
             self._ingest_twist(t, v, w)
@@ -375,6 +407,10 @@ class Estimator:
         s = self._stamp("markers", t)
         if isinstance(s, Rejection):
             return s
+        if self._filter_mode:
+            self._fusion.add_markers(t, P)
+            self.counters["markers_accepted" if fin.any() else "markers_occluded"] += 1
+            return self._reset_rejection(t) if s is True else None
         r = self._defer_or_run(t, "markers", P)
         if s is True:
             return self._reset_rejection(t)
@@ -408,6 +444,8 @@ class Estimator:
         wm = self.wrench_map
         if wm.tare_state in ("armed", "running"):
             wm.accumulate(t, f, m)
+        if self._filter_mode:
+            return self._wrench_filtered(t, f, m)
         tau = wm.tau((fx, fy, fz), (mx, my, mz))
         if self._pending:
             self._process_pending(t, extrapolate=True)
@@ -452,6 +490,42 @@ class Estimator:
         self._tension = (t, float(sol.tension))
         self.counters["estimates"] += 1
         return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, ab_dot, tau, used)
+
+    def _wrench_filtered(self, t: int, f: np.ndarray, m: np.ndarray) -> Estimate | Rejection:
+        """``estimator.state: filter``: the constrained-state filter at the F/T stamp (estimation/fusion.py)."""
+        wm = self.wrench_map
+        if self._smoother is not None:
+            z = self._smoother.update(t, np.concatenate((f, m)))
+            tau = wm.tau(z[:3], z[3:])
+        else:
+            tau = wm.tau(f, m)
+        try:
+            reason, node = self._fusion.at_wrench(t, tau)
+        except self._model_errors as exc:
+            return self._reject(t, "ill_conditioned", f"model: {exc}")
+        if reason is not None:
+            return self._reject(t, reason, "state filter")
+        assert node is not None
+        sol = node.sol
+        lam = np.asarray(sol.lam, dtype=float)
+        cond = float(sol.cond)
+        if not np.isfinite(lam).all():
+            return self._reject(t, "non_finite", "model returned a non-finite lambda")
+        if not cond <= self.config.cond_max:
+            return self._reject(t, "ill_conditioned", f"cond {cond:.3g}")
+        st = node.state
+        ab = st.ab.copy()
+        q = math.hypot(ab[0], ab[1])
+        defined = q >= self.config.q_eps
+        if defined:
+            self._alpha_last = math.atan2(ab[1], ab[0])
+        fu = self._fusion
+        res, used = fu.last_residual.copy(), fu.last_used.copy()
+        tip_b = self.model.link.tip_position(self.fitter.co, ab)
+        pos = st.pc - st.R @ tip_b
+        self._last_solution = (cond, q, self._alpha_last, defined, t, st.R, pos, ab)
+        self.counters["estimates"] += 1
+        return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, st.abd.copy(), tau, used)
 
     def reset(self) -> None:
         """Drop every buffered sample and filter state (e.g. on a clock jump seen by the node); keeps the tare."""
@@ -555,6 +629,12 @@ class Estimator:
     @property
     def contact_point(self) -> np.ndarray | None:
         """P_C in world (eq. 7), or None while ``contact_point.auto`` is still averaging."""
+        if self._filter_mode:
+            st = self._fusion.filter.state
+            if st is not None:
+                return st.pc.copy()
+            cp = self._fusion.contact_point
+            return None if cp is None else cp.copy()
         return None if self._contact_point is None else self._contact_point.copy()
 
     def health(self) -> dict[str, Any]:
@@ -581,9 +661,10 @@ class Estimator:
         cond = q = alpha = defined = None
         if sol is not None:
             cond, q, alpha, defined, _, R, pos, ab = sol
-            if self._contact_point is not None:
+            cp = self.contact_point
+            if cp is not None:
                 tip_b = self.model.link.tip_position(self.fitter.co, ab)
-                constraint_error = float(np.linalg.norm(R @ tip_b + pos - self._contact_point))
+                constraint_error = float(np.linalg.norm(R @ tip_b + pos - cp))
         out.update({
             "last_cond": cond,
             "last_q": q,
@@ -592,7 +673,7 @@ class Estimator:
             "marker_residual": None if fit is None else fit.residual.tolist(),
             "markers_used": None if fit is None else fit.used.tolist(),
             "constraint_error": constraint_error,
-            "contact_point": None if self._contact_point is None else self._contact_point.tolist(),
+            "contact_point": None if self.contact_point is None else self.contact_point.tolist(),
             "contact_point_samples": self._cp_n,
             "tare.state": self.wrench_map.tare_state,
             "tare.bias": self.wrench_map.bias.tolist(),
@@ -602,4 +683,10 @@ class Estimator:
             "pending": len(self._pending),
             "counters": dict(self.counters),
         })
+        if self._filter_mode:
+            fu = self._fusion
+            out.update({"filter." + k: v for k, v in fu.health().items()})
+            if fu.last_used.any():
+                out["marker_residual"] = fu.last_residual.tolist()
+                out["markers_used"] = fu.last_used.tolist()
         return out
