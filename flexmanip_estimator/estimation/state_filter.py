@@ -19,8 +19,8 @@ and P_C when they are there. The tracker's twist is *not* a correction: a tracke
 the same noisy poses (correlated with them, and delayed when low-passed), so it only initialises the
 velocities. Error state (13): δθ (R = R̂ Exp(δθ), body axes), δa, δb, δω, δȧ, δḃ, δP_C; the
 covariance uses the kinematic (constant-velocity) transition between mocap samples, white
-accelerations q (m²/s³, rad²/s³), adapted online so that the normalised innovations of the pose
-match their dimension (covariance matching). Measurement noise comes from :class:`NoiseTracker`.
+accelerations q (m²/s³, rad²/s³), scaled online until the pose innovations are white
+(their lag-1 autocorrelation is zero). Measurement noise comes from :class:`NoiseTracker`.
 
 Pure numpy; the caller (the estimator) owns scheduling, stamps and the F/T history.
 """
@@ -158,7 +158,11 @@ class ConstrainedStateFilter:
         self.link = model.link
         self.q_ab0, self.q_w0, self.q_pc = float(q_ab), float(q_w), float(q_pc)
         self.q_scale = 1.0
-        self._nis = 6.0
+        self.adapt_alpha = 0.02
+        self.adapt_gain = 0.2
+        self._c0 = 6.0
+        self._c1 = 0.0
+        self._e_prev: np.ndarray | None = None
         self.state: State | None = None
         self.P = np.zeros((NX, NX))
         self.pc_free = False  # P_C estimated (markers seen) or held at its given value
@@ -333,9 +337,17 @@ class ConstrainedStateFilter:
             return False, nis
         self._pose_reject_run = 0
         self.state = self._kalman(s, nu, Hm, Rn, tension)
-        # covariance matching: the pose innovations set the process-noise scale
-        self._nis += 0.02 * (min(nis, 30.0) - self._nis)
-        self.q_scale = min(max(self.q_scale * math.exp(0.05 * (self._nis / 6.0 - 1.0)), 1e-4), 1e4)
+        # Whiteness of the pose innovations tunes the process noise (Mehra 1970): an optimal filter's are
+        # white; one that trusts the model too little (q too large) has negatively correlated successive
+        # innovations, one that trusts it too much (model error, q too small) positively correlated ones.
+        e = nu / np.sqrt(np.diag(S))
+        a = self.adapt_alpha
+        self._c0 += a * (float(e @ e) - self._c0)
+        if self._e_prev is not None:
+            self._c1 += a * (float(e @ self._e_prev) - self._c1)
+        self._e_prev = e
+        rho = self._c1 / max(self._c0, 1e-12)
+        self.q_scale = min(max(self.q_scale * math.exp(self.adapt_gain * rho), 1e-6), 1e4)
         return True, nis
 
     @property

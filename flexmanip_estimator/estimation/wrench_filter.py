@@ -26,7 +26,7 @@ _VAR0 = np.array([0.05**2] * 3 + [2e-3**2] * 3)  # conservative prior noise (N²
 class WrenchSmoother:
     """Six independent adaptive constant-velocity Kalman filters (vectorised)."""
 
-    def __init__(self, *, nis_alpha: float = 0.01, gain: float = 0.02) -> None:
+    def __init__(self, *, nis_alpha: float = 0.01, gain: float = 0.05) -> None:
         self.nis_alpha = float(nis_alpha)
         self.gain = float(gain)
         self.reset()
@@ -42,7 +42,9 @@ class WrenchSmoother:
         self.p01 = np.zeros(6)
         self.p11 = np.zeros(6)
         self.q = _Q0.copy()
-        self.nis = np.ones(6)
+        self.c0 = np.ones(6)
+        self.c1 = np.zeros(6)
+        self.e_prev = np.zeros(6)
         self.t_ns: int | None = None
 
     @property
@@ -94,9 +96,14 @@ class WrenchSmoother:
         self.p00 = (1.0 - k0) * p00
         self.p01 = (1.0 - k0) * p01
         self.p11 = p11 - k1 * p01
-        nis = np.minimum(nu * nu / s, 25.0)
-        self.nis += self.nis_alpha * (nis - self.nis)
-        self.q = np.clip(q * np.exp(self.gain * (self.nis - 1.0)), _Q0 * 1e-8, _Q0 * 10.0)
+        # whiteness of the innovations tunes q: an optimal filter's are white; one too fast for the signal
+        # (q too large) has negatively correlated innovations, one too slow positively (Mehra 1970)
+        e = nu / np.sqrt(s)
+        self.c0 += self.nis_alpha * (e * e - self.c0)
+        self.c1 += self.nis_alpha * (e * self.e_prev - self.c1)
+        self.e_prev = e
+        rho = self.c1 / np.maximum(self.c0, 1e-12)
+        self.q = np.clip(q * np.exp(self.gain * rho), _Q0 * 1e-8, _Q0 * 10.0)
         return self.x.copy()
 
     def bandwidth_hz(self, dt: float = 1e-3) -> np.ndarray:
