@@ -241,11 +241,11 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        choices=("filter", "fit")),
     _p("estimator.mocap_lag", -1.0, "float", "s",
        "filter: an estimate at F/T stamp t uses mocap samples stamped at or before t - lag and predicts the rest "
-       "with the model; negative: measured online (largest mocap arrival delay seen + 1 ms), so that live "
-       "and replayed estimates agree", low=-1.0, high=1.0, read_only=False),
+       "with the model; negative: measured online (largest mocap arrival delay seen + 2 ms, in 5 ms steps), so "
+       "that live and replayed estimates agree", low=-1.0, high=1.0, read_only=False),
     _p("estimator.mocap_lag_max", 0.03, "float", "s", "cap of the measured mocap lag", low=0.0, high=1.0,
        read_only=False),
-    _p("estimator.warmup_rate_sigma", 0.05, "float", "m/s",
+    _p("estimator.warmup_rate_sigma", 0.1, "float", "m/s",
        "filter: no estimate until the standard deviation of the modal rates (a_dot, b_dot) is below this",
        low=0.0, low_open=True, read_only=False),
     _p("estimator.warmup_angular_sigma", 0.15, "float", "rad/s",

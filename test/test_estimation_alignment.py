@@ -36,9 +36,11 @@ def _stream(seconds: float):
     return out
 
 
-def _run(stream, params):
+def _run(stream, params, tare=0.0):
     rig = RigParams.from_params(params)
     est = Estimator(rig, params)
+    if tare:
+        est.tare(tare)  # the bag's F/T has a bias: the replay's default, a model fed the bias drifts between fixes
     conv = {"pose": convert.pose_from_msg, "twist": convert.twist_from_msg,
             "markers": convert.markers_from_msg, "wrench": convert.wrench_from_msg}
     call = {"pose": est.on_pose, "twist": est.on_twist, "markers": est.on_markers, "wrench": est.on_wrench}
@@ -50,9 +52,7 @@ def _run(stream, params):
     return out
 
 
-@pytest.mark.skipif(not BAG.exists(), reason="bundled bag missing")
-def test_lags_make_estimates_independent_of_arrival_order():
-    stream = _stream(2.5)
+def _jittered(stream):
     rng = np.random.default_rng(0)
     # A different arrival order: every mocap message up to 3 ms later than logged (each topic stays FIFO).
     last: dict[str, int] = {}
@@ -62,16 +62,45 @@ def test_lags_make_estimates_independent_of_arrival_order():
         t2 = max(t2, last.get(kind, 0) + 1)
         last[kind] = t2
         moved.append((t2, kind, m))
-    jittered = sorted(moved, key=lambda x: x[0])
+    return sorted(moved, key=lambda x: x[0])
+
+
+LAGS = {
+    "fit": ({"estimator.state": "fit"},
+            {"estimator.state": "fit", "estimator.lag_pose": 0.015, "estimator.lag_twist": 0.035,
+             "estimator.lag_markers": 0.015}),
+    "filter": ({"estimator.mocap_lag": 0.0}, {"estimator.mocap_lag": 0.025}),  # above the twist's delay
+}
+
+
+@pytest.mark.skipif(not BAG.exists(), reason="bundled bag missing")
+@pytest.mark.parametrize("state", ["filter", "fit"])
+def test_lags_make_estimates_independent_of_arrival_order(state):
+    stream = _stream(2.5)
+    jittered = _jittered(stream)
     params = load_params_file(BAG.parent / "gentle.params.yaml")
-    base = _run(stream, params)
-    other = _run(jittered, params)
+    no_lag, lag = LAGS[state]
+    base = _run(stream, dict(params, **no_lag))
+    other = _run(jittered, dict(params, **no_lag))
     common = sorted(set(base) & set(other))
     diff0 = max(np.abs(base[k] - other[k]).max() for k in common)
     assert diff0 > 1e-6, "without lags the arrival order must matter (else this test proves nothing)"
 
-    lagged = dict(params, **{"estimator.lag_pose": 0.015, "estimator.lag_twist": 0.035,
-                             "estimator.lag_markers": 0.015})
+    lagged = dict(params, **lag)
     a, b = _run(stream, lagged), _run(jittered, lagged)
     assert set(a) == set(b) and len(a) > 1500
     assert max(np.abs(a[k] - b[k]).max() for k in a) == 0.0
+
+
+@pytest.mark.skipif(not BAG.exists(), reason="bundled bag missing")
+def test_measured_lag_keeps_estimates_close_whatever_the_arrival_order():
+    """The default (estimator.mocap_lag < 0): the lag follows the measured delays, so two arrival orders
+    give (almost) the same estimates although their delays differ by up to 3 ms."""
+    stream = _stream(2.5)
+    params = load_params_file(BAG.parent / "gentle.params.yaml")
+    a, b = _run(stream, params, 0.5), _run(_jittered(stream), params, 0.5)
+    common = sorted(set(a) & set(b))
+    assert len(common) > 0.98 * max(len(a), len(b))
+    diff = max(np.abs(a[k] - b[k]).max() for k in common)
+    print(f"max |difference| {diff * 1e3:.2f} mN over {len(common)} estimates")
+    assert diff < 0.05

@@ -14,6 +14,7 @@ from flexmanip_estimator.rig import RigParams
 MS = 1_000_000
 G = 9.81
 FRAME = "handle_ft"
+FIT = {"estimator.state": "fit"}  # the per-sample marker fit + timeline (tests of its internals)
 
 
 def _rig(**kw):
@@ -56,20 +57,23 @@ def test_config_from_params_and_reasons():
             "awaiting_contact_point", "time_reset"} <= set(REASONS)
 
 
-def test_end_to_end_hanging_at_rest_then_stale_then_resume():
+@pytest.mark.parametrize("state", ["filter", "fit"])
+def test_end_to_end_hanging_at_rest_then_stale_then_resume(state):
     rig = _rig()
-    est = Estimator(rig, {})
+    est = Estimator(rig, {"estimator.state": state})
     res = _feed_rest(est, rig, 0, 500)
-    # the first F/T sample precedes any twist/marker, after that every one is an estimate
+    # fit: the first F/T sample precedes any twist/marker, after that every one is an estimate;
+    # filter: a warm-up of a few mocap periods (velocity covariance above its threshold), then every one
     ests = [r for r in res if isinstance(r, Estimate)]
-    assert len(ests) >= len(res) - 2
+    assert len(ests) >= len(res) - (2 if state == "fit" else 20)
+    assert all(isinstance(r, Estimate) for r in res[len(res) - len(ests):])
     expected = np.array([0.0, 0.0, -(rig.body_mass + rig.link_mass) * G])
     for e in ests:
         np.testing.assert_allclose(e.lam, expected, atol=1e-9)
         assert np.isfinite(e.lam).all() and not e.alpha_defined and e.alpha == 0.0
     # pose stops: estimates until max_input_age, then stale_pose
     res = _feed_rest(est, rig, 500, 700, pose=False)
-    t_last_pose = est.timeline.pose.newest_ns
+    t_last_pose = round(119 * 1e9 / 240)  # the last pose fed, at 495.8 ms
     for k, r in enumerate(res):
         t = (500 + k) * MS
         if t - t_last_pose <= 0.05e9:
@@ -115,7 +119,7 @@ def _moving_state(t):
 def test_world_and_body_twist_give_same_mu():
     rig = _rig()
     for cutoff in (0.0, 20.0):
-        cfg = {"estimator.twist_cutoff": cutoff}
+        cfg = {"estimator.twist_cutoff": cutoff, **FIT}
         eb, ew = Estimator(rig, cfg), Estimator(rig, cfg)
         for k in range(50):
             t = round(k * 1e9 / 240)
@@ -135,7 +139,7 @@ def test_world_and_body_twist_give_same_mu():
 
 def test_world_twist_before_its_pose_is_deferred():
     rig = _rig()
-    e = Estimator(rig, {"estimator.twist_cutoff": 0.0})
+    e = Estimator(rig, {"estimator.twist_cutoff": 0.0, **FIT})
     R, V, w = _moving_state(0.1)
     q = Rotation.from_matrix(R).as_quat()
     e.on_pose(0, np.zeros(3), q)
@@ -148,7 +152,7 @@ def test_world_twist_before_its_pose_is_deferred():
 
 def test_out_of_order_duplicate_future_and_reset():
     rig = _rig()
-    e = Estimator(rig, {})
+    e = Estimator(rig, FIT)
     q = np.array([0.0, 0, 0, 1])
     assert e.on_pose(100 * MS, np.zeros(3), q) is None
     assert e.on_pose(100 * MS, np.zeros(3), q).reason == "duplicate"
@@ -167,7 +171,7 @@ def test_out_of_order_duplicate_future_and_reset():
     res = _feed_rest(e, rig, 60, 300)
     assert isinstance(res[-1], Estimate)
     # persistent forward jump is accepted as a time jump after a few samples
-    e2 = Estimator(rig, {})
+    e2 = Estimator(rig, FIT)
     e2.on_pose(0, np.zeros(3), q)
     reasons = [getattr(e2.on_pose(round((100 + k / 240) * 1e9), np.zeros(3), q), "reason", None) for k in range(30)]
     assert reasons[0] == "future_stamp" and "time_reset" in reasons and reasons[-1] is None
@@ -175,7 +179,7 @@ def test_out_of_order_duplicate_future_and_reset():
 
 def test_validation():
     rig = _rig()
-    e = Estimator(rig, {"estimator.force_max": 100.0})
+    e = Estimator(rig, {"estimator.force_max": 100.0, **FIT})
     assert e.on_pose(0, np.array([np.nan, 0, 0]), np.array([0.0, 0, 0, 1])).reason == "non_finite"
     assert e.on_pose(0, np.zeros(3), np.array([0.0, 0, 0, 1.1])).reason == "bad_quaternion"
     assert e.on_pose(0, np.zeros(3), np.array([0.0, 0, 0, 0])).reason == "bad_quaternion"
@@ -200,7 +204,7 @@ def test_validation():
 
 def test_all_markers_occluded_goes_stale():
     rig = _rig()
-    e = Estimator(rig, {})
+    e = Estimator(rig, FIT)
     _feed_rest(e, rig, 0, 100)
     nan = np.full((2, 3), np.nan)
     t_last = e.timeline.modes.newest_ns
@@ -216,30 +220,36 @@ def test_all_markers_occluded_goes_stale():
     assert all(reason == ("stale_markers" if late else "estimate") for late, reason in reasons)
 
 
-def test_auto_contact_point():
+@pytest.mark.parametrize("state", ["filter", "fit"])
+def test_auto_contact_point(state):
     rig = _rig(**{"contact_point.auto": True, "contact_point.auto_samples": 10})
-    e = Estimator(rig, {})
+    e = Estimator(rig, {"estimator.state": state})
     res = _feed_rest(e, rig, 0, 100)
     reasons = [getattr(r, "reason", "estimate") for r in res]
-    assert "awaiting_contact_point" in reasons and reasons[-1] == "estimate"
+    # fit: averages auto_samples tip markers first; filter: starts from the first, refines online
+    assert reasons[0] in ("awaiting_contact_point", "warming_up") and reasons[-1] == "estimate"
+    assert state == "filter" or "awaiting_contact_point" in reasons
     np.testing.assert_allclose(e.contact_point, _hanging_markers(rig)[0], atol=1e-12)
 
 
-def test_tare_through_estimator():
+@pytest.mark.parametrize("state", ["filter", "fit"])
+def test_tare_through_estimator(state):
     rig = _rig()
-    e = Estimator(rig, {})
+    e = Estimator(rig, {"estimator.state": state})
     bias = np.array([0.5, -0.3, 2.0, 0.01, 0.02, -0.01])
     e.tare(0.2)
-    res = _feed_rest(e, rig, 0, 400, bias=bias)
+    res = _feed_rest(e, rig, 0, 600, bias=bias)
     assert e.health()["tare.state"] == "done"
     expected = np.array([0.0, 0.0, -(rig.body_mass + rig.link_mass) * G])
-    for r in res[250:]:
-        np.testing.assert_allclose(r.lam, expected, atol=1e-9)
+    # fit: exact once the bias is known; filter: during the tare the model believed the biased wrench and
+    # the state moved (mocap pulls it back), so λ converges to the rest value after the tare
+    for r in res[250:] if state == "fit" else res[500:]:
+        np.testing.assert_allclose(r.lam, expected, atol=1e-9 if state == "fit" else 2e-4)
 
 
 def test_public_reset_and_health_snapshot():
     rig = _rig()
-    e = Estimator(rig, {})
+    e = Estimator(rig, FIT)
     _feed_rest(e, rig, 0, 100)
     h = e.health()
     assert {f"{k}.age_s" for k in ("pose", "twist", "markers", "wrench")} <= set(h)

@@ -51,6 +51,8 @@ class State:
     V: np.ndarray  # body axes
     w: np.ndarray  # body axes
     markers: np.ndarray  # (n, 3) world
+    ab: np.ndarray | None = None
+    abd: np.ndarray | None = None
 
 
 def rig_state(t: float, *, swing: float = 0.3, bend: float = 0.01, R_base: np.ndarray | None = None,
@@ -70,7 +72,28 @@ def rig_state(t: float, *, swing: float = 0.3, bend: float = 0.01, R_base: np.nd
     Ro = np.asarray(rig.contact_point) - R @ tip
     V = -(np.cross(w, tip) + tipd)  # Rᵀ Ṙ_o
     markers = MODEL.link.marker_positions(CO, ab) @ R.T + Ro
-    return State(Ro, Rotation.from_matrix(R).as_quat(), R, V, w, markers)
+    return State(Ro, Rotation.from_matrix(R).as_quat(), R, V, w, markers, ab, abd)
+
+
+_RS = Rotation.from_quat(RIG.input_ft_quat).as_matrix()  # F/T sensor frame -> body
+_RFT = np.asarray(RIG.input_ft_position, dtype=float)
+
+
+def consistent_wrench(t: float, **kw) -> tuple[np.ndarray, np.ndarray]:
+    """The handle F/T (sensor frame) that makes :func:`rig_state` an exact motion of the model (eq. 19-20).
+
+    Inverse dynamics: μ̇ by central differences of the analytic motion; the modal rows (massless link)
+    fix λ's lateral part for a chosen axial part (the hanging weight); the body rows then give τ.
+    """
+    h = 1e-5
+    s, sp, sm = rig_state(t, **kw), rig_state(t + h, **kw), rig_state(t - h, **kw)
+    mu_dot = np.concatenate(((sp.V - sm.V) / (2 * h), (sp.w - sm.w) / (2 * h), (sp.abd - sm.abd) / (2 * h)))
+    M, N, F, _, _ = MODEL.matrices(s.R, s.V, s.w, s.ab, s.abd)
+    A = np.vstack((F[6:8], s.R[:, 2]))
+    lam = np.linalg.solve(A, np.concatenate((-(M[6:8] @ mu_dot + N[6:8]), [-(RIG.body_mass + RIG.link_mass) * G])))
+    tau = M[:6] @ mu_dot + N[:6] + F[:6] @ lam
+    f = _RS.T @ tau[:3]
+    return f, _RS.T @ (tau[3:] - np.cross(_RFT, tau[:3]))
 
 
 def rig_stream(t0_ns: int, t1_ns: int, *, mocap_hz: float = 240.0, ft_hz: float = 1000.0, **kw):
@@ -92,9 +115,8 @@ def rig_stream(t0_ns: int, t1_ns: int, *, mocap_hz: float = 240.0, ft_hz: float 
         t = T0 + round(k * NS / ft_hz)
         if t >= t1_ns:
             break
-        ph = (t - T0) / NS
-        ev.append((t, 3, "wrench", (FT, np.array([0.2 * math.sin(3 * ph), 0.1, 0.3 * math.cos(2 * ph)]),
-                                    np.array([0.01, -0.02 * math.sin(ph), 0.0]))))
+        f, m = consistent_wrench((t - T0) / NS, **kw)
+        ev.append((t, 3, "wrench", (FT, f, m)))
         k += 1
     ev.sort(key=lambda e: (e[0], e[1]))
     return [(t, kind, payload) for t, _, kind, payload in ev]

@@ -92,7 +92,7 @@ class EstimatorConfig:
     state: str = "filter"
     mocap_lag: float = -1.0
     mocap_lag_max: float = 0.03
-    warmup_rate_sigma: float = 0.05
+    warmup_rate_sigma: float = 0.1
     warmup_angular_sigma: float = 0.15
     warmup_contact_sigma: float = 1e-3
     input_smoothing: bool = True

@@ -5,8 +5,8 @@ drive it. At an F/T stamp t the estimate uses every mocap sample stamped at or b
 predicts the rest of the way with the model (eqs. 19-20) and the F/T samples in between, so it only
 depends on samples that have surely arrived: the live node (arrival order) and the bag replay
 (log order) then compute the same thing. ``lag`` is measured online (``mocap_lag < 0``): the
-largest delay seen between a mocap stamp and the newest F/T stamp at its arrival, plus 1 ms,
-rounded up to whole milliseconds.
+largest delay seen between a mocap stamp and the newest F/T stamp at its arrival, plus 2 ms,
+rounded up to 5 ms steps.
 
 The mean is kept at the last correction (the *anchor*) and at the newest F/T stamp (the *head*);
 the model's accelerations μ̇ solved at every F/T stamp since the anchor are kept, so that a
@@ -33,9 +33,14 @@ _SIG_P0 = 0.5e-3  # m: conservative priors of the measurement noise (left within
 _SIG_R0 = math.radians(0.3)
 _SIG_M0 = 0.5e-3
 _SIG_FLOOR = 1e-6  # noise-free (synthetic) input must not make the filter singular
+_LAG_STEP_NS = 5_000_000
 _LAG_WINDOW = 256  # mocap samples over which the arrival delay's maximum is taken
 _FT_KEEP_NS = 400_000_000  # F/T history kept behind the newest stamp
-_REINIT_RUN = 5  # consecutive poses refused by the gate: re-initialise from the pose
+_REINIT_RUN = 5
+_REINIT_GAP_NS = 500_000_000  # a pose this long after the last one starts the filter afresh
+_RANK = {"pose": 0, "markers": 1, "twist": 2}
+_TWIST_SIG_V = 0.05  # m/s, rad/s: conservative noise of a tracker's twist (it only speeds up the warm-up)
+_TWIST_SIG_W = 0.1  # consecutive poses refused by the gate: re-initialise from the pose
 
 
 @dataclass
@@ -55,7 +60,7 @@ class FusionConfig:
     max_input_age_ns: int = 50_000_000
     mocap_lag: float = -1.0  # s; < 0: measured online
     lag_max: float = 0.03  # s: the measured lag is capped here
-    warmup_rate_sigma: float = 0.05  # m/s, σ of (ȧ, ḃ) below which estimates start
+    warmup_rate_sigma: float = 0.1  # m/s, σ of (ȧ, ḃ) below which estimates start
     warmup_angular_sigma: float = 0.15  # rad/s, σ of ω
     warmup_contact_sigma: float = 1e-3  # m, σ of P_C
     contact_point_sigma: float = 0.5e-3  # m, prior σ of a given P_C once markers refine it
@@ -71,6 +76,7 @@ class FusionCounters:
     late_samples: int = 0
     reinitialisations: int = 0
     infeasible_poses: int = 0
+    gap_restarts: int = 0
     extra: dict[str, int] = field(default_factory=dict)
 
 
@@ -96,7 +102,7 @@ class StateFusion:
         self.noise_p = NoiseTracker(3, _SIG_P0**2)
         self.noise_q = NoiseTracker(4, 3.0 / 16.0 * _SIG_R0**2)
         self.noise_m = [NoiseTracker(3, _SIG_M0**2) for _ in range(self.n_markers)]
-        self.pending: list[tuple[int, int, str, Any]] = []  # (stamp, seq, kind, payload), sorted
+        self.pending: list[tuple[int, int, int, str, Any]] = []  # (stamp, rank, seq, kind, payload), sorted
         self._seq = 0
         self.acc: list[tuple[int, np.ndarray]] = []  # (F/T stamp, μ̇ solved there), since the anchor
         self._acc_t: list[int] = []
@@ -109,11 +115,11 @@ class StateFusion:
         self.newest_pose: int | None = None
         self.delays: deque[int] = deque(maxlen=_LAG_WINDOW)
         self.lag_ns = 0 if self.cfg.mocap_lag < 0 else round(self.cfg.mocap_lag * 1e9)
-        self.twists: deque[tuple[int, bool, np.ndarray, np.ndarray]] = deque(maxlen=8)
         self.contact_point: np.ndarray | None = None if self.pc_given is None else self.pc_given.copy()
         self.markers_seen = False
         self.tension = float(getattr(self.model.link, "hanging_tension", 0.0))
         self.pose_updates = 0
+        self.t_last_pose: int | None = None
         self.last_residual = np.zeros(self.n_markers)
         self.last_used = np.zeros(self.n_markers, bool)
         self._last_quat: np.ndarray | None = None
@@ -125,45 +131,55 @@ class StateFusion:
     def _arrival(self, t: int) -> None:
         if self.newest_ft is not None and self.cfg.mocap_lag < 0:
             self.delays.append(max(0, self.newest_ft - t))
-            d = max(self.delays) + 1_000_000
+            # coarse steps: the live node and a replay of its recording then settle on the same lag
+            d = max(self.delays) + 2_000_000
             cap = round(self.cfg.lag_max * 1e9)
-            self.lag_ns = min(cap, -(-d // 1_000_000) * 1_000_000)
+            self.lag_ns = min(cap, -(-d // _LAG_STEP_NS) * _LAG_STEP_NS)
 
     def _queue(self, t: int, kind: str, payload: Any) -> None:
         self._seq += 1
-        bisect.insort(self.pending, (t, self._seq, kind, payload))
-        if len(self.pending) > 256:  # nothing drives the filter (no F/T): keep the newest
+        # same stamp: pose, then markers, then twist, whatever order they arrived in
+        bisect.insort(self.pending, (t, _RANK[kind], self._seq, kind, payload))
+        if len(self.pending) > 4096:  # nothing drives the filter (no F/T for seconds): keep the newest
             del self.pending[0]
 
     def add_pose(self, t: int, pos: np.ndarray, quat: np.ndarray) -> None:
         """A validated body pose (quaternion normalised)."""
         self._arrival(t)
-        q = np.asarray(quat, dtype=float)
-        if self._last_quat is not None and float(q @ self._last_quat) < 0.0:
-            q = -q  # same hemisphere, so that differences measure noise
-        self._last_quat = q
-        self.noise_p.update(t, pos)
-        self.noise_q.update(t, q)
         self.newest_pose = t if self.newest_pose is None else max(self.newest_pose, t)
-        payload = (np.array(pos, dtype=float), quat_to_matrix(quat))
-        self.recent_poses.append((t, *payload))
+        payload = (np.array(pos, dtype=float), quat_to_matrix(quat), np.array(quat, dtype=float))
+        self.recent_poses.append((t, payload[0], payload[1]))
         self._queue(t, "pose", payload)
+
+    def _measure_noise(self, t: int, kind: str, payload: Any) -> None:
+        """Feed the noise trackers when a sample is applied, in stamp order.
+
+        Like the corrections, they then do not depend on the order in which the topics arrived.
+        """
+        if kind == "pose":
+            pos, _, q = payload
+            if self._last_quat is not None and float(q @ self._last_quat) < 0.0:
+                q = -q  # same hemisphere, so that differences measure noise
+            self._last_quat = q
+            self.noise_p.update(t, pos)
+            self.noise_q.update(t, q)
+        elif kind == "markers":
+            for i, tr in enumerate(self.noise_m):
+                if np.isfinite(payload[i]).all():
+                    tr.update(t, payload[i])
+                else:
+                    tr.restart_window()
 
     def add_markers(self, t: int, points: np.ndarray) -> None:
         """Validated marker positions (n, 3), NaN rows occluded."""
         self._arrival(t)
         P = np.asarray(points, dtype=float)
-        for i, tr in enumerate(self.noise_m):
-            if np.isfinite(P[i]).all():
-                tr.update(t, P[i])
-            else:
-                tr.restart_window()
         if np.isfinite(P).all(axis=1).any():
             self._queue(t, "markers", P.copy())
 
     def add_twist(self, t: int, world: bool, v: np.ndarray, w: np.ndarray) -> None:
-        """A validated twist; used only to initialise the velocities (see the state filter's doc)."""
-        self.twists.append((t, world, np.array(v, dtype=float), np.array(w, dtype=float)))
+        """A validated twist; it corrects the velocities during the warm-up only (see the state filter's doc)."""
+        self._queue(t, "twist", (world, np.array(v, dtype=float), np.array(w, dtype=float)))
 
     # ---------------------------------------------------------------- noise
     def sigmas(self) -> tuple[float, float, float]:
@@ -210,6 +226,14 @@ class StateFusion:
             j += 1
         return s if T > t0 else s.copy()
 
+    def _move_anchor(self, t: int) -> None:
+        """Predict the filter (mean and covariance) from the anchor to ``t``."""
+        assert self.anchor is not None and self.t_anchor is not None
+        s = self._integrate(self.t_anchor, self.anchor, t)
+        self.filter.state = s
+        self.filter.propagate_cov((t - self.t_anchor) * 1e-9, s.w)
+        self.t_anchor = t
+
     def _set_anchor(self, t: int, s: State) -> None:
         self._warm_dirty = True  # the covariance changed
         self.t_anchor = t
@@ -226,16 +250,6 @@ class StateFusion:
             del self._acc_t[:j]
 
     # ---------------------------------------------------------------- initialisation
-    def _twist_near(self, t: int, R: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        best = None
-        for tt, world, v, w in self.twists:
-            if abs(tt - t) <= self.cfg.max_input_age_ns and (best is None or abs(tt - t) < abs(best[0] - t)):
-                best = (tt, world, v, w)
-        if best is None:
-            return None
-        _, world, v, w = best
-        return (R.T @ v, R.T @ w) if world else (v, w)
-
     def _auto_contact_point(self, t: int, P: np.ndarray) -> None:
         pose = self._pose_near(t)
         if pose is None:
@@ -258,8 +272,7 @@ class StateFusion:
         f = self.filter
         pc_free = self.markers_seen
         mismatch = f.initialise(R, pos, self.contact_point, self.tension, sig_p=sp, sig_r=sr,
-                                pc_sigma=self._pc_sigma(), pc_free=pc_free,
-                                twist=self._twist_near(t, R), twist_sigma=(0.05, 0.1))
+                                pc_sigma=self._pc_sigma(), pc_free=pc_free)
         reach = max(5e-3, 10.0 * (sp + sr * self.rig.link_length))
         if mismatch > reach:
             self.counters.infeasible_poses += 1
@@ -270,6 +283,28 @@ class StateFusion:
         self._set_anchor(t, f.state)
         return True
 
+    def _restart_after_gap(self, t: int, pos: np.ndarray, R: np.ndarray) -> bool:
+        """After a tracking loss: the pose and P_C fix the shape again, the predicted velocities are kept.
+
+        Over a loss of well under a second the model's prediction keeps the velocities to ~(model error)
+        × gap, so they start at half the warm-up thresholds instead of unknown: no second warm-up.
+        """
+        f = self.filter
+        assert f.state is not None
+        w, abd, pc, pc_free, P_pc = f.state.w, f.state.abd, f.state.pc, f.pc_free, f.P[PC, PC].copy()
+        sp, sr, _ = self.sigmas()
+        mismatch = f.initialise(R, pos, pc, self.tension, sig_p=sp, sig_r=sr, pc_sigma=self._pc_sigma(),
+                                pc_free=pc_free)
+        if mismatch > max(5e-3, 10.0 * (sp + sr * self.rig.link_length)):
+            return False
+        f.state.w, f.state.abd = w, abd
+        f.P[W, W] = np.eye(3) * (0.5 * self.cfg.warmup_angular_sigma) ** 2
+        f.P[ABD, ABD] = np.eye(2) * (0.5 * self.cfg.warmup_rate_sigma) ** 2
+        if pc_free:
+            f.P[PC, PC] = P_pc
+        self.counters.gap_restarts += 1
+        return True
+
     def _pc_sigma(self) -> float:
         if self.cfg.contact_point_auto:
             return max(self.cfg.contact_point_sigma, 2.0 * self.sigmas()[2])
@@ -277,6 +312,7 @@ class StateFusion:
 
     # ---------------------------------------------------------------- corrections
     def _apply(self, t: int, kind: str, payload: Any) -> None:
+        self._measure_noise(t, kind, payload)
         f = self.filter
         if kind == "markers" and not self.markers_seen:
             self.markers_seen = True
@@ -284,20 +320,35 @@ class StateFusion:
                 self._auto_contact_point(t, payload)
         if f.state is None:
             if kind == "pose":
-                self._initialise(t, *payload)
+                self._initialise(t, payload[0], payload[1])
             return
         assert self.t_anchor is not None
+        if kind == "twist":
+            # warm-up only; a twist is stamped mid-window and arrives late: taken at the anchor (velocities
+            # change little in a few ms) rather than lost
+            if not self.warm:
+                world, v, w = payload
+                R = f.state.R if t <= self.t_anchor else self._integrate(self.t_anchor, self.anchor, t).R
+                if world:
+                    v, w = R.T @ v, R.T @ w
+                if t > self.t_anchor:
+                    self._move_anchor(t)
+                f.update_twist(v, w, self.tension, _TWIST_SIG_V, _TWIST_SIG_W)
+                self._set_anchor(self.t_anchor, f.state)
+            return
         if t < self.t_anchor:
             self.counters.late_samples += 1
             return
-        assert self.anchor is not None
-        s = self._integrate(self.t_anchor, self.anchor, t)
-        f.state = s
-        f.propagate_cov((t - self.t_anchor) * 1e-9, s.w)
-        self.t_anchor = t
+        self._move_anchor(t)
         sp, sr, sm = self.sigmas()
         if kind == "pose":
-            pos, R = payload
+            pos, R, _ = payload
+            gap = t - (self.t_last_pose if self.t_last_pose is not None else t)
+            self.t_last_pose = t
+            if gap > _REINIT_GAP_NS or (gap > self.cfg.max_input_age_ns and not self._restart_after_gap(t, pos, R)):
+                f.state = None
+                self._initialise(t, pos, R)
+                return
             ok, _ = f.update_pose(pos, R, self.tension, sp, sr)
             if ok:
                 self.pose_updates += 1
@@ -322,7 +373,7 @@ class StateFusion:
         self.newest_ft = t if self.newest_ft is None else max(self.newest_ft, t)
         limit = t - self.lag_ns
         while self.pending and self.pending[0][0] <= limit:
-            tm, _, kind, payload = self.pending.pop(0)
+            tm, _, _, kind, payload = self.pending.pop(0)
             self._apply(tm, kind, payload)
         if self.contact_point is None:
             return "awaiting_contact_point", None
@@ -360,7 +411,7 @@ class StateFusion:
     def _warm(self) -> bool:
         f = self.filter
         c = self.cfg
-        if self.pose_updates < 2:
+        if self.pose_updates < 1:
             return False
         return (f.sigma(ABD) <= c.warmup_rate_sigma and f.sigma(W) <= c.warmup_angular_sigma
                 and (not f.pc_free or f.sigma(PC) <= c.warmup_contact_sigma) and f.sigma(AB) <= 5e-3)
@@ -380,6 +431,7 @@ class StateFusion:
             "marker_outliers": self.counters.marker_outliers,
             "late_samples": self.counters.late_samples,
             "reinitialisations": self.counters.reinitialisations,
+            "gap_restarts": self.counters.gap_restarts,
             "infeasible_poses": self.counters.infeasible_poses,
             "contact_point_sigma_m": f.sigma(PC) if (f.state is not None and f.pc_free) else 0.0,
         }

@@ -16,8 +16,9 @@ sample with whatever evidence is there:
 
 so (a, b) come from the pose and P_C alone when every marker is occluded, and the markers refine them
 and P_C when they are there. The tracker's twist is *not* a correction: a tracker differences it from
-the same noisy poses (correlated with them, and delayed when low-passed), so it only initialises the
-velocities. Error state (13): δθ (R = R̂ Exp(δθ), body axes), δa, δb, δω, δȧ, δḃ, δP_C; the
+the same noisy poses (correlated with them, and delayed when low-passed), so it only corrects the
+velocities during the warm-up (:meth:`update_twist`, conservative σ), when the poses alone do not yet
+know them. Error state (13): δθ (R = R̂ Exp(δθ), body axes), δa, δb, δω, δȧ, δḃ, δP_C; the
 covariance uses the kinematic (constant-velocity) transition between mocap samples, white
 accelerations q (m²/s³, rad²/s³), scaled online until the pose innovations are white
 (their lag-1 autocorrelation is zero). Measurement noise comes from :class:`NoiseTracker`.
@@ -223,20 +224,12 @@ class ConstrainedStateFilter:
         return ab, float(math.hypot(float(e[2] - ez), float(np.hypot(*(e[:2] - ab)))))
 
     def initialise(self, R: np.ndarray, pos: np.ndarray, pc: np.ndarray, tension: float, *,
-                   sig_p: float, sig_r: float, pc_sigma: float, pc_free: bool,
-                   twist: tuple[np.ndarray, np.ndarray] | None, twist_sigma: tuple[float, float]) -> float:
-        """Start from one pose (and a twist in body axes if one is at hand); returns the axial mismatch."""
+                   sig_p: float, sig_r: float, pc_sigma: float, pc_free: bool) -> float:
+        """Start from one pose, velocities unknown; returns the axial mismatch (m)."""
         ab, mismatch = self.ab_from_pose(R, pos, pc, tension)
         s = State(R.copy(), ab, np.zeros(3), np.zeros(2), np.array(pc, dtype=float))
         L = self.link.length + self.link.root_z
-        sv, sw = 0.5, 2.0  # m/s, rad/s: no twist
-        if twist is not None:
-            V, w = twist
-            s.w = np.array(w, dtype=float)
-            ez, _ = self.tip_z_c(tension, ab)
-            Re = np.array([ab[0], ab[1], ez])
-            s.abd = (np.cross(Re, s.w) - np.asarray(V, dtype=float))[:2]
-            sv, sw = twist_sigma
+        sv, sw = 0.5, 2.0  # m/s, rad/s: velocities unknown (a twist, if any, corrects them next)
         P = np.zeros((NX, NX))
         P[TH, TH] = np.eye(3) * sig_r**2
         P[AB, AB] = np.eye(2) * (sig_p**2 + (L * sig_r) ** 2 + pc_sigma**2)
@@ -349,6 +342,29 @@ class ConstrainedStateFilter:
         rho = self._c1 / max(self._c0, 1e-12)
         self.q_scale = min(max(self.q_scale * math.exp(self.adapt_gain * rho), 1e-6), 1e4)
         return True, nis
+
+    def update_twist(self, V: np.ndarray, w: np.ndarray, tension: float, sig_v: float, sig_w: float) -> bool:
+        """Correct the velocities with a body twist (V_o, ω) in body axes (warm-up only, see the module doc).
+
+        V_o = R_e × ω − H (ȧ, ḃ) (the velocity constraint); gated like a pose.
+        """
+        s = self.state
+        assert s is not None
+        co = self.coeffs(tension)
+        Re = self.link.tip_position(co, s.ab)
+        H = self.link.tip_jacobian(co, s.ab)
+        pred = np.concatenate((np.cross(Re, s.w) - H @ s.abd, s.w))
+        nu = np.concatenate((np.asarray(V, dtype=float), np.asarray(w, dtype=float))) - pred
+        Hm = np.zeros((6, NX))
+        Hm[0:3, W] = skew(Re)
+        Hm[0:3, ABD] = -H
+        Hm[3:6, W] = np.eye(3)
+        Rn = np.diag([sig_v**2] * 3 + [sig_w**2] * 3)
+        S = Hm @ self.P @ Hm.T + Rn
+        if not float(nu @ np.linalg.solve(S, nu)) <= _CHI2_POSE:
+            return False
+        self.state = self._kalman(s, nu, Hm, Rn, tension)
+        return True
 
     @property
     def pose_reject_run(self) -> int:
