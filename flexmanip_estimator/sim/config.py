@@ -14,7 +14,8 @@ from typing import Any
 
 import yaml
 
-SCENARIOS = ("gentle", "vigorous", "occluded_noisy")
+SCENARIOS = ("gentle", "vigorous", "occluded_noisy", "static")
+TWIST_METHODS = ("lsq", "central", "backward")
 STORAGES = ("mcap", "sqlite3")
 TWIST_FRAMES = ("body", "world")
 
@@ -41,6 +42,18 @@ class SensorSettings:
     occlusion: bool = False
     occlusion_rate: float = 0.6         # bursts per second per marker
     occlusion_duration: list[float] = field(default_factory=lambda: [0.020, 0.200])
+    # --- options of the validation family (the defaults reproduce the bundled bags exactly)
+    occlusion_both: float = 0.0         # probability that a burst hides every marker, not just one
+    # twist: lsq = least-squares slope over 2h+1 poses stamped at the centre (published when the last
+    # pose is in); central = (p[i+1] - p[i-1]) / (t[i+1] - t[i-1]) stamped at i; backward =
+    # (p[i] - p[i-1]) / (t[i] - t[i-1]) stamped at i, published with pose i (what many trackers do)
+    twist_method: str = "lsq"
+    twist_lowpass_hz: float = 0.0       # causal Butterworth low-pass on the twist (0: none)
+    twist_lowpass_order: int = 1        # 1 or 2
+    markers: bool = True                # False: no marker topic at all
+    # tracking losses: [t0, t1] intervals (s since the recording start) with no pose / twist /
+    # markers message at all; the tracker restarts its difference (and filter) after each
+    tracking_losses: list[list[float]] = field(default_factory=list)
 
 
 @dataclass
@@ -57,12 +70,17 @@ class SimSettings:
     max_timestep: float = 2.0e-4
     eq_timeconst: float = 0.0            # connect solref time constant; 0: 2 * timestep (the safe minimum)
     settle_time: float = 1.5             # s of zero wrench before recording
+    # velocity damping time constant (s) during the settle only (0: none); a body whose CoM is off the
+    # link axis starts tilted from straight hanging and would otherwise still swing when recording starts
+    settle_damping: float = 0.0
     # run
     scenario: str = "gentle"
     duration: float = 22.0
     hands_off: float = 1.5               # s of zero handle wrench at the start of the recording
     ramp: float = 1.5                    # s of smooth ramp-in after hands_off
     seed: int = 1
+    force_scale: float = 1.0             # multiplies the scenario's force amplitudes (rigs of other weights)
+    torque_scale: float = 1.0            # multiplies its torque amplitudes
     twist_frame: str = "body"
     storage: str = "mcap"
     epoch: float = 1.7e9                 # ROS time of the first recorded sample, s
@@ -85,6 +103,15 @@ class SimSettings:
             raise ValueError(f"sim setting 'twist_frame' must be one of {list(TWIST_FRAMES)}")
         if self.duration <= self.hands_off:
             raise ValueError("sim setting 'duration' must exceed 'hands_off'")
+        ss = self.sensors
+        if ss.twist_method not in TWIST_METHODS:
+            raise ValueError(f"sim setting 'sensors.twist_method' must be one of {list(TWIST_METHODS)}")
+        if ss.twist_lowpass_order not in (1, 2) or ss.twist_lowpass_hz < 0:
+            raise ValueError("sim settings 'sensors.twist_lowpass_*': order 1 or 2, cut-off >= 0")
+        if not 0.0 <= ss.occlusion_both <= 1.0:
+            raise ValueError("sim setting 'sensors.occlusion_both' must be in [0, 1]")
+        if self.settle_damping < 0 or self.force_scale < 0 or self.torque_scale < 0:
+            raise ValueError("sim settings 'settle_damping', 'force_scale', 'torque_scale' must be >= 0")
         return self
 
     def to_dict(self) -> dict[str, Any]:

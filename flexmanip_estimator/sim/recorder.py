@@ -87,7 +87,8 @@ def build_messages(truth: Truth, meas: Measured, *, epoch: float, truth_topics: 
     st, lg = _ns(e, meas.mc_stamp), _ns(e, meas.mc_log)
     for i in range(st.size):
         out.append((int(lg[i]), "pose", M.pose_stamped(int(st[i]), meas.pos[i], meas.quat[i])))
-        out.append((int(lg[i]), "markers", M.pose_array(int(st[i]), meas.markers[i])))
+        if meas.has_markers:
+            out.append((int(lg[i]), "markers", M.pose_array(int(st[i]), meas.markers[i])))
     tws, twl = _ns(e, meas.tw_stamp), _ns(e, meas.tw_log)
     for i in range(tws.size):
         out.append((int(twl[i]), "twist", M.twist(int(tws[i]), meas.tw_frame, meas.tw_linear[i], meas.tw_angular[i])))

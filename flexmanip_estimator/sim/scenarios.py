@@ -9,6 +9,7 @@ recording and ramps in with a C² smoothstep, so every signal is smooth and a ta
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +36,20 @@ SPECS: dict[str, ScenarioSpec] = {
     "vigorous": ScenarioSpec(lateral=3.0, vertical=2.5, torque=0.06, yaw_torque=0.05, pushes=7,
                              push_force=1.5, twist_torque=0.06, lin_damping=4.0, rot_damping=0.01),
     "occluded_noisy": ScenarioSpec(lateral=1.3, vertical=1.0, torque=0.025, yaw_torque=0.02),
+    # hands off the whole time: no script and no hand impedance (the noise-bias recording)
+    "static": ScenarioSpec(lateral=0.0, vertical=0.0, torque=0.0, yaw_torque=0.0, lin_damping=0.0,
+                           rot_damping=0.0, yaw_stiffness=0.0),
 }
+
+
+def scaled_spec(name: str, force_scale: float = 1.0, torque_scale: float = 1.0) -> ScenarioSpec:
+    """The named spec with its force and torque amplitudes scaled (the hand impedance is kept)."""
+    sp = SPECS[name]
+    if force_scale == 1.0 and torque_scale == 1.0:
+        return sp
+    return dataclasses.replace(sp, lateral=sp.lateral * force_scale, vertical=sp.vertical * force_scale,
+                               push_force=sp.push_force * force_scale, torque=sp.torque * torque_scale,
+                               yaw_torque=sp.yaw_torque * torque_scale, twist_torque=sp.twist_torque * torque_scale)
 
 
 def _smoothstep(u: np.ndarray | float) -> np.ndarray:
@@ -47,8 +61,8 @@ class HandScenario:
     """Deterministic (seeded) hand wrench as a function of time and body state."""
 
     def __init__(self, name: str, duration: float, *, hands_off: float, ramp: float, seed: int,
-                 n_sines: int = 6) -> None:
-        self.spec = SPECS[name]
+                 n_sines: int = 6, force_scale: float = 1.0, torque_scale: float = 1.0) -> None:
+        self.spec = scaled_spec(name, force_scale, torque_scale)
         self.hands_off, self.ramp, self.duration = hands_off, ramp, duration
         rng = np.random.default_rng(seed)
         sp = self.spec
@@ -59,7 +73,8 @@ class HandScenario:
         w = 1.0 / np.sqrt(self.freq)
         t = np.linspace(hands_off, duration, 4000)
         raw = np.einsum("cn,cnt->ct", w, np.sin(2 * np.pi * self.freq[..., None] * t + self.phase[..., None]))
-        self.weight = w * (amps / np.abs(raw).max(axis=1))[:, None]
+        peak = np.abs(raw).max(axis=1)
+        self.weight = w * (amps / np.where(peak > 0, peak, 1.0))[:, None]
         # smooth pushes (lateral + vertical) and twists (yaw): raised-cosine pulses
         t0 = hands_off + ramp
         n = sp.pushes

@@ -36,6 +36,7 @@ class Measured:
     ct_log: np.ndarray
     ct_force: np.ndarray
     ct_torque: np.ndarray
+    has_markers: bool = True   # False: the recorder writes no marker topic
 
 
 def _fifo(log: np.ndarray, min_gap: float = 1.0e-6) -> np.ndarray:
@@ -85,6 +86,76 @@ def finite_difference_twist(t: np.ndarray, pos: np.ndarray, quat: np.ndarray, ha
     return centres, lin, ang
 
 
+def backward_difference_twist(t: np.ndarray, pos: np.ndarray, quat: np.ndarray,
+                              frame: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(p[i] - p[i-1]) / (t[i] - t[i-1]) and the rotation increment, stamped at i (a causal tracker).
+
+    Returns (index i, linear, angular) for i = 1 .. n-1; frames as :func:`finite_difference_twist`
+    (body: axes of pose i).
+    """
+    idx = np.arange(1, t.size)
+    if idx.size == 0:
+        return idx, np.zeros((0, 3)), np.zeros((0, 3))
+    rot = Rotation.from_quat(quat)
+    dt = (t[idx] - t[idx - 1])[:, None]
+    lin = (pos[idx] - pos[idx - 1]) / dt
+    ang = (rot[idx - 1].inv() * rot[idx]).as_rotvec() / dt     # body-frame increment
+    if frame == "body":
+        lin = rot[idx].inv().apply(lin)
+    else:
+        ang = rot[idx].apply(ang)
+    return idx, lin, ang
+
+
+def _lowpass(x: np.ndarray, rate: float, cutoff: float, order: int) -> np.ndarray:
+    """Causal Butterworth along axis 0, started at rest on the first sample (a tracker's filter)."""
+    from scipy.signal import butter, lfilter, lfilter_zi
+
+    if x.shape[0] == 0 or cutoff <= 0:
+        return x
+    b, a = butter(order, min(cutoff, 0.45 * rate), fs=rate)
+    zi = lfilter_zi(b, a)
+    return np.column_stack([lfilter(b, a, x[:, j], zi=zi * x[0, j])[0] for j in range(x.shape[1])])
+
+
+def tracked_mask(t: np.ndarray, losses: list[list[float]]) -> np.ndarray:
+    """True where a mocap frame at time ``t`` is published (outside every tracking loss [t0, t1])."""
+    keep = np.ones(t.size, dtype=bool)
+    for t0, t1 in losses:
+        keep &= ~((t >= t0) & (t <= t1))
+    return keep
+
+
+def tracker_twist(t: np.ndarray, pos: np.ndarray, quat: np.ndarray, log: np.ndarray, s: SimSettings, *,
+                  runs: list[tuple[int, int]]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The tracker's twist over each run of tracked frames (restarted after a loss).
+
+    Returns (stamp, log time before FIFO, linear, angular).
+    """
+    ss = s.sensors
+    h = 1 if ss.twist_method == "central" else int(ss.twist_half_window)
+    stamps, logs, lins, angs = [], [], [], []
+    for a, b in runs:
+        if ss.twist_method == "backward":
+            i, lin, ang = backward_difference_twist(t[a:b], pos[a:b], quat[a:b], s.twist_frame)
+            pub = i                                   # published with its own (last) pose
+        else:
+            # central = the 3-pose least-squares slope ((p[i+1] - p[i-1]) / 2Δt at uniform stamps)
+            i, lin, ang = finite_difference_twist(t[a:b], pos[a:b], quat[a:b], h, s.twist_frame)
+            pub = i + h
+        if ss.twist_lowpass_hz > 0:
+            lin = _lowpass(lin, ss.mocap_rate, ss.twist_lowpass_hz, ss.twist_lowpass_order)
+            ang = _lowpass(ang, ss.mocap_rate, ss.twist_lowpass_hz, ss.twist_lowpass_order)
+        stamps.append(t[a:b][i])
+        logs.append(log[a:b][pub] + 1.0e-5)
+        lins.append(lin)
+        angs.append(ang)
+    if not stamps:
+        z = np.zeros((0, 3))
+        return np.zeros(0), np.zeros(0), z, z
+    return np.concatenate(stamps), np.concatenate(logs), np.concatenate(lins), np.concatenate(angs)
+
+
 def measure(truth: Truth, s: SimSettings, *, seed: int | None = None) -> Measured:
     """Apply the sensor models of ``s.sensors`` to the truth (deterministic for a seed)."""
     ss = s.sensors
@@ -110,13 +181,26 @@ def measure(truth: Truth, s: SimSettings, *, seed: int | None = None) -> Measure
                     break
                 dur = rng.uniform(ss.occlusion_duration[0], ss.occlusion_duration[1])
                 sel = (truth.mc_t >= t0) & (truth.mc_t < t0 + dur)
-                mk[sel, j, :] = np.nan
+                if ss.occlusion_both > 0 and rng.uniform() < ss.occlusion_both:
+                    mk[sel, :, :] = np.nan
+                else:
+                    mk[sel, j, :] = np.nan
                 t0 += dur
+    # --- tracking losses: those frames are never published (no pose, twist or markers)
+    mc_t = truth.mc_t
+    if ss.tracking_losses:
+        keep = tracked_mask(mc_t, ss.tracking_losses)
+        mc_t, mc_log, pos, quat, mk = mc_t[keep], mc_log[keep], pos[keep], quat[keep], mk[keep]
     # --- twist from the noisy poses; published when the last pose of the window is in
-    h = int(ss.twist_half_window)
-    centres, lin, ang = finite_difference_twist(truth.mc_t, pos, quat, h, s.twist_frame)
-    tw_stamp = truth.mc_t[centres]
-    tw_log = _fifo(mc_log[centres + h] + 1.0e-5)
+    if ss.twist_method == "lsq" and ss.twist_lowpass_hz <= 0 and not ss.tracking_losses:
+        h = int(ss.twist_half_window)
+        centres, lin, ang = finite_difference_twist(mc_t, pos, quat, h, s.twist_frame)
+        tw_stamp = mc_t[centres]
+        tw_log = _fifo(mc_log[centres + h] + 1.0e-5)
+    else:
+        runs = _runs_between_losses(mc_t, ss.tracking_losses)
+        tw_stamp, tw_log, lin, ang = tracker_twist(mc_t, pos, quat, mc_log, s, runs=runs)
+        tw_log = _fifo(tw_log)
     # --- F/T sensors
     nft = truth.ft_t.size
     in_force = truth.input_force + np.asarray(ss.input_force_bias) + rng.normal(0, k * ss.input_force_sigma, (nft, 3))
@@ -126,7 +210,19 @@ def measure(truth: Truth, s: SimSettings, *, seed: int | None = None) -> Measure
     ct_force = truth.lam + rng.normal(0, k * ss.contact_force_sigma, (nft, 3))
     ct_torque = rng.normal(0, k * ss.contact_torque_sigma, (nft, 3))
     ct_log = _fifo(truth.ft_t + rng.uniform(ss.ft_delay[0], ss.ft_delay[1], size=nft))
-    return Measured(mc_stamp=truth.mc_t, mc_log=mc_log, pos=pos, quat=quat, markers=mk, tw_stamp=tw_stamp,
+    return Measured(mc_stamp=mc_t, mc_log=mc_log, pos=pos, quat=quat, markers=mk, tw_stamp=tw_stamp,
                     tw_log=tw_log, tw_linear=lin, tw_angular=ang, tw_frame=s.twist_frame, ft_stamp=truth.ft_t,
                     in_log=in_log, in_force=in_force, in_torque=in_torque, ct_log=ct_log, ct_force=ct_force,
-                    ct_torque=ct_torque)
+                    ct_torque=ct_torque, has_markers=ss.markers)
+
+
+def _runs_between_losses(t: np.ndarray, losses: list[list[float]]) -> list[tuple[int, int]]:
+    """Runs of the published frames ``t`` (losses removed) split at every loss."""
+    cuts = np.zeros(t.size, dtype=bool)
+    for t0, _ in losses:
+        i = int(np.searchsorted(t, t0))
+        if 0 < i < t.size:
+            cuts[i] = True
+    starts = [0, *np.flatnonzero(cuts).tolist()]
+    stops = [*starts[1:], t.size]
+    return [(a, b) for a, b in zip(starts, stops, strict=True) if b > a]

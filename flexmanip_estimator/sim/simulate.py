@@ -45,8 +45,12 @@ def run(rig: RigParams, s: SimSettings) -> Truth:
     m, d, dt = sim.model, sim.data, sim.dt
     n_settle = round(s.settle_time / dt)
     settle_lam = np.empty((n_settle, 3))
+    # optional settle damping: scale every velocity by (1 - dt/τ) per step (a viscous relaxation to rest)
+    keep = 1.0 - dt / s.settle_damping if s.settle_damping > 0 else 1.0
     for k in range(n_settle):
         sim.step()
+        if keep != 1.0:
+            d.qvel[:] *= keep
         settle_lam[k] = sim.lam()
     n_steps = round(s.duration / dt)
     ft_steps = _sample_steps(s.sensors.ft_rate, dt, n_steps)
@@ -55,7 +59,8 @@ def run(rig: RigParams, s: SimSettings) -> Truth:
     is_ft[ft_steps] = True
     is_mc = np.zeros(n_steps, dtype=bool)
     is_mc[mc_steps] = True
-    scen = HandScenario(s.scenario, s.duration, hands_off=s.hands_off, ramp=s.ramp, seed=s.seed)
+    scen = HandScenario(s.scenario, s.duration, hands_off=s.hands_off, ramp=s.ramp, seed=s.seed,
+                        force_scale=s.force_scale, torque_scale=s.torque_scale)
     Rsb = quat_xyzw_to_matrix(rig.input_ft_quat)
     p_ft = np.asarray(rig.input_ft_position, dtype=float)
     com_b = np.asarray(rig.body_first_moment, dtype=float) / rig.body_mass
