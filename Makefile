@@ -26,3 +26,18 @@ bags:
 
 clean:
 	rm -rf build install log out .pytest_cache .ruff_cache
+
+# Validation on the seeded family of simulated recordings (flexmanip_estimator/validation, issue 12).
+# `validate` is the README's held-out run (the held-out half + the long static recording, run once);
+# `validate-dev` is the development half. Recordings are generated into out/family/ (cached by config hash).
+JOBS ?= 2
+.PHONY: validate validate-dev
+validate:
+	@scripts/setup.sh test
+	$(PY) -m flexmanip_estimator.validation heldout static --jobs $(JOBS) --variants model,naive,paper \
+		--json out/validate_heldout.json --markdown out/validate_heldout.md
+
+validate-dev:
+	@scripts/setup.sh test
+	$(PY) -m flexmanip_estimator.validation dev static --jobs $(JOBS) --variants model,naive,paper \
+		--json out/validate_dev.json --markdown out/validate_dev.md
