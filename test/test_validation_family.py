@@ -1,0 +1,152 @@
+"""The validation family (issue 12, item 7): deterministic in-range draws, the split, one short generated
+recording replayed and scored, and the scorer's metrics on synthetic arrays."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from flexmanip_estimator.validation import family, score
+
+R = family.RANGES
+
+
+def _within(x, key, tol=1e-12):
+    lo, hi = R[key]
+    return lo - tol <= x <= hi + tol
+
+
+def test_draw_is_deterministic_and_within_the_ranges():
+    ds = [family.draw(i) for i in range(family.N_FAMILY)]
+    assert [d.key() for d in ds] == [family.draw(i).key() for i in range(family.N_FAMILY)]
+    assert len({d.key() for d in ds}) == len(ds)
+    assert family.draw(3, seed=99).key() != ds[3].key()
+    for d in ds:
+        r, ss = d.rig, d.sim.sensors
+        for k in ("link.flexural_rigidity", "link.length", "link.mass", "body.mass"):
+            assert _within(r[k], k), (d.name, k, r[k])
+        for k in ("mocap_rate", "ft_rate", "pose_pos_sigma", "pose_rot_sigma_deg", "marker_sigma",
+                  "input_force_sigma"):
+            assert _within(getattr(ss, k), k), (d.name, k)
+        assert _within(d.sim.duration, "duration")
+        # full inertia: symmetric, positive definite, principal moments of a real body (triangle inequality)
+        m = r["body.mass"]
+        c = np.asarray(r["body.first_moment"]) / m
+        I_c = np.asarray(r["body.inertia"]).reshape(3, 3) - m * (c @ c * np.eye(3) - np.outer(c, c))
+        ev = np.linalg.eigvalsh(I_c)
+        assert ev.min() > 0 and ev[2] <= ev[0] + ev[1] + 1e-12
+        assert np.abs(I_c - np.diag(np.diag(I_c))).max() > 1e-6          # not diagonal: tilted axes
+        q = np.asarray(r["input_ft.pose_in_body"][3:])
+        assert abs(np.linalg.norm(q) - 1) < 1e-9
+        pc_err = np.linalg.norm(np.subtract(d.params["contact_point.position"], r["contact_point.position"]))
+        assert _within(pc_err, "pc_error")
+        for t0, t1 in ss.tracking_losses:
+            assert _within(t1 - t0, "loss_duration") and d.sim.hands_off < t0 < t1 < d.sim.duration
+        if ss.occlusion:
+            assert ss.occlusion_duration == pytest.approx([3 / ss.mocap_rate, 60 / ss.mocap_rate])
+        assert ss.input_force_bias == [0.0, 0.0, 0.0] and ss.input_torque_bias == [0.0, 0.0, 0.0]
+        assert 1.0 <= d.noise_factor() <= 3.0
+        assert family.check_draw(d) is None
+        # the estimator's params: the shipped file with the rig's numbers put in
+        assert d.params["link.mode_shape"] == "tensioned" and d.params["body.mass"] == r["body.mass"]
+    for which in ("dev", "heldout"):
+        sub = [ds[i] for i in family.indices(which)]
+        assert {d.meta["archetype"] for d in sub} >= set(family.ARCHETYPES)
+        assert sum(not d.sim.sensors.markers for d in sub) == 2               # ~15 % marker-free
+        assert sum(d.params["contact_point.auto"] for d in sub) == 2
+    st = family.draw_static()
+    assert st.sim.scenario == "static" and 30 <= st.sim.duration <= 40 and st.noise_factor() == 3.0
+    assert st.params["contact_point.position"] == st.rig["contact_point.position"]
+
+
+def test_split_is_fixed_and_disjoint():
+    dev, held = family.indices("dev"), family.indices("heldout")
+    assert set(dev).isdisjoint(held) and sorted(dev + held) == family.indices("all")
+    assert len(dev) == len(held) == family.N_FAMILY // 2 >= 12
+    assert all(family.split(i) == "dev" for i in dev) and all(i % 2 == 0 for i in dev)
+    with pytest.raises(ValueError):
+        family.indices("train")
+
+
+def _short(d: family.Draw, **kw) -> family.Draw:
+    s = dataclasses.replace(d.sim, duration=2.4, hands_off=0.3, ramp=0.3, settle_time=0.3,
+                            sensors=dataclasses.replace(d.sim.sensors, mocap_rate=200.0, ft_rate=500.0,
+                                                        tracking_losses=[[1.0, 1.08]], **kw))
+    return dataclasses.replace(d, sim=s.check(), meta=dict(d.meta))
+
+
+def test_short_recording_generates_replays_and_scores(tmp_path):
+    pytest.importorskip("mujoco")
+    pytest.importorskip("rosbags")
+    d = _short(family.draw(0), twist_method="backward", twist_lowpass_hz=25.0)
+    side = family.generate(d, tmp_path)
+    p = family.paths(d, tmp_path)
+    assert json.loads(p["sidecar"].read_text()) == side and p["bag"].is_dir() and p["params"].exists()
+    c = side["counts"]
+    # truth at every F/T stamp, not thinned
+    assert c["/truth/contact_wrench"] == c["/flexmanip/input_wrench"] == side["n_ft"] == 1200
+    assert side["problems"] == [] and len(side["tracking_losses"]) == 1
+    assert family.generate(d, tmp_path)["generate_seconds"] == side["generate_seconds"]     # cached
+    rec = score.score_recording(p["bag"], p["params"], side, variants=("model", "naive"))
+    assert "error" not in rec and rec["truth_at_every_ft_stamp"]
+    for v in ("model", "naive"):
+        m = rec["variants"][v]
+        assert m["inputs"] == 1200 and 0 <= m["coverage"] <= 1 and set(m["pass"]) == {
+            "coverage", "rmse", "mean", "max", "lag"}
+        assert m["excepted_inputs"] > 0                       # the 80 ms loss exceeds max_input_age
+    assert rec["variants"]["naive"]["estimates"] > 0 and math.isfinite(rec["variants"]["naive"]["rmse"][2])
+    # a recording without a marker topic is scored too (whatever the estimator makes of it), never a crash
+    d2 = _short(family.draw(0), markers=False, occlusion=False)
+    d2 = dataclasses.replace(d2, sim=dataclasses.replace(d2.sim, duration=1.2))
+    side2 = family.generate(d2, tmp_path)
+    assert "/flexmanip/arm/markers" not in side2["counts"]
+    rec2 = score.score_recording(family.paths(d2, tmp_path)["bag"], family.paths(d2, tmp_path)["params"], side2)
+    assert "error" not in rec2 and rec2["variants"]["model"]["inputs"] == 600
+
+
+def test_lag_recovers_a_known_delay():
+    t_ns = 1_700_000_000_000_000_000 + np.arange(0, 6_000_000_000, 1_000_000)   # 1 kHz, 6 s
+    t = (t_ns - t_ns[0]) * 1e-9
+    f = lambda x: np.sin(2 * np.pi * 0.7 * x) + 0.5 * np.sin(2 * np.pi * 2.3 * x + 1.0)  # noqa: E731
+    rng = np.random.default_rng(1)
+    for delay_ms in (0, 2, 7, -4):
+        est = f(t - delay_ms * 1e-3) + rng.normal(0, 0.02, t.size)
+        assert score.lag_ms(t_ns, est, t_ns, f(t)) == delay_ms
+    # estimates only on a subset of stamps (a 2 kHz truth, estimates at 500 Hz)
+    tr_ns = t_ns[0] + np.arange(0, 6_000_000_000, 500_000)
+    tr = (tr_ns - t_ns[0]) * 1e-9
+    assert score.lag_ms(t_ns[::2], f(t[::2] - 0.005), tr_ns, f(tr)) == 5
+
+
+def test_metrics_match_hand_computation():
+    truth_ns = np.arange(10, dtype=np.int64) * 1_000_000
+    truth = np.zeros((10, 3))
+    err = np.array([[0.01, -0.02, 0.0], [0.03, 0.02, -0.1], [-0.01, 0.0, 0.05]])
+    est_ns = truth_ns[[2, 5, 7]]
+    m = score.score_track(est_ns, truth[[2, 5, 7]] + err, truth_ns, truth, inputs=10,
+                          excepted=[(truth_ns[3], truth_ns[6])])               # stamps 4, 5, 6 excepted
+    assert m["rmse"] == pytest.approx(np.sqrt(np.mean(err**2, axis=0)).tolist())
+    assert m["rmse"][0] == pytest.approx(math.sqrt((1e-4 + 9e-4 + 1e-4) / 3))
+    assert m["mean"] == pytest.approx([0.01, 0.0, -0.05 / 3])
+    assert m["max"] == pytest.approx([0.03, 0.02, 0.1])
+    assert m["excepted_inputs"] == 3 and m["coverage"] == pytest.approx(2 / 7)     # 2 counted of 10 - 3
+    assert m["lag_ms"] == [None, None]                                             # truth does not move
+
+
+def test_targets_and_judgement():
+    assert score.targets(1.0)["rmse"] == pytest.approx(0.02) and score.targets(0.5)["rmse"] == pytest.approx(0.02)
+    assert score.targets(3.0)["rmse"] == pytest.approx(0.05) and score.targets(9.0)["max"] == pytest.approx(1.0)
+    assert score.targets(2.0)["mean"] == pytest.approx(0.014)
+    good = {"coverage": 0.995, "rmse": [0.015, 0.015, 0.019], "mean": [0.001, -0.007, 0.0],
+            "max": [0.2, 0.2, 0.4], "lag_ms": [1.0, None]}
+    assert score.judge(good, 1.0)["ok"]
+    assert not score.judge({**good, "rmse": [0.015, 0.021, 0.0]}, 1.0)["ok"]
+    assert score.judge({**good, "rmse": [0.015, 0.021, 0.0]}, 1.2)["ok"]      # 0.023 N at 1.2x
+    assert score.judge({**good, "lag_ms": [None, None]}, 1.0)["pass"]["lag"] is None
+    assert not score.judge({**good, "lag_ms": [4.0, 0.0]}, 1.0)["ok"]
+    assert not score.judge({**good, "mean": [0.003, 0, 0]}, 3.0, static=True)["ok"]     # 2 mN bias test
+    losses = [{"last_before_ns": 0, "first_after_ns": 80_000_000, "first_twist_after_ns": 95_000_000},
+              {"last_before_ns": 10**9, "first_after_ns": 10**9 + 40_000_000}]
+    assert score.excepted_intervals(losses, 0.05) == [(50_000_000, 95_000_000)]        # the 40 ms gap is not
