@@ -42,6 +42,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=family.FAMILY_SEED)
     p.add_argument("--only", nargs="*", default=None, metavar="NAME", help="only these recordings (f00, static)")
     p.add_argument("--generate-only", action="store_true", help="generate missing recordings, score nothing")
+    p.add_argument("--check-sim", action="store_true",
+                   help="only check that the MuJoCo rig simulates each draw accurately (vs N = 28, dt / 2)")
     return p
 
 
@@ -55,16 +57,17 @@ def _overrides(items: Sequence[str]) -> dict[str, Any]:
     return out
 
 
-def _task(d: family.Draw, cache: str, variants: tuple[str, ...], overrides: dict[str, Any],
-          generate_only: bool) -> dict[str, Any]:
+def _task(d: family.Draw, opts: dict[str, Any]) -> dict[str, Any]:
     """Generate (if not cached) and score one recording (runs in a worker process)."""
+    if opts["check_sim"]:
+        return {"name": d.name, "check_sim": family.sim_accuracy(d)}
     t0 = time.perf_counter()
-    side = family.generate(d, cache)
+    side = family.generate(d, opts["cache"])
     gen_s = time.perf_counter() - t0
-    if generate_only:
+    if opts["generate_only"]:
         return {"name": d.name, "generated_s": gen_s, "sidecar": side}
-    p = family.paths(d, cache)
-    rec = score.score_recording(p["bag"], p["params"], side, variants=variants, overrides=overrides)
+    p = family.paths(d, opts["cache"])
+    rec = score.score_recording(p["bag"], p["params"], side, variants=opts["variants"], overrides=opts["overrides"])
     rec["generate_s"] = gen_s
     rec["generate_seconds_when_made"] = side.get("generate_seconds")
     rec["bag"] = str(p["bag"])
@@ -95,15 +98,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     t0 = time.perf_counter()
     records: dict[str, dict[str, Any]] = {}
     jobs = max(1, min(a.jobs, len(draws), os.cpu_count() or 1))
-    args = (a.cache, variants, overrides, a.generate_only)
+    opts = {"cache": a.cache, "variants": variants, "overrides": overrides, "generate_only": a.generate_only,
+            "check_sim": a.check_sim}
     print(f"validation: {len(draws)} recordings ({', '.join(a.sets)}), {jobs} jobs, cache {a.cache}", flush=True)
     if jobs == 1:
         for d in draws:
-            records[d.name] = _task(d, *args)
+            records[d.name] = _task(d, opts)
             _progress(records[d.name], t0)
     else:
         with ProcessPoolExecutor(max_workers=jobs) as ex:
-            futs = {ex.submit(_task, d, *args): d.name for d in draws}
+            futs = {ex.submit(_task, d, opts): d.name for d in draws}
             for f in as_completed(futs):
                 records[futs[f]] = f.result()
                 _progress(records[futs[f]], t0)
@@ -112,6 +116,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if a.generate_only:
         print(f"generated in {wall:.0f} s")
         return 0
+    if a.check_sim:
+        print("| rec | dt | RMS diff x/y/z mN | max diff x/y/z mN | tip lateral / L | accurate |")
+        print("|---|---|---|---|---|---|")
+        for r in ordered:
+            c = r["check_sim"]
+            print(f"| {r['name']} | {c['dt']:.2e} | {'/'.join(f'{1e3 * x:.2f}' for x in c['rms'])} | "
+                  f"{'/'.join(f'{1e3 * x:.1f}' for x in c['max'])} | {c['tip_lateral_max_over_L']:.2f} | "
+                  f"{'yes' if c['accurate'] else 'NO'} |")
+        return 0 if all(r["check_sim"]["accurate"] for r in ordered) else 1
     text = _report(ordered, variants, a, overrides, wall)
     print(text)
     tag = "_".join(a.sets)
@@ -126,6 +139,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _progress(rec: dict[str, Any], t0: float) -> None:
+    if "check_sim" in rec:
+        print(f"  {rec['name']}: sim check {rec['check_sim']['seconds']:.1f} s", flush=True)
+        return
     if "variants" not in rec:
         print(f"  {rec['name']}: generated in {rec['generated_s']:.1f} s", flush=True)
         return

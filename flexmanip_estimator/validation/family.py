@@ -453,3 +453,38 @@ def generate(d: Draw, cache: str | Path = DEFAULT_CACHE, *, force: bool = False)
     sidecar["generate_seconds"] = time.perf_counter() - t0
     p["sidecar"].write_text(json.dumps(sidecar, indent=1), encoding="utf-8")   # last: marks the entry complete
     return sidecar
+
+
+# ---------------------------------------------------------------------------------------------- sim accuracy
+SIM_RMS_TOL = 5.0e-3        # N per axis: a quarter of the tightest RMSE target
+SIM_MAX_TOL = 0.05          # N
+
+
+def sim_accuracy(d: Draw, *, seconds: float = 2.0) -> dict[str, Any]:
+    """The draw's discretisation against a finer one (N = 28, same grading, dt / 2).
+
+    On a short burst of its scenario at full amplitude: per-axis RMS and max of the truth-λ difference, and
+    whether both are within :data:`SIM_RMS_TOL` / :data:`SIM_MAX_TOL` (the rig simulates the draw accurately).
+    """
+    import dataclasses
+
+    from flexmanip_estimator.rig import RigParams
+    from flexmanip_estimator.sim.convergence import graded_growth
+    from flexmanip_estimator.sim.rigmodel import auto_timestep
+    from flexmanip_estimator.sim.simulate import run
+
+    base = dataclasses.replace(d.sim, duration=seconds, hands_off=0.1, ramp=0.3, settle_time=0.3,
+                               scenario="vigorous" if d.sim.scenario == "static" else d.sim.scenario)
+    end_ratio = d.sim.growth ** (d.sim.n_segments - 1)
+    fine = dataclasses.replace(base, n_segments=28, growth=graded_growth(28, end_ratio),
+                               timestep=auto_timestep(base) / 2.0)
+    rig = RigParams.from_params(d.rig)
+    t0 = time.perf_counter()
+    a, b = run(rig, base), run(rig, fine)
+    e = a.lam - b.lam
+    rms = np.sqrt(np.mean(e * e, axis=0))
+    mx = np.abs(e).max(axis=0)
+    return {"name": d.name, "dt": a.dt, "rms": rms.tolist(), "max": mx.tolist(),
+            "accurate": bool(rms.max() <= SIM_RMS_TOL and mx.max() <= SIM_MAX_TOL),
+            "tip_lateral_max_over_L": float(a.tip_lateral.max() / d.rig["link.length"]),
+            "seconds": time.perf_counter() - t0}

@@ -288,6 +288,8 @@ def score_recording(bag: str | Path, params_path: str | Path, sidecar: Mapping[s
     try:
         params = load_params(params_path, overrides)
         data, tracks, exc = replay_tracks(bag, params, variants=variants, markers=bool(sidecar.get("markers", True)))
+        if data.truth is None or len(data.truth.stamps) == 0:
+            raise ValueError("the bag has no /truth/contact_wrench")
     except Exception as e:   # a replay that cannot run is a result, not a crash of the validation
         rec["error"] = f"{type(e).__name__}: {' '.join(str(e).split())}"[:300]
         for v in variants:
@@ -296,8 +298,6 @@ def score_recording(bag: str | Path, params_path: str | Path, sidecar: Mapping[s
         rec["ok"] = False
         rec["wall_s"] = time.perf_counter() - t0
         return rec
-    if data.truth is None or len(data.truth.stamps) == 0:
-        raise ValueError(f"{bag}: no /truth/contact_wrench")
     excepted = excepted_intervals(sidecar.get("tracking_losses", []), float(params["max_input_age"]))
     for v, tr in tracks.items():
         m = score_track(tr.stamps, tr.lam, data.truth.stamps, data.truth.values, inputs=data.inputs,
