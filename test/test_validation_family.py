@@ -88,6 +88,8 @@ def test_short_recording_generates_replays_and_scores(tmp_path):
     # truth at every F/T stamp, not thinned
     assert c["/truth/contact_wrench"] == c["/flexmanip/input_wrench"] == side["n_ft"] == 1200
     assert side["problems"] == [] and len(side["tracking_losses"]) == 1
+    stamps = _header_stamps(p["bag"], ("/truth/contact_wrench", "/flexmanip/input_wrench"))
+    assert stamps["/truth/contact_wrench"] == stamps["/flexmanip/input_wrench"]
     assert family.generate(d, tmp_path)["generate_seconds"] == side["generate_seconds"]     # cached
     rec = score.score_recording(p["bag"], p["params"], side, variants=("model", "naive"))
     assert "error" not in rec and rec["truth_at_every_ft_stamp"]
@@ -104,6 +106,30 @@ def test_short_recording_generates_replays_and_scores(tmp_path):
     assert "/flexmanip/arm/markers" not in side2["counts"]
     rec2 = score.score_recording(family.paths(d2, tmp_path)["bag"], family.paths(d2, tmp_path)["params"], side2)
     assert "error" not in rec2 and rec2["variants"]["model"]["inputs"] == 600
+    # regeneration from the seeds is identical, message for message
+    family.generate(d2, tmp_path / "again")
+    assert _raw(family.paths(d2, tmp_path)["bag"]) == _raw(family.paths(d2, tmp_path / "again")["bag"])
+
+
+def _raw(bag):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        return [(c.topic, t, bytes(raw)) for c, t, raw in r.messages()]
+
+
+def _header_stamps(bag, topics):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    out = {t: [] for t in topics}
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
+        conns = [c for c in r.connections if c.topic in out]
+        for c, _, raw in r.messages(connections=conns):
+            h = r.deserialize(raw, c.msgtype).header.stamp
+            out[c.topic].append(h.sec * 10**9 + h.nanosec)
+    return {t: sorted(v) for t, v in out.items()}
 
 
 def test_lag_recovers_a_known_delay():

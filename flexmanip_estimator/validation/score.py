@@ -129,6 +129,12 @@ def score_track(est_ns: np.ndarray, lam: np.ndarray, truth_ns: np.ndarray, truth
     out: dict[str, Any] = {"inputs": int(inputs), "excepted_inputs": n_exc, "estimates": int(est_ns.size),
                            "coverage": (counted.size / denom) if denom else math.nan,
                            "matched": int(i_e.size), **error_metrics(lam[i_e] - truth[i_r])}
+    # where the worst error is (s from the first F/T stamp): start-up, a loss, an occlusion, ...
+    if i_e.size:
+        k_max = np.abs(lam[i_e] - truth[i_r]).argmax(axis=0)
+        out["t_max_s"] = ((est_ns[i_e][k_max] - truth_ns.min()) * 1e-9).tolist()
+    else:
+        out["t_max_s"] = [None, None, None]
     lags: list[float | None] = []
     for k in range(2):
         if i_r.size and float(np.std(truth[i_r, k])) > LAG_MIN_STD:
@@ -325,9 +331,9 @@ def _pf(p: bool | None) -> str:
 
 def table(records: Sequence[Mapping[str, Any]], variant: str = "model") -> str:
     """Markdown table, one row per recording (errors in mN, lag in ms)."""
-    head = ("| rec | rig | nf | RMSE x/y/z mN | mean x/y/z mN | max x/y/z mN | lag x/y ms | coverage | "
+    head = ("| rec | rig | nf | RMSE x/y/z mN | mean x/y/z mN | max x/y/z mN | worst at s | lag x/y ms | coverage | "
             "rmse | mean | max | lag | cov | pass |")
-    lines = [head, "|" + "---|" * 14]
+    lines = [head, "|" + "---|" * 15]
     for r in records:
         m = r["variants"].get(variant)
         if m is None:
@@ -338,10 +344,12 @@ def table(records: Sequence[Mapping[str, Any]], variant: str = "model") -> str:
             return "/".join(_f(1e3 * (abs(x) if absolute else x), ".0f") if math.isfinite(x) else "-" for x in mm[k])
 
         lag = "/".join(_f(x, ".0f") for x in m.get("lag_ms", [None, None]))
+        mx = [x if math.isfinite(x) else -1.0 for x in m["max"]]
+        at = _f((m.get("t_max_s") or [None] * 3)[int(np.argmax(mx))], ".2f")
         note = f" ({r['error'][:40]})" if r.get("error") else ""
         extra = f" bias {_pf(p['bias'])}" if "bias" in p else ""
         lines.append(f"| {r['name']} | {r['summary']}{note} | {r['noise_factor']:.2f} | {tri('rmse')} | "
-                     f"{tri('mean')} | {tri('max')} | {lag} | {_f(m['coverage'], '.4f')} | {_pf(p['rmse'])} | "
+                     f"{tri('mean')} | {tri('max')} | {at} | {lag} | {_f(m['coverage'], '.4f')} | {_pf(p['rmse'])} | "
                      f"{_pf(p['mean'])} | {_pf(p['max'])} | {_pf(p['lag'])} | {_pf(p['coverage'])} | "
                      f"{'PASS' if m['ok'] else 'FAIL'}{extra} |")
     return "\n".join(lines)
