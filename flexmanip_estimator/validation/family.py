@@ -41,6 +41,10 @@ FAMILY_SEED = 12
 N_FAMILY = 24
 GENERATOR_VERSION = 1        # bump when generate() changes what it writes (invalidates the cache)
 G = 9.81
+# the chain: finer than the bundled bags' N = 20 (same end-segment ratio 1.2^19): at N = 20 a vigorous run on
+# a stiff heavy link differs from N = 40 by ~10 mN RMS in z (half the tightest target), at N = 28 by ~3.6 mN
+N_SEGMENTS = 28
+GROWTH = float((1.2**19) ** (1.0 / (N_SEGMENTS - 1)))
 
 # the "paper rig" noise of issue 12's targets (F/T sigma, mocap position and rotation sigma)
 REF_FT_SIGMA, REF_POS_SIGMA, REF_ROT_SIGMA_DEG = 0.02, 0.2e-3, 0.1
@@ -220,6 +224,7 @@ def _draw_once(index: int, rng: np.random.Generator, seed: int) -> Draw:
     s = SimSettings(scenario=str(rng.choice(["gentle", "vigorous"])), storage="mcap",
                     duration=float(rng.uniform(*RANGES["duration"])), hands_off=float(rng.uniform(0.5, 1.0)),
                     ramp=float(rng.uniform(0.5, 1.0)), settle_time=1.5, settle_damping=0.1,
+                    n_segments=N_SEGMENTS, growth=GROWTH,
                     seed=int(rng.integers(1, 2**31 - 1)), twist_frame=str(rng.choice(["body", "world"])))
     ss = s.sensors
     ss.mocap_rate = float(rng.choice(MOCAP_RATES))
@@ -292,10 +297,10 @@ def check_draw(d: Draw) -> str | None:
     """Why the MuJoCo rig cannot simulate this draw accurately (or it is not physical), else None."""
     r = d.rig
     W = d.meta["weight_N"]
-    # the chain's first segment must resolve the tension boundary layer sqrt(EI / T) at the clamp
-    from flexmanip_estimator.sim.rigmodel import segment_lengths
-
-    l0 = float(segment_lengths(r["link.length"], d.sim.n_segments, d.sim.growth)[0])
+    # the chain's first segment must resolve the tension boundary layer sqrt(EI / T) at the clamp (T up to
+    # 1.5 W in motion); geometric grading as sim.rigmodel.segment_lengths
+    g, n = d.sim.growth, d.sim.n_segments
+    l0 = r["link.length"] / float(np.sum(g ** np.arange(n)))
     if l0 > 0.5 * math.sqrt(r["link.flexural_rigidity"] / (1.5 * W)):
         return "first link segment coarser than half the tension boundary layer"
     # hanging at rest: the CoM offset must not bend the link more than a few degrees
@@ -399,10 +404,13 @@ def generate(d: Draw, cache: str | Path = DEFAULT_CACHE, *, force: bool = False)
         return json.loads(p["sidecar"].read_text(encoding="utf-8"))
     t0 = time.perf_counter()
     Path(cache).mkdir(parents=True, exist_ok=True)
-    tmp = Path(f"{p['bag']}.tmp{os.getpid()}")
+    # written under a private folder and moved in whole, so a half-written bag is never taken for a cached one
+    tmp_dir = Path(cache) / f".tmp-{os.getpid()}"
+    tmp = tmp_dir / p["bag"].name
     for q in (p["bag"], tmp):
         if q.exists():
             shutil.rmtree(q)
+    tmp_dir.mkdir(parents=True, exist_ok=True)
     rig = RigParams.from_params(d.rig)
     truth = run(rig, d.sim)
     meas = measure(truth, d.sim)
@@ -445,6 +453,7 @@ def generate(d: Draw, cache: str | Path = DEFAULT_CACHE, *, force: bool = False)
         "generate_seconds": None,
     }
     tmp.rename(p["bag"])
+    shutil.rmtree(tmp_dir, ignore_errors=True)
     p["params"].write_text(_params_yaml(d.params, f"# Estimator params of the family recording {d.name} "
                                                   "(P_C as the user measured it).\n"), encoding="utf-8")
     p["rig"].write_text(_params_yaml({**d.params, **d.rig}, f"# TRUE rig of the family recording {d.name}.\n"),
@@ -461,7 +470,7 @@ SIM_MAX_TOL = 0.05          # N
 
 
 def sim_accuracy(d: Draw, *, seconds: float = 2.0) -> dict[str, Any]:
-    """The draw's discretisation against a finer one (N = 28, same grading, dt / 2).
+    """The draw's discretisation against a finer one (N = 40, same end-segment ratio, dt / 2).
 
     On a short burst of its scenario at full amplitude: per-axis RMS and max of the truth-λ difference, and
     whether both are within :data:`SIM_RMS_TOL` / :data:`SIM_MAX_TOL` (the rig simulates the draw accurately).
@@ -476,7 +485,7 @@ def sim_accuracy(d: Draw, *, seconds: float = 2.0) -> dict[str, Any]:
     base = dataclasses.replace(d.sim, duration=seconds, hands_off=0.1, ramp=0.3, settle_time=0.3,
                                scenario="vigorous" if d.sim.scenario == "static" else d.sim.scenario)
     end_ratio = d.sim.growth ** (d.sim.n_segments - 1)
-    fine = dataclasses.replace(base, n_segments=28, growth=graded_growth(28, end_ratio),
+    fine = dataclasses.replace(base, n_segments=40, growth=graded_growth(40, end_ratio),
                                timestep=auto_timestep(base) / 2.0)
     rig = RigParams.from_params(d.rig)
     t0 = time.perf_counter()
