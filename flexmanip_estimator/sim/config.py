@@ -132,14 +132,26 @@ class SimSettings:
         return cls(**d, sensors=SensorSettings(**sensors)).check()
 
     def save(self, path: str | Path) -> None:
-        """Write as YAML."""
-        Path(path).write_text(yaml.safe_dump({"flexmanip_sim": self.to_dict()}, sort_keys=False), encoding="utf-8")
+        """Write as YAML (the validation family's options only when set: old settings files stay identical)."""
+        d = self.to_dict()
+        for keys, ref in ((_NEW_SIM_KEYS, dataclasses.asdict(SimSettings())),
+                          (_NEW_SENSOR_KEYS, dataclasses.asdict(SensorSettings()))):
+            node = d if ref.get("sensors") else d["sensors"]
+            for k in keys:
+                if node[k] == ref[k]:
+                    del node[k]
+        Path(path).write_text(yaml.safe_dump({"flexmanip_sim": d}, sort_keys=False), encoding="utf-8")
 
     @classmethod
     def load(cls, path: str | Path) -> SimSettings:
         """Read a YAML written by :meth:`save`."""
         doc = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
         return cls.from_dict(doc.get("flexmanip_sim", doc))
+
+
+_NEW_SIM_KEYS = ("settle_damping", "force_scale", "torque_scale")
+_NEW_SENSOR_KEYS = ("occlusion_both", "twist_method", "twist_lowpass_hz", "twist_lowpass_order", "markers",
+                    "tracking_losses")
 
 
 def preset(scenario: str, **overrides: Any) -> SimSettings:

@@ -371,7 +371,9 @@ def distribution(records: Sequence[Mapping[str, Any]], variant: str = "model") -
             worst = float(np.nanmin(np.where(np.isfinite(v), v, 0.0))) if v.size else math.nan
         else:
             worst = math.inf if fin.size < v.size else (float(fin.max()) if fin.size else math.nan)
-        out[name] = {"median": med, "worst": worst, "n": int(v.size)}
+        finite_worst = (float(fin.min() if worst_is_min else fin.max()) if fin.size else math.nan)
+        out[name] = {"median": med, "worst": worst, "worst_with_estimates": finite_worst, "n": int(v.size),
+                     "no_estimates": int(v.size - fin.size)}
 
     for k, ax in enumerate(AXES):
         put(f"rmse_{ax}", [m["rmse"][k] for m in ms])
@@ -382,12 +384,15 @@ def distribution(records: Sequence[Mapping[str, Any]], variant: str = "model") -
         put("lag_ms", lags)
     put("coverage", [m["coverage"] for m in ms], worst_is_min=True)
     out["passed"] = {"median": math.nan, "worst": math.nan, "n": sum(bool(m["ok"]) for m in ms)}
+    out["coverage"]["worst_with_estimates"] = min((m["coverage"] for m in ms if m.get("estimates", 0) > 0),
+                                                  default=math.nan)
     return out
 
 
 def summary_table(records: Sequence[Mapping[str, Any]], variants: Sequence[str]) -> str:
     """Median / worst per metric for each variant (errors in mN)."""
-    lines = ["| variant | recordings passed | metric | median | worst |", "|---|---|---|---|---|"]
+    lines = ["| variant | recordings passed | metric | median | worst | worst of those with estimates |",
+             "|---|---|---|---|---|---|"]
     for v in variants:
         d = distribution(records, v)
         if not d:
@@ -399,7 +404,8 @@ def summary_table(records: Sequence[Mapping[str, Any]], variants: Sequence[str])
             scale = 1.0 if k in ("coverage", "lag_ms") else 1e3
             fmt = ".4f" if k == "coverage" else ".1f"
             lines.append(f"| {v} | {d['passed']['n']}/{n} | {k} | {_f(scale * st['median'], fmt)} | "
-                         f"{_f(scale * st['worst'], fmt)} |")
+                         f"{_f(scale * st['worst'], fmt)} | "
+                         f"{_f(scale * st.get('worst_with_estimates', math.nan), fmt)} |")
     return "\n".join(lines)
 
 
