@@ -30,7 +30,7 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from flexmanip_estimator.params import load_params_file
+from flexmanip_estimator.params import flatten, load_params_file
 from flexmanip_estimator.sim.cli import nest
 from flexmanip_estimator.sim.config import SimSettings
 
@@ -106,8 +106,12 @@ class Draw:
         return noise_factor(self.sim)
 
     def key(self) -> str:
-        """Hash of everything that determines the recording (config + the simulator's source)."""
-        doc = {"rig": self.rig, "params": self.params, "sim": self.sim.to_dict(), "code": code_hash()}
+        """Hash of everything that determines the bag: the true rig, the sim settings, the simulator's source.
+
+        Not the estimator's params: they are rewritten on every use, so a new estimator parameter or
+        default does not regenerate the recordings.
+        """
+        doc = {"rig": self.rig, "sim": self.sim.to_dict(), "code": code_hash()}
         return hashlib.sha256(json.dumps(doc, sort_keys=True, default=float).encode()).hexdigest()[:12]
 
     def summary(self) -> str:
@@ -140,8 +144,13 @@ def code_hash() -> str:
 
 
 def _base_params() -> dict[str, Any]:
-    """The shipped params file (``config/paper_rig.yaml``), flat: the user copies it and puts the rig in."""
-    return load_params_file(PAPER_RIG)
+    """The shipped params file (``config/paper_rig.yaml``) as written, flat.
+
+    The user copies it and puts the rig in; what it leaves out takes the estimator's defaults when loaded.
+    """
+    load_params_file(PAPER_RIG)                     # valid as shipped
+    doc = yaml.safe_load(PAPER_RIG.read_text(encoding="utf-8"))
+    return flatten(doc["contact_force_estimator"]["ros__parameters"])
 
 
 def _inertia(rng: np.random.Generator, m: float, size: np.ndarray, com: np.ndarray,
@@ -373,6 +382,14 @@ def _params_yaml(flat: dict[str, Any], header: str) -> str:
     return header + yaml.safe_dump({"contact_force_estimator": {"ros__parameters": nest(flat)}}, sort_keys=False)
 
 
+def _write_params(d: Draw, p: dict[str, Path]) -> None:
+    """The estimator's params file of ``d`` (rewritten when the shipped file changed)."""
+    text = _params_yaml(d.params, f"# Estimator params of the family recording {d.name}: config/paper_rig.yaml "
+                                  "with the rig's numbers (P_C as the user measured it).\n")
+    if not p["params"].exists() or p["params"].read_text(encoding="utf-8") != text:
+        p["params"].write_text(text, encoding="utf-8")
+
+
 def _loss_stamps(d: Draw, meas: Any, epoch_ns: int) -> list[dict[str, Any]]:
     """Per tracking loss: the mocap gap (last frame before, first after) and the first twist after, ns."""
     out = []
@@ -401,6 +418,7 @@ def generate(d: Draw, cache: str | Path = DEFAULT_CACHE, *, force: bool = False)
 
     p = paths(d, cache)
     if p["sidecar"].exists() and p["bag"].exists() and not force:
+        _write_params(d, p)
         return json.loads(p["sidecar"].read_text(encoding="utf-8"))
     t0 = time.perf_counter()
     Path(cache).mkdir(parents=True, exist_ok=True)
@@ -454,8 +472,7 @@ def generate(d: Draw, cache: str | Path = DEFAULT_CACHE, *, force: bool = False)
     }
     tmp.rename(p["bag"])
     shutil.rmtree(tmp_dir, ignore_errors=True)
-    p["params"].write_text(_params_yaml(d.params, f"# Estimator params of the family recording {d.name} "
-                                                  "(P_C as the user measured it).\n"), encoding="utf-8")
+    _write_params(d, p)
     p["rig"].write_text(_params_yaml({**d.params, **d.rig}, f"# TRUE rig of the family recording {d.name}.\n"),
                         encoding="utf-8")
     d.sim.save(p["sim"])
