@@ -144,6 +144,9 @@ def test_lag_recovers_a_known_delay():
     tr_ns = t_ns[0] + np.arange(0, 6_000_000_000, 500_000)
     tr = (tr_ns - t_ns[0]) * 1e-9
     assert score.lag_ms(t_ns[::2], f(t[::2] - 0.005), tr_ns, f(tr)) == 5
+    # a lag beyond the search is reported as such, not as the edge of the search
+    slow = np.sin(2 * np.pi * 0.3 * t)
+    assert score.lag_ms(t_ns, np.sin(2 * np.pi * 0.3 * (t - 0.2)), t_ns, slow, max_lag_ms=20) == math.inf
 
 
 def test_metrics_match_hand_computation():

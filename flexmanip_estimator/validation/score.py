@@ -25,7 +25,7 @@ from flexmanip_estimator.params import load_params_file, validate
 AXES = ("x", "y", "z")
 MATCH_TOL_NS = 200_000          # estimates carry the F/T stamp itself; 0.2 ms is only float slack
 LAG_MIN_STD = 0.1               # N: lag only where the lateral truth force moves this much
-LAG_MAX_MS = 60
+LAG_MAX_MS = 150
 PAPER_MODEL = {"link.mode_shape": "clamped_free", "link.axial_shortening": "second_order"}
 VARIANTS = ("model", "naive", "paper")
 
@@ -56,7 +56,8 @@ def lag_ms(est_ns: np.ndarray, est: np.ndarray, ref_ns: np.ndarray, ref: np.ndar
            max_lag_ms: int = LAG_MAX_MS) -> float:
     """Lag (ms, 1 ms steps) of ``est`` behind ``ref``: the d maximising corr(est(t), ref(t - d)).
 
-    ``ref`` is linearly interpolated at ``t - d``; positive: the estimate is late. NaN if too few samples.
+    ``ref`` is linearly interpolated at ``t - d``; positive: the estimate is late. NaN if too few samples;
+    ±inf when the best lag is at the edge of the search (the true lag is beyond it).
     """
     est_ns = np.asarray(est_ns, dtype=np.int64)
     ref_ns = np.asarray(ref_ns, dtype=np.int64)
@@ -80,6 +81,8 @@ def lag_ms(est_ns: np.ndarray, est: np.ndarray, ref_ns: np.ndarray, ref: np.ndar
         c = float(a @ b) / den if den > 0 else -math.inf
         if c > best_c:
             best, best_c = float(d), c
+    if abs(best) >= max_lag_ms:
+        return math.copysign(math.inf, best)
     return best
 
 
@@ -321,7 +324,7 @@ def score_recording(bag: str | Path, params_path: str | Path, sidecar: Mapping[s
 # ------------------------------------------------------------------------------------------------ tables
 def _f(x: Any, fmt: str) -> str:
     if isinstance(x, float) and math.isinf(x):
-        return "none"          # no estimates on some recording
+        return "inf"           # no estimates on some recording, or a lag beyond the search
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
 
 
@@ -343,7 +346,8 @@ def table(records: Sequence[Mapping[str, Any]], variant: str = "model") -> str:
         def tri(k: str, absolute: bool = False, mm: Mapping[str, Any] = m) -> str:
             return "/".join(_f(1e3 * (abs(x) if absolute else x), ".0f") if math.isfinite(x) else "-" for x in mm[k])
 
-        lag = "/".join(_f(x, ".0f") for x in m.get("lag_ms", [None, None]))
+        lag = "/".join(f">{LAG_MAX_MS}" if isinstance(x, float) and math.isinf(x) else _f(x, ".0f")
+                       for x in m.get("lag_ms", [None, None]))
         mx = [x if math.isfinite(x) else -1.0 for x in m["max"]]
         at = _f((m.get("t_max_s") or [None] * 3)[int(np.argmax(mx))], ".2f")
         note = f" ({r['error'][:40]})" if r.get("error") else ""
