@@ -82,7 +82,7 @@ def record(params: dict, *, seconds: float = 3.0, force: float = 1.0, freq: floa
 
     rec = Recording()
     dt = 2.5e-4
-    n = int(round(seconds / dt))
+    n = round(seconds / dt)
     mocap_every = 1.0 / mocap_hz
     ft_every = 1.0 / ft_hz
     next_mc, next_ft = 0.0, 0.0

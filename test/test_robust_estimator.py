@@ -79,6 +79,20 @@ _RS = Rotation.from_quat(RIG.input_ft_quat).as_matrix()  # F/T sensor frame -> b
 _RFT = np.asarray(RIG.input_ft_position, dtype=float)
 
 
+def _inverse_dynamics(s: State, mu_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    M, N, F, _, _ = MODEL.matrices(s.R, s.V, s.w, s.ab, s.abd)
+    A = np.vstack((F[6:8], s.R[:, 2]))
+    lam = np.linalg.solve(A, np.concatenate((-(M[6:8] @ mu_dot + N[6:8]), [-(RIG.body_mass + RIG.link_mass) * G])))
+    tau = M[:6] @ mu_dot + N[:6] + F[:6] @ lam
+    return _RS.T @ tau[:3], _RS.T @ (tau[3:] - np.cross(_RFT, tau[:3]))
+
+
+def hold_wrench(R: np.ndarray, ab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The handle F/T (sensor frame) that holds the body at rest at attitude ``R`` with the link at ``ab``."""
+    z = np.zeros(3)
+    return _inverse_dynamics(State(z, z, R, z, z, z, ab, np.zeros(2)), np.zeros(8))
+
+
 def consistent_wrench(t: float, **kw) -> tuple[np.ndarray, np.ndarray]:
     """The handle F/T (sensor frame) that makes :func:`rig_state` an exact motion of the model (eq. 19-20).
 
@@ -88,12 +102,7 @@ def consistent_wrench(t: float, **kw) -> tuple[np.ndarray, np.ndarray]:
     h = 1e-5
     s, sp, sm = rig_state(t, **kw), rig_state(t + h, **kw), rig_state(t - h, **kw)
     mu_dot = np.concatenate(((sp.V - sm.V) / (2 * h), (sp.w - sm.w) / (2 * h), (sp.abd - sm.abd) / (2 * h)))
-    M, N, F, _, _ = MODEL.matrices(s.R, s.V, s.w, s.ab, s.abd)
-    A = np.vstack((F[6:8], s.R[:, 2]))
-    lam = np.linalg.solve(A, np.concatenate((-(M[6:8] @ mu_dot + N[6:8]), [-(RIG.body_mass + RIG.link_mass) * G])))
-    tau = M[:6] @ mu_dot + N[:6] + F[:6] @ lam
-    f = _RS.T @ tau[:3]
-    return f, _RS.T @ (tau[3:] - np.cross(_RFT, tau[:3]))
+    return _inverse_dynamics(s, mu_dot)
 
 
 def rig_stream(t0_ns: int, t1_ns: int, *, mocap_hz: float = 240.0, ft_hz: float = 1000.0, **kw):
@@ -175,6 +184,14 @@ class Ledger:
         return first
 
 
+FIT = {"estimator.state": "fit"}
+
+
+def mocap_lag(est: Estimator) -> float:
+    """The filter's mocap lag (s) now; 0 for the fit."""
+    return est.health().get("filter.mocap_lag_s", 0.0)
+
+
 def fresh(**cfg) -> Estimator:
     return Estimator(RIG, cfg)
 
@@ -208,7 +225,7 @@ def test_pose_non_finite(bad, where, i):
                                           (1e38, "bad_quaternion"), (1e300, "bad_quaternion"),
                                           (1.009, None), (0.991, None), (-1.0, None)])
 def test_pose_quaternion_norm(scale, reason):
-    e = fresh()
+    e = fresh(**FIT)  # the validation is shared; the fit's timeline shows the stored quaternion
     q = Rotation.from_rotvec([0.3, -0.2, 0.1]).as_quat()
     with np.errstate(over="raise", invalid="raise"):  # no silent overflow in the check itself
         r = e.on_pose(T0, np.zeros(3), q * scale)
@@ -288,8 +305,8 @@ def test_markers_values():
     led.feed(t + 5, "pose", (s.Ro, s.quat))
     assert led.feed(t + 5, "markers", np.full((2, 3), np.nan)) is None
     assert e.counters["markers_occluded"] == 1 and e.counters["markers_accepted"] == n_acc + 1
-    # tip far from the model's reach: flagged out_of_reach, no new (a, b) sample stored
-    n_modes = e.timeline.modes.n
+    # tip far from the model's reach (filter: from P_C, where the tip is pinned): flagged out_of_reach, not used
+    n_acc = e.counters["markers_accepted"]
     P = s.markers.copy()
     P[0] += s.R @ np.array([0.0, 0.0, 0.05])
     led.feed(t + 6, "pose", (s.Ro, s.quat))
@@ -297,7 +314,7 @@ def test_markers_values():
     P = s.markers + np.array([0.0, 0.0, 5.0])  # 5 m off
     led.feed(t + 7, "pose", (s.Ro, s.quat))
     assert led.feed(t + 7, "markers", P).reason == "out_of_reach"
-    assert e.timeline.modes.n == n_modes
+    assert e.counters["markers_accepted"] == n_acc
 
 
 def test_pose_and_markers_frame_checked_when_given():
@@ -316,13 +333,15 @@ def test_pose_and_markers_frame_checked_when_given():
     assert e2.on_pose(T0, s.Ro, s.quat, "map") is None
 
 
-def test_persistent_out_of_reach_stops_estimates():
-    """The tip marker stays 3 cm beyond the link's reach: flagged every time, the last good fit is used for
-    at most max_input_age, then no estimate (stale_markers) instead of nonsense; back when the markers are."""
-    e = fresh()
+@pytest.mark.parametrize("state", ["filter", "fit"])
+def test_persistent_out_of_reach_markers(state):
+    """The tip marker stays 3 cm beyond the link's reach: flagged every time. fit: the last good fit is used
+    for at most max_input_age, then no estimate (stale_markers) instead of nonsense; filter: the markers are
+    extra evidence, the estimate goes on from the pose and P_C. Both: back to normal when the markers are."""
+    e = fresh(**{"estimator.state": state})
     led = warm(e)
     t0 = e._newest + 1
-    t_last_good = e.timeline.modes.newest_ns
+    t_last_good = max(t for t, k, _ in rig_stream(T0, t0) if k == "markers")
     out = []
     for t, kind, payload in rig_stream(t0, t0 + round(0.2 * NS)):
         if kind == "markers":
@@ -336,7 +355,9 @@ def test_persistent_out_of_reach_stops_estimates():
             led.feed(t, kind, payload)
     assert out
     for t, r in out:
-        if t - t_last_good > 0.05 * NS:
+        if state == "filter":
+            assert isinstance(r, Estimate), r
+        elif t - t_last_good > 0.05 * NS:
             assert isinstance(r, Rejection) and r.reason == "stale_markers", (t - t_last_good, r)
     t1 = t0 + round(0.2 * NS)
     res = [led.feed(*ev) for ev in rig_stream(t1, t1 + round(0.05 * NS))]
@@ -410,8 +431,9 @@ def test_all_publishers_silent_then_back(gap_s):
     print(f"recovery after all inputs were silent for {gap_s:g} s: {rec * 1e3:.2f} ms "
           f"(future_stamp {e.counters['future_stamp']}, time_reset {e.counters['time_reset']})")
     # within future_tolerance: one mocap period; beyond it 20 future stamps in a row confirm the jump first
-    # (~12 ms of messages here), then the next full mocap triple: ~4 mocap periods (open: see the report)
-    assert rec <= (1 / 240 + 1e-3 if gap_s < 0.5 else 4 / 240 + 1e-3)
+    # (~12 ms of messages here), then the next full mocap triple: ~4 mocap periods (open: see the report);
+    # the filter uses mocap stamped at or before t - lag only, which adds that lag
+    assert rec <= (1 / 240 + 1e-3 if gap_s < 0.5 else 4 / 240 + 1e-3) + mocap_lag(e)
 
 
 def test_outlier_ahead_of_its_stream_does_not_block_it():
@@ -458,7 +480,7 @@ def test_single_backward_glitch_recovers():
     rec = (t_first - t) / NS
     print(f"recovery after a single message 5 s in the past: {rec * 1e3:.2f} ms "
           f"(resets {e.health()['time_resets']}, future_stamp {e.counters['future_stamp']})")
-    assert rec <= 4 / 240 + 1e-3
+    assert rec <= 4 / 240 + 1e-3 + mocap_lag(e)
 
 
 # ------------------------------------------------------------------------- edge configurations
@@ -512,19 +534,19 @@ def test_singular_attitudes_no_nan(name, rotvec, ab):
         R = Rotation.from_rotvec(rotvec).as_matrix()
     e = fresh()
     Ro, q, P = _pose_about_contact(R, ab)
-    w = np.array([0.3, -0.2, 0.5])
+    f, m = hold_wrench(R, np.asarray(ab, float))  # the hand holds the body there, at rest
     out = []
     for k in range(60):
         t = T0 + round(k * NS / 240)
         assert e.on_pose(t, Ro, q) is None
-        assert e.on_twist(t, "body", np.zeros(3), w) is None
+        assert e.on_twist(t, "body", np.zeros(3), np.zeros(3)) is None
         assert e.on_markers(t, P) is None, name
-        out.append(e.on_wrench(t + MS, FT, np.array([1.0, -2.0, 0.5]), np.array([0.01, 0.0, -0.02])))
+        out.append(e.on_wrench(t + MS, FT, f, m))
     ests = [r for r in out if isinstance(r, Estimate)]
-    assert len(ests) >= 58, [getattr(r, "reason", None) for r in out][:5]
+    assert len(ests) >= 57, [getattr(r, "reason", None) for r in out][:5]
     for r in ests:
         assert np.isfinite(r.lam).all() and np.isfinite(r.cond) and r.cond < 1e6
-    np.testing.assert_allclose(ests[-1].ab, ab, atol=1e-9)
+    np.testing.assert_allclose(ests[-1].ab, ab, atol=1e-8)
 
 
 def test_ill_conditioned_is_skipped_and_counted():

@@ -206,6 +206,7 @@ class Estimator:
         self._tip_index = int(np.argmax(rig.marker_arclengths))
         self._tip_is_marker = abs(float(rig.marker_arclengths[self._tip_index]) - rig.link_length) < 1e-6
         self._filter_mode = config.state == "filter"
+        self._reach = rig.link_length - np.asarray(rig.marker_arclengths, dtype=float)
         if self._filter_mode:
             fcfg = FusionConfig(
                 max_input_age_ns=self._age_ns, mocap_lag=config.mocap_lag, lag_max=config.mocap_lag_max,
@@ -408,6 +409,14 @@ class Estimator:
         if isinstance(s, Rejection):
             return s
         if self._filter_mode:
+            # the tip is pinned at P_C: a marker at arclength s is at most L - s from it (any pose)
+            cp = self.contact_point
+            if cp is not None and fin.any():
+                over = np.linalg.norm(P[fin] - cp, axis=1) - self._reach[fin]
+                if over.max() > self.config.marker_residual_max:
+                    i = int(np.flatnonzero(fin)[int(np.argmax(over))])
+                    return self._reject(t, "out_of_reach",
+                                        f"marker {i} is {over.max() * 1e3:.1f} mm beyond the link's reach from P_C")
             self._fusion.add_markers(t, P)
             self.counters["markers_accepted" if fin.any() else "markers_occluded"] += 1
             return self._reset_rejection(t) if s is True else None
@@ -503,9 +512,8 @@ class Estimator:
             reason, node = self._fusion.at_wrench(t, tau)
         except self._model_errors as exc:
             return self._reject(t, "ill_conditioned", f"model: {exc}")
-        if reason is not None:
-            return self._reject(t, reason, "state filter")
-        assert node is not None
+        if node is None:
+            return self._reject(t, reason or "internal_error", "state filter")
         sol = node.sol
         lam = np.asarray(sol.lam, dtype=float)
         cond = float(sol.cond)
@@ -513,6 +521,8 @@ class Estimator:
             return self._reject(t, "non_finite", "model returned a non-finite lambda")
         if not cond <= self.config.cond_max:
             return self._reject(t, "ill_conditioned", f"cond {cond:.3g}")
+        if reason is not None:
+            return self._reject(t, reason, "state filter")
         st = node.state
         ab = st.ab.copy()
         q = math.hypot(ab[0], ab[1])

@@ -200,8 +200,8 @@ class StateFusion:
             s.ab = f.clamp_ab(s.ab * 0.98, self.tension)
             V = f.velocity(s, self.tension)
             sol = self.model.solve(s.R, V, s.w, s.ab, s.abd, tau, tension=self.tension)
-        if not (np.isfinite(sol.lam).all() and np.isfinite(sol.mu_dot).all()):
-            raise ArithmeticError("non-finite solution")
+        if not np.isfinite(sol.mu_dot).all():  # a non-finite λ alone is the caller's to refuse
+            raise ArithmeticError("non-finite accelerations")
         self.tension = float(sol.tension)
         return sol
 
@@ -279,6 +279,7 @@ class StateFusion:
             f.state = None
             return False
         self.pose_updates = 1
+        self.warm = False
         assert f.state is not None
         self._set_anchor(t, f.state)
         return True
@@ -401,7 +402,7 @@ class StateFusion:
         self.last_node = node
         if t - self.newest_pose > self.cfg.max_input_age_ns:
             return "stale_pose", node
-        if self._warm_dirty:
+        if self._warm_dirty and not self.warm:  # latched until the filter starts afresh
             self.warm = self._warm()
             self._warm_dirty = False
         if not self.warm:
