@@ -1,6 +1,6 @@
 """Recordings of the model's own constrained motion with white sensor noise (for the filter tests).
 
-The truth is the model itself (RK4 in minimal coordinates at 0.25 ms: R, (a, b), ω, (ȧ, ḃ) with
+The truth is the model itself (RK2 in minimal coordinates at ``dt``, 0.25 ms: R, (a, b), ω, (ȧ, ḃ) with
 R_o and V_o from the constraint), so a filter built on that model must converge to it: what is
 left is the effect of the noise and of the filter. Sensors: pose and markers at ``mocap_hz`` with
 σ ``pose_sigma`` (m), ``rot_sigma`` (rad), ``marker_sigma`` (m); body twist by central differences
@@ -47,7 +47,7 @@ def _quat(R: np.ndarray) -> np.ndarray:
 def record(params: dict, *, seconds: float = 3.0, force: float = 1.0, freq: float = 1.3, mocap_hz: float = 240.0,
            ft_hz: float = 1000.0, pose_sigma: float = 2e-4, rot_sigma: float = np.radians(0.1),
            marker_sigma: float = 2e-4, ft_sigma: float = 0.02, delay: float = 0.005, markers: bool = True,
-           seed: int = 1) -> Recording:
+           seed: int = 1, dt: float = 2.5e-4) -> Recording:
     """Simulate, sample and add noise; a lateral sinusoidal hand force of amplitude ``force`` (N)."""
     rig = RigParams.from_params(params)
     cm = ContactModel(rig)
@@ -81,7 +81,6 @@ def record(params: dict, *, seconds: float = 3.0, force: float = 1.0, freq: floa
         return out
 
     rec = Recording()
-    dt = 2.5e-4
     n = round(seconds / dt)
     mocap_every = 1.0 / mocap_hz
     ft_every = 1.0 / ft_hz

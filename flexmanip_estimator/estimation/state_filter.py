@@ -285,6 +285,10 @@ class ConstrainedStateFilter:
         self.P = 0.5 * (P + P.T)
 
     # ---------------------------------------------------------------- corrections
+    def retract(self, s: State, dx: np.ndarray, tension: float) -> State:
+        """The state ``s`` moved by the error-state vector ``dx`` (13,) (R ← R Exp(δθ), the rest added)."""
+        return self._apply(s, dx, tension)
+
     def _apply(self, s: State, dx: np.ndarray, tension: float) -> State:
         R = orthonormalise(s.R @ so3_exp(dx[TH])) if float(dx[TH] @ dx[TH]) > 0 else s.R
         ab = self.clamp_ab(s.ab + dx[AB], tension)
@@ -305,22 +309,50 @@ class ConstrainedStateFilter:
         self.updates += 1
         return self._apply(s, dx, tension)
 
-    def update_pose(self, pos: np.ndarray, R_meas: np.ndarray, tension: float, sig_p: float,
-                    sig_r: float) -> tuple[bool, float]:
-        """Correct with a body pose; returns (accepted, normalised innovation squared)."""
-        s = self.state
-        assert s is not None
+    def pose_model(self, s: State, tension: float) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted body position R_o = P_C − R R_e(a, b) (eq. 11 solved for R_o), and its Jacobian.
+
+        The Jacobian (6, 13) is of (R_o, rotation) with respect to the error state (rotation rows: δθ).
+        """
         co = self.coeffs(tension)
         Re = self.link.tip_position(co, s.ab)
         H = self.link.tip_jacobian(co, s.ab)
         R = s.R
-        pred = s.pc - R @ Re
-        nu = np.concatenate((np.asarray(pos, dtype=float) - pred, so3_log(R.T @ R_meas)))
         Hm = np.zeros((6, NX))
         Hm[0:3, TH] = R @ skew(Re)
         Hm[0:3, AB] = -R @ H
         Hm[0:3, PC] = np.eye(3)
         Hm[3:6, TH] = np.eye(3)
+        return s.pc - R @ Re, Hm
+
+    def marker_model(self, s: State, tension: float) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted markers p_i = P_C + R (r_i − R_e) (n, 3), eq. (8) at s_i relative to the pinned tip.
+
+        Returns them with their Jacobians (n, 3, 13) with respect to the error state.
+        """
+        link = self.link
+        co = self.coeffs(tension)
+        Re = link.tip_position(co, s.ab)
+        H = link.tip_jacobian(co, s.ab)
+        r = link.marker_positions(co, s.ab)
+        J = link.marker_jacobian(co, s.ab)
+        R = s.R
+        n = r.shape[0]
+        Hs = np.zeros((n, 3, NX))
+        for i in range(n):
+            d = r[i] - Re
+            Hs[i][:, TH] = -R @ skew(d)
+            Hs[i][:, AB] = R @ (J[i] - H)
+            Hs[i][:, PC] = np.eye(3)
+        return s.pc + (r - Re) @ R.T, Hs
+
+    def update_pose(self, pos: np.ndarray, R_meas: np.ndarray, tension: float, sig_p: float,
+                    sig_r: float) -> tuple[bool, float]:
+        """Correct with a body pose; returns (accepted, normalised innovation squared)."""
+        s = self.state
+        assert s is not None
+        pred, Hm = self.pose_model(s, tension)
+        nu = np.concatenate((np.asarray(pos, dtype=float) - pred, so3_log(s.R.T @ R_meas)))
         Rn = np.diag([sig_p**2] * 3 + [sig_r**2] * 3)
         S = Hm @ self.P @ Hm.T + Rn
         nis = float(nu @ np.linalg.solve(S, nu))
@@ -375,30 +407,19 @@ class ConstrainedStateFilter:
         """Correct with the visible markers (NaN rows skipped); returns (residuals (n,) m, used (n,))."""
         s = self.state
         assert s is not None
-        link = self.link
-        co = self.coeffs(tension)
-        n = link.arclengths.size
+        n = self.link.arclengths.size
         P = np.asarray(points, dtype=float)
         vis = np.isfinite(P).all(axis=1)
         res = np.zeros(n)
         used = np.zeros(n, bool)
         if not vis.any():
             return res, used
-        Re = link.tip_position(co, s.ab)
-        H = link.tip_jacobian(co, s.ab)
-        r = link.marker_positions(co, s.ab)
-        J = link.marker_jacobian(co, s.ab)
-        R = s.R
+        h, Hs = self.marker_model(s, tension)
         rows, nus = [], []
-        Rn_diag = []
+        Rn_diag: list[float] = []
         for i in np.flatnonzero(vis):
-            d = r[i] - Re
-            h = s.pc + R @ d
-            Hi = np.zeros((3, NX))
-            Hi[:, TH] = -R @ skew(d)
-            Hi[:, AB] = R @ (J[i] - H)
-            Hi[:, PC] = np.eye(3)
-            nu = P[i] - h
+            Hi = Hs[i]
+            nu = P[i] - h[i]
             Si = Hi @ self.P @ Hi.T + np.eye(3) * sig_m**2
             d2 = float(nu @ np.linalg.solve(Si, nu))
             res[i] = float(np.linalg.norm(nu))

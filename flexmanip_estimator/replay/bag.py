@@ -25,6 +25,8 @@ ROLE_TYPES: dict[str, str] = {
 }
 #: Roles the estimator needs; a bag without one of them cannot be replayed.
 INPUT_ROLES: tuple[str, ...] = ("pose", "twist", "markers", "input_wrench")
+# what a bag must have: the state filter runs without markers and uses a twist only when there is one
+REQUIRED_ROLES: tuple[str, ...] = ("pose", "input_wrench")
 #: The parameter that names each input role's topic.
 ROLE_PARAMS: dict[str, str] = {
     "pose": "topics.body_pose",
@@ -128,7 +130,7 @@ class BagReader:
                 pass
             self._reader = None
 
-    def info(self, required: tuple[str, ...] = INPUT_ROLES) -> BagInfo:
+    def info(self, required: tuple[str, ...] = REQUIRED_ROLES) -> BagInfo:
         """Check the bag: not empty, every ``required`` role present with the right type."""
         reader = self._reader
         assert reader is not None, "use BagReader as a context manager"

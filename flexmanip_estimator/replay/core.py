@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from flexmanip_estimator import convert
-from flexmanip_estimator.replay.bag import INPUT_ROLES, BagError, BagInfo, BagReader, role_topics
+from flexmanip_estimator.replay.bag import REQUIRED_ROLES, BagError, BagInfo, BagReader, role_topics
 from flexmanip_estimator.replay.metrics import compare, signal_stats
 from flexmanip_estimator.replay.progress import Progress
 from flexmanip_estimator.rig import RigParams
@@ -199,7 +199,7 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
     from flexmanip_estimator.estimation.so3 import quat_to_matrix  # closed form: scipy costs ~50 µs a call
 
     with BagReader(bag, topics) as reader:
-        info = reader.info(INPUT_ROLES)
+        info = reader.info(REQUIRED_ROLES)
         stop_ns = None if until_s is None else info.start_ns + round(until_s * 1e9)
         roles = tuple(r for r in ("pose", "twist", "markers", "input_wrench", "measured", "truth")
                       if r in info.topics)

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from flexmanip_estimator.params import NODE_NAME
-from flexmanip_estimator.replay.bag import INPUT_ROLES, BagReader, one_line, role_topics
+from flexmanip_estimator.replay.bag import INPUT_ROLES, REQUIRED_ROLES, BagReader, one_line, role_topics
 from flexmanip_estimator.replay.core import ReplayData, ReplayError, Track
 from flexmanip_estimator.replay.metrics import compare, latency_stats
 from flexmanip_estimator.replay.progress import Progress
@@ -122,9 +122,9 @@ def run_through_node(bag: str | Path, params_path: str | Path, params: Mapping[s
 
     # --- preload the input messages (raw CDR) so that reading does not disturb the timing ---
     with BagReader(bag, topics) as reader:
-        info = reader.info(INPUT_ROLES)
+        info = reader.info(REQUIRED_ROLES)
         stop_ns = None if until_s is None else info.start_ns + round(until_s * 1e9)
-        msgs = list(reader.raw_messages(INPUT_ROLES, stop_ns=stop_ns))
+        msgs = list(reader.raw_messages(tuple(r for r in INPUT_ROLES if r in info.topics), stop_ns=stop_ns))
     if not msgs:
         raise ReplayError(f"bag {bag}: no input messages to play")
 

@@ -7,12 +7,11 @@ from the first on, is compared with ``/truth/contact_wrench`` at the same F/T st
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
 import time
 from collections import Counter
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -224,25 +223,6 @@ class Guarded:
         self._call(0, self._est.tare, window_s)
 
 
-@contextlib.contextmanager
-def _markers_optional(markers: bool) -> Iterator[None]:
-    """Replay a marker-free recording: lift the replay's marker-topic requirement for the call.
-
-    ``replay.bag.INPUT_ROLES`` requires a marker topic; this is the smallest wrapper (see the report).
-    """
-    if markers:
-        yield
-        return
-    from flexmanip_estimator.replay import core
-
-    saved = core.INPUT_ROLES
-    core.INPUT_ROLES = tuple(r for r in saved if r != "markers")
-    try:
-        yield
-    finally:
-        core.INPUT_ROLES = saved
-
-
 def load_params(path: str | Path, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """The recording's params file with ``overrides`` (dotted names) applied and validated."""
     flat = load_params_file(path)
@@ -274,8 +254,7 @@ def replay_tracks(bag: str | Path, params: Mapping[str, Any], *, variants: Seque
     exc: dict[str, Counter] = {}
     for ests in passes:
         pparams = next(iter(ests.values()))[1]
-        with _markers_optional(markers):
-            data = run_replay(bag, pparams, tare_window_s=0.0, estimators={k: v[0] for k, v in ests.items()})
+        data = run_replay(bag, pparams, tare_window_s=0.0, estimators={k: v[0] for k, v in ests.items()})
         data0 = data0 or data
         for k, (g, _) in ests.items():
             tracks[k] = data.tracks[k]
