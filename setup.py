@@ -27,7 +27,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-            "contact_force_estimator = flexmanip_estimator.ros.node:main",
+            "contact_force_estimator = flexmanip_estimator.ros.main:main",
             "flexmanip-replay = flexmanip_estimator.replay.cli:main",
             "flexmanip-simulate = flexmanip_estimator.sim.cli:main",
         ],

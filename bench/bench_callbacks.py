@@ -75,7 +75,7 @@ def run(seconds: float = 3.0) -> dict[str, Any]:
                 a = _perf()
                 on_wrench(wrench)
                 tw.append(_perf() - a)
-        published = node._published
+        published = node.counters.published
         data = serialize_message(wrench)
         td, tp, tr = [], [], []
         pub = node._pub

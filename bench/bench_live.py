@@ -6,7 +6,6 @@ ladder and interleaves the targets at each rate so that they see the same machin
 Targets:
 
 - ``node``        the real node (``python -m flexmanip_estimator.ros.node``, its own executor)
-- ``node_events`` the real node with ``-p executor:=events`` (rclpy.experimental.EventsExecutor)
 - ``pt_single``   ``passthrough_node.py --executor single``
 - ``pt_events``   ``passthrough_node.py --executor events``
 - ``ptm_single``, ``ptm_events``  the same plus the three mocap subscriptions with no-op callbacks
@@ -83,10 +82,6 @@ def target_commands(include_node: bool) -> dict[str, dict[str, Any]]:
         t = _topics(None)
         out["node"] = {"cmd": [py, "-m", "flexmanip_estimator.ros.node", "--ros-args", *params],
                        "topics": t, "wait_mocap": True}
-        t = _topics("node_events")
-        out["node_events"] = {"cmd": [py, "-m", "flexmanip_estimator.ros.node", "--ros-args", *params,
-                                      "-p", "executor:=events", *_topic_args(t)],
-                              "topics": t, "wait_mocap": True}
     for pre, extra in (("pt", []), ("ptm", ["--mocap"])):
         for ex in ("single", "events"):
             name = f"{pre}_{ex}"

@@ -73,7 +73,7 @@ contact_force_estimator:
       estimate: /flexmanip/contact_wrench/estimate  # out: WrenchStamped, world, force = lambda, torque = 0
     max_input_age: 0.05                 # s; no estimate while pose/twist/markers are older (run-time changeable)
     # --- node (QoS, ~/tare, /diagnostics, logging) -------------------------------------------
-    executor: single                    # single (default, measured faster here) | events (EventsExecutor)
+    executor: single                    # single (SingleThreadedExecutor + drain; the only choice, bench/README.md)
     qos:
       inputs: sensor_data               # sensor_data (best effort) | reliable
       depth: 100                        # keep-last depth of each input subscription (rides out ~0.1 s stalls at 1 kHz)

@@ -156,9 +156,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _p("qos.estimate_depth", 100, "int", "messages",
        "keep-last depth of the reliable estimate publisher", low=1, high=100000),
     _p("executor", "single", "str", "",
-       "rclpy executor: single (SingleThreadedExecutor, draining every input per wake-up) or events "
-       "(rclpy.experimental.EventsExecutor, one callback per message; bench/README.md compares them)",
-       choices=("single", "events")),
+       "rclpy executor: single (SingleThreadedExecutor, draining every input per wake-up; the only choice: "
+       "the EventsExecutor missed input wrenches at every rate, bench/README.md)",
+       choices=("single",)),
     _p("tare.window", 0.5, "float", "s", "averaging window of the input F/T tare started by the ~/tare service",
        low=0.0, low_open=True, high=60.0, read_only=False),
     _p("diagnostics.period", 1.0, "float", "s", "publishing period of /diagnostics", low=0.05, high=60.0,

@@ -198,7 +198,7 @@ def spawn_node(params: Path, executor: str) -> tuple[subprocess.Popen, list[str]
     return proc, output, reader
 
 
-@pytest.fixture(scope="module", params=["single", "events"])
+@pytest.fixture(scope="module", params=["single"])
 def live(request, tmp_path_factory: pytest.TempPathFactory):
     proc, output, _ = spawn_node(tmp_path_factory.mktemp("node") / "params.yaml", request.param)
     rclpy.init()

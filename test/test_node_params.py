@@ -76,7 +76,8 @@ def test_bad_override_raises_naming_the_parameter(ros, name, value) -> None:
 
 def test_unknown_override_reported(ros) -> None:
     node = rclpy.create_node("contact_force_estimator", context=ros,
-                             parameter_overrides=[Parameter("body.mas", value=1.0)])
+                             parameter_overrides=[Parameter("body.mas", value=1.0)],
+                             automatically_declare_parameters_from_overrides=True)
     try:
         _, unknown = declare_from_table(node)
         assert unknown == ["body.mas"]

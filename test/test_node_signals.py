@@ -46,7 +46,7 @@ def flood():
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-@pytest.mark.parametrize("executor", ["single", "events"])
+@pytest.mark.parametrize("executor", ["single"])
 def test_signal_while_flooded_exits_zero(flood, tmp_path, executor: str, sig: int) -> None:
     rnd = random.Random(f"{executor}{sig}")
     for attempt in range(REPEATS):

@@ -6,11 +6,14 @@ Every :class:`~flexmanip_estimator.params.ParamSpec` becomes a ROS parameter wit
 ``body.mass > 0`` is stated in ``additional_constraints`` and enforced by
 :meth:`ParamSpec.check`), and ``read_only`` marks the rig's structure.
 
-Values from ``--ros-args --params-file F`` arrive as rclpy parameter overrides. They are
-checked with :meth:`ParamSpec.check` *before* declaring, so that a params file that
-writes ``mass: 1`` (a YAML integer) for a float parameter is accepted as 1.0 instead of
-being refused by rclpy's static typing, and a bad value raises one
-:class:`~flexmanip_estimator.params.ParamError` that names the parameter.
+Values from ``--ros-args --params-file F`` (and ``-p``) arrive as rclpy parameter overrides; the
+node is created with ``automatically_declare_parameters_from_overrides=True`` so that they are
+readable through the public API (``get_parameters_by_prefix``). Each is checked with
+:meth:`ParamSpec.check` *before* the table's declaration replaces it, so that a params file that
+writes ``mass: 1`` (a YAML integer) for a float parameter is accepted as 1.0 instead of being
+refused by rclpy's static typing, and a bad value raises one
+:class:`~flexmanip_estimator.params.ParamError` that names the parameter. Overrides not in the
+table are reported and undeclared again.
 """
 
 from __future__ import annotations
@@ -99,21 +102,24 @@ def _to_ros(spec: ParamSpec, value: Any) -> Any:
 def declare_from_table(node: Node, specs: Iterable[ParamSpec] = PARAMETERS) -> tuple[dict[str, Any], list[str]]:
     """Declare every parameter of the table on ``node``; return (validated flat values, unknown overrides).
 
+    ``node`` must have been created with ``automatically_declare_parameters_from_overrides=True``
+    (overrides are otherwise invisible to the public API and the defaults apply).
     Raises ParamError (naming the parameter) for an override of the wrong type or out of range.
     """
-    # rclpy keeps the values of --params-file / -p in Node._parameter_overrides (since Dashing).
-    overrides: dict[str, Parameter] = dict(getattr(node, "_parameter_overrides", {}) or {})
+    overrides = {name: p.value for name, p in node.get_parameters_by_prefix("").items()
+                 if not name.startswith(_ROS_OWNED_PREFIXES)}
     values: dict[str, Any] = {}
     for spec in specs:
         value = spec.default
         if spec.name in overrides:
-            value = spec.check(overrides[spec.name].value)
+            value = spec.check(overrides[spec.name])
+            node.undeclare_parameter(spec.name)  # auto-declared with the type of the YAML value
         value = _to_ros(spec, value)
         node.declare_parameter(spec.name, value, descriptor_for(spec), ignore_override=True)
         values[spec.name] = value
-    unknown = sorted(
-        name for name in overrides if name not in SPECS and not name.startswith(_ROS_OWNED_PREFIXES)
-    )
+    unknown = sorted(name for name in overrides if name not in SPECS)
+    for name in unknown:
+        node.undeclare_parameter(name)  # as without auto-declaration: ignored, not listed
     return validate(values), unknown
 
 

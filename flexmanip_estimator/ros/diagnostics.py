@@ -1,0 +1,243 @@
+"""``/diagnostics`` of the node: a pure function from its counters and the estimator's health to a DiagnosticArray.
+
+One status per input (publishers seen, rate, age, rejections by reason, messages lost in transport)
+and one for the estimator (estimates per second, drops by reason, conditioning, marker residual,
+q, α, tare state). Rates and the WARN/ERROR thresholds are over the period since the previous
+array: :func:`build` takes the counts of then (:class:`Mark`) and returns the counts of now.
+No node needed (test_ros_diagnostics.py).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+from flexmanip_estimator.params import NODE_NAME
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+
+# The four inputs: key -> (topic parameter, human name); in the order of their statuses.
+INPUTS: dict[str, tuple[str, str]] = {
+    "body_pose": ("topics.body_pose", "body pose"),
+    "body_twist": ("topics.body_twist", "body twist"),
+    "markers": ("topics.markers", "arm markers"),
+    "input_wrench": ("topics.input_wrench", "input wrench"),
+}
+
+
+@dataclass
+class InputCounters:
+    """What the node counted of one input since it started."""
+
+    received: int = 0
+    last_rx: float = -math.inf  # time.monotonic() of the last message
+    rejected: dict[str, int] = field(default_factory=dict)  # by reason: messages of this input refused
+    stale_wrenches: int = 0  # input wrenches dropped because this input was stale / missing
+    publishers: int = 0  # publishers the node's graph knows on the topic (the node fills it in)
+    lost: int = 0  # lost in transport (gaps in the publisher's sequence numbers)
+
+
+@dataclass
+class NodeCounters:
+    """What the node counted since it started (inputs keyed as :data:`INPUTS`)."""
+
+    inputs: dict[str, InputCounters] = field(default_factory=lambda: {k: InputCounters() for k in INPUTS})
+    published: int = 0
+    wrench_rejected: dict[str, int] = field(default_factory=dict)  # input wrenches without an estimate, by reason
+    tare_requests: int = 0
+    last_estimate: Any = None  # the last published Estimate
+
+
+@dataclass(frozen=True)
+class Mark:
+    """The counts at the previous array (per-period rates and thresholds are taken against them)."""
+
+    t: float
+    received: Mapping[str, int] = field(default_factory=dict)
+    rejected: Mapping[str, int] = field(default_factory=dict)
+    stale: Mapping[str, int] = field(default_factory=dict)
+    published: int = 0
+    wrench_rejected: Mapping[str, int] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The ``diagnostics.*`` parameters and the topic names shown."""
+
+    hardware_id: str
+    max_input_age: float
+    reject_warn: float
+    residual_warn: float
+    cond_warn: float
+    topics: Mapping[str, str]  # input key -> topic name
+    estimate_topic: str
+
+    @classmethod
+    def from_values(cls, v: Mapping[str, Any]) -> Settings:
+        """From the node's flat parameter values."""
+        return cls(
+            hardware_id=str(v["diagnostics.hardware_id"]), max_input_age=float(v["max_input_age"]),
+            reject_warn=float(v["diagnostics.reject_warn"]), residual_warn=float(v["diagnostics.residual_warn"]),
+            cond_warn=float(v["diagnostics.cond_warn"]),
+            topics={k: str(v[param]) for k, (param, _) in INPUTS.items()}, estimate_topic=str(v["topics.estimate"]))
+
+
+def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Mapping[str, Any],
+          counters: Mapping[str, int], s: Settings) -> tuple[DiagnosticArray, Mark]:
+    """The DiagnosticArray at monotonic time ``now`` (header ``stamp``), and the :class:`Mark` for the next one.
+
+    ``health``: the estimator's flat health snapshot; ``counters``: its counters.
+    """
+    dt = max(now - since.t, 1e-6)
+    arr = DiagnosticArray()
+    arr.header.stamp = stamp
+    wrench_stats = c.inputs["input_wrench"]
+    wrenches_period = wrench_stats.received - since.received.get("input_wrench", 0)
+    received: dict[str, int] = {}
+    rejected: dict[str, int] = {}
+    stale: dict[str, int] = {}
+    for key, (_, human) in INPUTS.items():
+        st = c.inputs[key]
+        n = st.received - since.received.get(key, 0)
+        n_rej = sum(st.rejected.values())
+        rej_period = n_rej - since.rejected.get(key, 0)
+        stale_period = st.stale_wrenches - since.stale.get(key, 0)
+        received[key], rejected[key], stale[key] = st.received, n_rej, st.stale_wrenches
+        age = now - st.last_rx
+        topic = s.topics[key]
+        if st.received == 0:
+            level, msg = ERROR, f"no message received on {topic}" + ("" if st.publishers else " (no publisher)")
+        elif age > s.max_input_age:
+            level, msg = ERROR, (f"stale: last message {age:.2f} s ago on {topic} "
+                                 f"(max_input_age {s.max_input_age:g} s)")
+        elif key != "input_wrench" and stale_period > 0 and wrenches_period > 0 and (
+            stale_period > s.reject_warn * wrenches_period
+        ):
+            level, msg = ERROR, (
+                f"too old at the F/T stamps ({topic}): {stale_period} of {wrenches_period} input wrenches dropped"
+            )
+        elif n > 0 and rej_period > s.reject_warn * n:
+            level, msg = WARN, f"{rej_period} of {n} messages rejected"
+        else:
+            level, msg = OK, f"{n / dt:.0f} Hz"
+        values = [
+            ("topic", topic),
+            ("publishers", str(st.publishers)),
+            ("rate_hz", f"{n / dt:.1f}"),
+            ("age_s", "never" if st.received == 0 else f"{age:.3f}"),
+            ("received", str(st.received)),
+            ("rejected", str(n_rej)),
+        ]
+        values += [(f"rejected.{r}", str(k)) for r, k in sorted(st.rejected.items())]
+        values.append(("lost_in_transport", str(st.lost)))
+        if key != "input_wrench":
+            values.append(("input_wrenches_dropped_for_it", str(st.stale_wrenches)))
+        values += [(k, _fmt(x)) for k, x in sorted(health.items()) if _belongs(k, key)]
+        arr.status.append(_status(f"{NODE_NAME}: {human}", s.hardware_id, level, msg, values))
+    arr.status.append(_estimator_status(c, since, dt, wrenches_period, health=health, counters=counters, s=s))
+    mark = Mark(now, received, rejected, stale, c.published, dict(c.wrench_rejected))
+    return arr, mark
+
+
+def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: int, *, health: Mapping[str, Any],
+                      counters: Mapping[str, int], s: Settings) -> DiagnosticStatus:
+    pub_period = c.published - since.published
+    n_drop = sum(c.wrench_rejected.values())
+    by_reason = {r: k - since.wrench_rejected.get(r, 0) for r, k in c.wrench_rejected.items()}
+    by_reason = {r: k for r, k in by_reason.items() if k > 0}
+    drop_period = sum(by_reason.values())
+    est = c.last_estimate
+    cond = float(getattr(est, "cond", math.nan)) if est is not None else math.nan
+    resid = getattr(est, "marker_residual", None) if est is not None else None
+    rms = _rms(resid)
+    levels: list[tuple[bytes, str]] = []
+    if wrenches_period == 0:
+        levels.append((ERROR, "no input wrench: no estimates"))
+    elif pub_period == 0:
+        levels.append((ERROR, f"no estimates: all {wrenches_period} input wrenches rejected ({_why(by_reason)})"))
+    elif drop_period > s.reject_warn * wrenches_period:
+        levels.append((WARN, f"{drop_period} of {wrenches_period} input wrenches rejected ({_why(by_reason)})"))
+    if math.isfinite(rms) and rms > s.residual_warn:
+        levels.append((WARN, f"high marker-fit residual {rms * 1e3:.1f} mm"))
+    if math.isfinite(cond) and cond > s.cond_warn:
+        levels.append((WARN, f"ill-conditioned solve (cond {cond:.3g})"))
+    if levels:
+        level = max(lv for lv, _ in levels)
+        msg = "; ".join(m for lv, m in levels if lv == level)
+    else:
+        level, msg = OK, f"{pub_period / dt:.0f} estimates/s"
+    tare_state = health.get("tare.state")
+    if tare_state in ("armed", "running"):
+        msg += f"; tare {tare_state}"
+    values = [
+        ("estimate_topic", s.estimate_topic),
+        ("estimates_per_s", f"{pub_period / dt:.1f}"),
+        ("estimates_published", str(c.published)),
+        ("input_wrenches_dropped", str(n_drop)),
+    ]
+    values += [(f"dropped.{r}", str(k)) for r, k in sorted(c.wrench_rejected.items())]
+    if est is not None:
+        values += [
+            ("lambda_N", _fmt(getattr(est, "lam", None))),
+            ("cond", _fmt(cond)),
+            ("marker_residual_rms_m", _fmt(rms)),
+            ("q", _fmt(getattr(est, "q", None))),
+            ("alpha_rad", _fmt(getattr(est, "alpha", None))),
+            ("alpha_defined", _fmt(getattr(est, "alpha_defined", None))),
+        ]
+    values.append(("tare_requests", str(c.tare_requests)))
+    values += [(k, _fmt(x)) for k, x in sorted(health.items())
+               if k not in _SHOWN and not any(_belongs(k, i) for i in INPUTS)]
+    values += [(f"counter.{k}", str(n)) for k, n in sorted(counters.items()) if n]
+    return _status(f"{NODE_NAME}: estimator", s.hardware_id, level, msg, values)
+
+
+# health() entries already shown from the last Estimate (or as counter.*).
+_SHOWN = frozenset({"counters", "last_cond", "last_q", "last_alpha", "alpha_defined"})
+
+
+def _why(by_reason: Mapping[str, int]) -> str:
+    return ", ".join(f"{r} {c}" for r, c in sorted(by_reason.items(), key=lambda kv: -kv[1])) or "?"
+
+
+def _belongs(health_key: str, input_key: str) -> bool:
+    stem = {"body_pose": "pose", "body_twist": "twist", "markers": "marker", "input_wrench": "wrench"}[input_key]
+    return stem in health_key.lower()
+
+
+def _rms(x: Any) -> float:
+    if x is None:
+        return math.nan
+    try:
+        vals = [float(a) for a in x]
+    except TypeError:
+        return float(x)
+    vals = [a for a in vals if math.isfinite(a)]
+    return math.sqrt(sum(a * a for a in vals) / len(vals)) if vals else math.nan
+
+
+def _fmt(x: Any) -> str:
+    if x is None:
+        return ""
+    if isinstance(x, float):
+        return f"{x:.6g}"
+    if isinstance(x, Mapping):
+        return ", ".join(f"{k}={_fmt(val)}" for k, val in x.items())
+    if hasattr(x, "tolist"):
+        x = x.tolist()
+    if isinstance(x, list | tuple):
+        return "[" + ", ".join(_fmt(a) for a in x) + "]"
+    return str(x)
+
+
+def _status(name: str, hw: str, level: bytes, message: str, values: list[tuple[str, str]]) -> DiagnosticStatus:
+    st = DiagnosticStatus(name=name, hardware_id=hw, message=message, level=level)
+    st.values = [KeyValue(key=k, value=val) for k, val in values]
+    return st

@@ -1,0 +1,62 @@
+"""The node's /diagnostics as a pure function (ros/diagnostics.py): counters in, DiagnosticArray out, no node."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("diagnostic_msgs")
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus
+
+from flexmanip_estimator.params import defaults
+from flexmanip_estimator.ros import diagnostics as diag
+
+SETTINGS = diag.Settings.from_values(defaults())
+
+
+def _by_name(arr) -> dict[str, tuple[int, str, dict[str, str]]]:
+    return {s.name.split(": ", 1)[1]: (s.level, s.message, {kv.key: kv.value for kv in s.values}) for s in arr.status}
+
+
+def test_nothing_received_is_an_error_per_input() -> None:
+    arr, mark = diag.build(10.0, Time(sec=3), diag.NodeCounters(), diag.Mark(9.0), health={}, counters={},
+                            s=SETTINGS)
+    st = _by_name(arr)
+    assert arr.header.stamp.sec == 3
+    for human in ("body pose", "body twist", "arm markers", "input wrench"):
+        level, msg, values = st[human]
+        assert level == DiagnosticStatus.ERROR and msg.startswith("no message received") and "(no publisher)" in msg
+        assert values["age_s"] == "never"
+    assert st["estimator"][:2] == (DiagnosticStatus.ERROR, "no input wrench: no estimates")
+    assert mark.t == 10.0 and mark.published == 0
+
+
+def test_rates_and_drops_are_per_period() -> None:
+    c = diag.NodeCounters()
+    for key, st in c.inputs.items():
+        st.received, st.last_rx, st.publishers = 100, 9.99, 1
+        if key == "body_pose":
+            st.rejected = {"non_finite": 60}
+    c.published = 90
+    c.wrench_rejected = {"stale_pose": 10}
+    c.inputs["markers"].stale_wrenches = 10
+    arr, mark = diag.build(10.0, Time(), c, diag.Mark(9.0), health={"tare.state": "running"},
+                           counters={"estimates": 90}, s=SETTINGS)
+    st = _by_name(arr)
+    level, msg, values = st["body pose"]
+    assert level == DiagnosticStatus.WARN and msg == "60 of 100 messages rejected"
+    assert values["rejected.non_finite"] == "60" and values["rate_hz"] == "100.0"
+    assert st["body twist"][:2] == (DiagnosticStatus.OK, "100 Hz")
+    level, msg, values = st["arm markers"]  # 10 of 100 input wrenches dropped for it
+    assert level == DiagnosticStatus.ERROR and msg.startswith("too old at the F/T stamps")
+    assert values["input_wrenches_dropped_for_it"] == "10"
+    level, msg, values = st["estimator"]
+    assert level == DiagnosticStatus.WARN
+    assert msg == "10 of 100 input wrenches rejected (stale_pose 10); tare running"
+    assert values["dropped.stale_pose"] == "10" and values["counter.estimates"] == "90"
+    # a second array one second later with no new traffic: the period counts restart from the mark
+    arr, _ = diag.build(11.0, Time(), c, mark, health={}, counters={}, s=SETTINGS)
+    st = _by_name(arr)
+    assert st["body twist"][0] == DiagnosticStatus.ERROR and st["body twist"][1].startswith("stale")
+    assert st["estimator"][:2] == (DiagnosticStatus.ERROR, "no input wrench: no estimates")
