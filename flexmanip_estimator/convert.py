@@ -11,8 +11,6 @@ and the replay behave identically.
 
 from __future__ import annotations
 
-import inspect
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -80,15 +78,3 @@ def wrench_from_msg(msg: Any) -> tuple[int, str, np.ndarray, np.ndarray]:
         np.array((f.x, f.y, f.z), dtype=float),
         np.array((t.x, t.y, t.z), dtype=float),
     )
-
-
-def takes_frame_id(method: Callable[..., Any]) -> bool:
-    """True if an estimator's ``on_pose`` / ``on_markers`` accepts the message's ``frame_id`` (checks it).
-
-    The node and the replay pass the frame to an estimator that checks it (the real Estimator), and
-    check it themselves (``frames.world``) for one that does not (e.g. the naive baseline).
-    """
-    try:
-        return "frame_id" in inspect.signature(method).parameters
-    except (TypeError, ValueError):
-        return False

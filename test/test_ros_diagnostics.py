@@ -9,6 +9,7 @@ pytest.importorskip("diagnostic_msgs")
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from flexmanip_estimator.estimation.interface import Health, Input, InputHealth
 from flexmanip_estimator.params import defaults
 from flexmanip_estimator.ros import diagnostics as diag
 
@@ -20,7 +21,7 @@ def _by_name(arr) -> dict[str, tuple[int, str, dict[str, str]]]:
 
 
 def test_nothing_received_is_an_error_per_input() -> None:
-    arr, mark = diag.build(10.0, Time(sec=3), diag.NodeCounters(), diag.Mark(9.0), health={}, counters={},
+    arr, mark = diag.build(10.0, Time(sec=3), diag.NodeCounters(), diag.Mark(9.0), health=None, counters={},
                             s=SETTINGS)
     st = _by_name(arr)
     assert arr.header.stamp.sec == 3
@@ -36,12 +37,12 @@ def test_rates_and_drops_are_per_period() -> None:
     c = diag.NodeCounters()
     for key, st in c.inputs.items():
         st.received, st.last_rx, st.publishers = 100, 9.99, 1
-        if key == "body_pose":
+        if key is Input.POSE:
             st.rejected = {"non_finite": 60}
     c.published = 90
     c.wrench_rejected = {"stale_pose": 10}
-    c.inputs["markers"].stale_wrenches = 10
-    arr, mark = diag.build(10.0, Time(), c, diag.Mark(9.0), health={"tare.state": "running"},
+    c.inputs[Input.MARKERS].stale_wrenches = 10
+    arr, mark = diag.build(10.0, Time(), c, diag.Mark(9.0), health=Health(tare_state="running"),
                            counters={"estimates": 90}, s=SETTINGS)
     st = _by_name(arr)
     level, msg, values = st["body pose"]
@@ -56,7 +57,21 @@ def test_rates_and_drops_are_per_period() -> None:
     assert msg == "10 of 100 input wrenches rejected (stale_pose 10); tare running"
     assert values["dropped.stale_pose"] == "10" and values["counter.estimates"] == "90"
     # a second array one second later with no new traffic: the period counts restart from the mark
-    arr, _ = diag.build(11.0, Time(), c, mark, health={}, counters={}, s=SETTINGS)
+    arr, _ = diag.build(11.0, Time(), c, mark, health=Health(), counters={}, s=SETTINGS)
     st = _by_name(arr)
     assert st["body twist"][0] == DiagnosticStatus.ERROR and st["body twist"][1].startswith("stale")
     assert st["estimator"][:2] == (DiagnosticStatus.ERROR, "no input wrench: no estimates")
+
+
+def test_health_entries_go_to_their_input() -> None:
+    h = Health(inputs={Input.MARKERS: InputHealth(5, 0.001, 240.0)}, marker_residual=[1e-4], markers_used=[True],
+               tare_state="done", tare_bias=[0.5, 0, 0, 0, 0, 0])
+    arr, _ = diag.build(1.0, Time(), diag.NodeCounters(), diag.Mark(0.0), health=h, counters={}, s=SETTINGS)
+    st = _by_name(arr)
+    markers = list(st["arm markers"][2])
+    assert markers[-5:] == ["marker_residual", "markers.age_s", "markers.last_stamp_ns", "markers.rate_hz",
+                            "markers_used"]
+    assert st["arm markers"][2]["markers.rate_hz"] == "240"
+    assert "markers.rate_hz" not in st["body pose"][2]
+    est = st["estimator"][2]
+    assert est["tare.state"] == "done" and est["tare.bias"] == "[0.5, 0, 0, 0, 0, 0]"

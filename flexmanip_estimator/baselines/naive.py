@@ -23,23 +23,27 @@ The default W = 0.1 s (pose) is the best of W in {0.05, 0.1, 0.2} s (pose) and
 σ = 0.2 mm): W = 0.05 s is noise-bound (RMSE ≈ 0.75 N per axis), 0.2 s lag-bound,
 so the comparison is against a fair, not a strawman, baseline.
 
-Same interface as :class:`flexmanip_estimator.estimation.estimator.Estimator`, so
-the replay drives both with the same calls. Pure numpy.
+Implements :class:`flexmanip_estimator.estimation.interface.ContactEstimator`, like the
+Estimator, so the replay and the node drive both with the same calls. Pure numpy.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from flexmanip_estimator.estimation import so3
+from flexmanip_estimator.estimation.interface import FloatArray, Health, Input, Reason, Rejection
 from flexmanip_estimator.rig import RigParams
 
-REASONS: tuple[str, ...] = ("no_pose", "no_twist", "stale_pose", "stale_twist", "too_few_samples", "bad_input")
+REASONS: tuple[Reason, ...] = (Reason.NO_POSE, Reason.NO_TWIST, Reason.STALE_POSE, Reason.STALE_TWIST,
+                               Reason.TOO_FEW_SAMPLES, Reason.BAD_INPUT)
 
 
 class NaiveError(ValueError):
@@ -48,21 +52,25 @@ class NaiveError(ValueError):
 
 @dataclass
 class NaiveEstimate:
-    """One naive estimate: λ in world (N), the mapped input τ at the body origin (body axes)."""
+    """One naive estimate: λ in world (N), the mapped input τ at the body origin (body axes).
+
+    The link's fields of :class:`~flexmanip_estimator.estimation.interface.ForceEstimate` are
+    NaN / empty: the naive estimate does not look at the link.
+    """
 
     stamp_ns: int
-    lam: np.ndarray
-    tau: np.ndarray
-    accel: np.ndarray  # a_world used, m/s^2
+    lam: FloatArray
+    tau: FloatArray
+    accel: FloatArray  # a_world used, m/s^2
+    q: float = math.nan
+    alpha: float = math.nan
+    alpha_defined: bool = False
+    cond: float = math.nan
+    marker_residual: FloatArray = field(default_factory=lambda: np.zeros(0))
 
 
-@dataclass
-class NaiveRejection:
-    """No estimate for this F/T sample; ``reason`` is one of :data:`REASONS`."""
-
-    stamp_ns: int
-    reason: str
-    detail: str = ""
+#: The naive baseline's rejections are the interface's (``reason`` one of :data:`REASONS`).
+NaiveRejection = Rejection
 
 
 def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -123,12 +131,15 @@ class NaiveEstimator:
         self.counters: dict[str, int] = {"accepted": 0, **dict.fromkeys(REASONS, 0)}
 
     # --- inputs --------------------------------------------------------------------------
-    def on_pose(self, stamp_ns: int, position: Any, quat: Any) -> NaiveRejection | None:
-        """Mocap pose of the body in world."""
+    def on_pose(self, stamp_ns: int, position: ArrayLike, quat: ArrayLike,
+                frame_id: str | None = None) -> Rejection | None:
+        """Mocap pose of the body in world (``frame_id`` None: not checked)."""
+        if frame_id is not None and frame_id != self.world_frame:
+            return Rejection(int(stamp_ns), Reason.BAD_FRAME, f"pose frame_id {frame_id!r}", Input.POSE)
         p = np.asarray(position, dtype=float)
         q = np.asarray(quat, dtype=float)
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5):
-            return NaiveRejection(int(stamp_ns), "bad_input", "pose not finite")
+            return Rejection(int(stamp_ns), Reason.BAD_INPUT, "pose not finite", Input.POSE)
         if self._pose_ns is not None and stamp_ns <= self._pose_ns:
             return None
         self._R = _quat_to_matrix(q)
@@ -137,11 +148,11 @@ class NaiveEstimator:
             self._push(int(stamp_ns), p)
         return None
 
-    def on_twist(self, stamp_ns: int, frame_id: str, linear: Any, angular: Any) -> NaiveRejection | None:
+    def on_twist(self, stamp_ns: int, frame_id: str, linear: ArrayLike, angular: ArrayLike) -> Rejection | None:
         """Body velocity; ``frame_id`` body: linear = V_o in body axes, else world axes."""
         v = np.asarray(linear, dtype=float)
         if not np.all(np.isfinite(v)):
-            return NaiveRejection(int(stamp_ns), "bad_input", "twist not finite")
+            return Rejection(int(stamp_ns), Reason.BAD_INPUT, "twist not finite", Input.TWIST)
         if self._twist_ns is not None and stamp_ns <= self._twist_ns:
             return None
         self._twist_ns = int(stamp_ns)
@@ -153,7 +164,7 @@ class NaiveEstimator:
             self._push(int(stamp_ns), v)
         return None
 
-    def on_markers(self, stamp_ns: int, points: Any) -> None:
+    def on_markers(self, stamp_ns: int, points: ArrayLike, frame_id: str | None = None) -> Rejection | None:
         """Ignored: the naive estimate does not look at the link."""
         return None
 
@@ -165,16 +176,21 @@ class NaiveEstimator:
         self._tare = _Tare(round(window_s * 1e9))
 
     @property
-    def bias(self) -> np.ndarray:
+    def bias(self) -> FloatArray:
         """Current tare bias (raw sensor frame: fx fy fz tx ty tz)."""
         return self._bias.copy()
 
-    def on_wrench(self, stamp_ns: int, frame_id: str, force: Any, torque: Any) -> NaiveEstimate | NaiveRejection:
+    @property
+    def tare_bias(self) -> FloatArray:
+        """The tare bias of the interface (:attr:`bias`)."""
+        return self._bias.copy()
+
+    def on_wrench(self, stamp_ns: int, frame_id: str, force: ArrayLike, torque: ArrayLike) -> NaiveEstimate | Rejection:
         """One input F/T sample -> λ (world) or a rejection."""
         stamp_ns = int(stamp_ns)
         raw = np.concatenate((np.asarray(force, dtype=float), np.asarray(torque, dtype=float)))
         if not np.isfinite(raw).all():
-            return self._reject(stamp_ns, "bad_input", "wrench not finite")
+            return self._reject(stamp_ns, Reason.BAD_INPUT, "wrench not finite")
         t = self._tare
         if t is not None:
             if t.start_ns is None:
@@ -195,29 +211,29 @@ class NaiveEstimator:
                         M_b[1] + r[2] * F_b[0] - r[0] * F_b[2],
                         M_b[2] + r[0] * F_b[1] - r[1] * F_b[0]])
         if self._R is None or self._pose_ns is None:
-            return self._reject(stamp_ns, "no_pose")
+            return self._reject(stamp_ns, Reason.NO_POSE)
         if stamp_ns - self._pose_ns > self.max_age_ns:
-            return self._reject(stamp_ns, "stale_pose", f"{(stamp_ns - self._pose_ns) * 1e-9:.3f} s")
+            return self._reject(stamp_ns, Reason.STALE_POSE, f"{(stamp_ns - self._pose_ns) * 1e-9:.3f} s")
         if self.source == "twist":
             if self._twist_ns is None:
-                return self._reject(stamp_ns, "no_twist")
+                return self._reject(stamp_ns, Reason.NO_TWIST)
             if stamp_ns - self._twist_ns > self.max_age_ns:
-                return self._reject(stamp_ns, "stale_twist")
+                return self._reject(stamp_ns, Reason.STALE_TWIST)
         if self._accel is None:
-            return self._reject(stamp_ns, "too_few_samples", f"{len(self._samples)} mocap samples")
+            return self._reject(stamp_ns, Reason.TOO_FEW_SAMPLES, f"{len(self._samples)} mocap samples")
         lam = self._R @ F_b + self.m * self.g - self.m * self._accel
         self.counters["accepted"] += 1
         return NaiveEstimate(stamp_ns, lam, tau, self._accel.copy())
 
-    def health(self) -> dict[str, Any]:
-        """Counters and the tare bias."""
-        return {"counters": dict(self.counters), "bias": self._bias.tolist(), "source": self.source,
-                "window_s": self.window_ns * 1e-9}
+    def health(self) -> Health:
+        """Counters and the tare (the baseline keeps no per-input health)."""
+        state = "none" if self._tare is None else ("running" if self._tare.start_ns is not None else "armed")
+        return Health(tare_state=state, tare_bias=self._bias.tolist(), counters=dict(self.counters))
 
     # --- internals -----------------------------------------------------------------------
-    def _reject(self, stamp_ns: int, reason: str, detail: str = "") -> NaiveRejection:
+    def _reject(self, stamp_ns: int, reason: Reason, detail: str = "") -> Rejection:
         self.counters[reason] += 1
-        return NaiveRejection(stamp_ns, reason, detail)
+        return Rejection(stamp_ns, reason, detail, Input.WRENCH)
 
     def _push(self, stamp_ns: int, x: np.ndarray) -> None:
         s = self._samples

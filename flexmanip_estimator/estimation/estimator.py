@@ -32,12 +32,22 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from flexmanip_estimator.estimation.filters import AccelTrackingFilter, NoiseEstimator, TrackingFilter
+from flexmanip_estimator.estimation.interface import (
+    ESTIMATOR_REASONS,
+    Estimate,
+    FloatArray,
+    Health,
+    Input,
+    InputHealth,
+    Reason,
+    Rejection,
+)
 from flexmanip_estimator.estimation.markers import MarkerFitter
 from flexmanip_estimator.estimation.so3 import quat_to_matrix
 from flexmanip_estimator.estimation.timeline import Timeline
@@ -45,12 +55,8 @@ from flexmanip_estimator.estimation.wrench import WrenchMap
 from flexmanip_estimator.params import flatten, validate
 from flexmanip_estimator.rig import RigParams
 
-REASONS: tuple[str, ...] = (
-    "no_pose", "stale_pose", "no_twist", "stale_twist", "no_markers", "stale_markers", "too_old",
-    "bad_frame", "non_finite", "bad_quaternion", "bad_markers", "out_of_order", "duplicate", "out_of_reach",
-    "ill_conditioned", "future_stamp", "too_large", "awaiting_contact_point", "time_reset",
-)
-"""Every reason a :class:`Rejection` can carry."""
+REASONS: tuple[Reason, ...] = ESTIMATOR_REASONS
+"""Every reason a :class:`Rejection` of the Estimator can carry (members of the str enum :class:`Reason`)."""
 
 _INPUTS = ("pose", "twist", "markers", "wrench")
 _AB_DT_REF = 1.0 / 240.0  # marker interval at which estimator.ab_rate_cutoff holds (with ab_noise_ref)
@@ -102,32 +108,6 @@ class EstimatorConfig:
             if key in p:
                 kw[name] = p[key]
         return cls(**kw)
-
-
-@dataclass
-class Estimate:
-    """λ (world, eq. 19-20) at the stamp of the input wrench, with the state it used."""
-
-    stamp_ns: int
-    lam: np.ndarray
-    q: float
-    alpha: float
-    alpha_defined: bool
-    cond: float
-    marker_residual: np.ndarray
-    ab: np.ndarray
-    ab_dot: np.ndarray
-    tau: np.ndarray
-    markers_used: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
-
-
-@dataclass
-class Rejection:
-    """A refused input; ``reason`` is one of :data:`REASONS`."""
-
-    stamp_ns: int
-    reason: str
-    detail: str = ""
 
 
 class Estimator:
@@ -230,9 +210,10 @@ class Estimator:
         self.counters["time_reset"] += 1
 
     def _reject(self, stamp_ns: int, reason: str, detail: str = "") -> Rejection:
-        self.counters[reason] += 1
+        r = Reason(reason)
+        self.counters[r] += 1
         self.counters[self._kind + "_rejected"] += 1
-        return Rejection(stamp_ns, reason, detail)
+        return Rejection(stamp_ns, r, detail, Input(self._kind))
 
     def _stamp(self, kind: str, t: int) -> Rejection | bool | None:
         """Stamp checks; returns a Rejection, True (time reset happened, message accepted) or None."""
@@ -291,7 +272,8 @@ class Estimator:
 
     def _reset_rejection(self, t: int) -> Rejection:
         d = self._last_reset or {}
-        return Rejection(t, "time_reset", f"buffers and filters reset ({d.get('why', '')}); sample kept")
+        return Rejection(t, Reason.TIME_RESET, f"buffers and filters reset ({d.get('why', '')}); sample kept",
+                         Input(self._kind))
 
     # ---------------------------------------------------------------- inputs
     def on_pose(self, stamp_ns: int, position: np.ndarray, quat: np.ndarray,
@@ -557,24 +539,26 @@ class Estimator:
         """P_C in world (eq. 7), or None while ``contact_point.auto`` is still averaging."""
         return None if self._contact_point is None else self._contact_point.copy()
 
-    def health(self) -> dict[str, Any]:
-        """Cheap flat snapshot for /diagnostics.
+    @property
+    def tare_bias(self) -> FloatArray:
+        """The input F/T tare bias (6,) [force, torque], sensor frame."""
+        return self.wrench_map.bias
 
-        Keys: ``<input>.last_stamp_ns`` / ``.age_s`` (behind the newest stamp seen, any input) /
-        ``.rate_hz`` for input in pose, twist, markers, wrench; ``last_cond``, ``last_q``,
-        ``last_alpha``, ``alpha_defined`` (of the last estimate); ``marker_residual``,
-        ``markers_used`` (last accepted fit); ``constraint_error`` (|Ω| of eq. 11 at the last
-        estimate, m); ``contact_point``; ``tare.state`` / ``tare.bias`` / ``tare.samples``;
-        ``time_resets``, ``last_reset``, ``pending``, ``counters``.
+    def health(self) -> Health:
+        """Cheap snapshot for /diagnostics (:class:`Health`; also readable as the flat mapping of ``Health.flat``).
+
+        Per input (pose, twist, markers, wrench): last stamp, age behind the newest stamp seen (any
+        input), rate; of the last estimate: cond, q, α, alpha_defined; of the last accepted fit:
+        marker_residual, markers_used; ``constraint_error`` (|Ω| of eq. 11 at the last estimate, m);
+        ``contact_point``; the tare; time resets, the last reset, pending samples, counters.
         """
         newest = self._newest
-        out: dict[str, Any] = {"newest_stamp_ns": newest}
+        inputs = {}
         for k in _INPUTS:
             last = self._last[k]
             dt = self._dt[k]
-            out[k + ".last_stamp_ns"] = last
-            out[k + ".age_s"] = None if last is None or newest is None else (newest - last) * 1e-9
-            out[k + ".rate_hz"] = 1.0 / dt if dt > 0.0 else 0.0
+            inputs[Input(k)] = InputHealth(last, None if last is None or newest is None else (newest - last) * 1e-9,
+                                           1.0 / dt if dt > 0.0 else 0.0)
         fit = self._last_fit
         sol = self._last_solution
         constraint_error = None
@@ -584,22 +568,13 @@ class Estimator:
             if self._contact_point is not None:
                 tip_b = self.model.link.tip_position(self.fitter.co, ab)
                 constraint_error = float(np.linalg.norm(R @ tip_b + pos - self._contact_point))
-        out.update({
-            "last_cond": cond,
-            "last_q": q,
-            "last_alpha": alpha,
-            "alpha_defined": defined,
-            "marker_residual": None if fit is None else fit.residual.tolist(),
-            "markers_used": None if fit is None else fit.used.tolist(),
-            "constraint_error": constraint_error,
-            "contact_point": None if self._contact_point is None else self._contact_point.tolist(),
-            "contact_point_samples": self._cp_n,
-            "tare.state": self.wrench_map.tare_state,
-            "tare.bias": self.wrench_map.bias.tolist(),
-            "tare.samples": self.wrench_map.tare_samples,
-            "time_resets": self.time_resets,
-            "last_reset": self._last_reset,
-            "pending": len(self._pending),
-            "counters": dict(self.counters),
-        })
-        return out
+        wm = self.wrench_map
+        return Health(
+            newest_stamp_ns=newest, inputs=inputs, last_cond=cond, last_q=q, last_alpha=alpha, alpha_defined=defined,
+            marker_residual=None if fit is None else fit.residual.tolist(),
+            markers_used=None if fit is None else fit.used.tolist(),
+            constraint_error=constraint_error,
+            contact_point=None if self._contact_point is None else self._contact_point.tolist(),
+            contact_point_samples=self._cp_n, tare_state=wm.tare_state, tare_bias=wm.bias.tolist(),
+            tare_samples=wm.tare_samples, time_resets=self.time_resets, last_reset=self._last_reset,
+            pending=len(self._pending), counters=dict(self.counters))

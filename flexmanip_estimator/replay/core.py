@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from flexmanip_estimator import convert
+from flexmanip_estimator.estimation.interface import ContactEstimator, ForceEstimate, Rejection
 from flexmanip_estimator.replay.bag import INPUT_ROLES, BagError, BagInfo, BagReader, role_topics
 from flexmanip_estimator.replay.metrics import compare, signal_stats
 from flexmanip_estimator.replay.progress import Progress
@@ -49,16 +50,15 @@ class Track:
     bias: list[float] | None = None
     counters: dict[str, int] = field(default_factory=dict)  # the estimator's own: every input, by reason
 
-    def add(self, result: Any) -> None:
-        """Record an Estimate (has ``lam``) or a Rejection (has ``reason``)."""
-        lam = getattr(result, "lam", None)
-        if lam is None:
-            self.rejections[str(getattr(result, "reason", "unknown"))] += 1
+    def add(self, result: ForceEstimate | Rejection) -> None:
+        """Record an estimate or a rejection (counted by reason)."""
+        if isinstance(result, Rejection):
+            self.rejections[result.reason.value] += 1
             return
         self.stamps.append(int(result.stamp_ns))
-        self.lam.append(np.asarray(lam, dtype=float))
-        self.q.append(float(getattr(result, "q", np.nan)))
-        self.alpha.append(float(getattr(result, "alpha", np.nan)))
+        self.lam.append(np.asarray(result.lam, dtype=float))
+        self.q.append(float(result.q))
+        self.alpha.append(float(result.alpha))
 
     def finish(self) -> Track:
         """Convert the lists to arrays (idempotent)."""
@@ -119,10 +119,10 @@ class ReplayData:
         return self.first_wrench_ns if self.first_wrench_ns is not None else self.info.start_ns
 
 
-EstimatorFactory = Callable[[RigParams, Mapping[str, Any]], Any]
+EstimatorFactory = Callable[[RigParams, Mapping[str, Any]], ContactEstimator]
 
 
-def make_estimator(rig: RigParams, params: Mapping[str, Any]) -> Any:
+def make_estimator(rig: RigParams, params: Mapping[str, Any]) -> ContactEstimator:
     """The node's Estimator, built exactly as the node builds it."""
     try:
         from flexmanip_estimator.estimation.estimator import Estimator
@@ -134,51 +134,16 @@ def make_estimator(rig: RigParams, params: Mapping[str, Any]) -> Any:
         raise ReplayError(f"bad params for the estimator: {' '.join(str(exc).split())}") from None
 
 
-def make_baseline(rig: RigParams, params: Mapping[str, Any], **kw: Any) -> Any:
+def make_baseline(rig: RigParams, params: Mapping[str, Any], **kw: Any) -> ContactEstimator:
     """The naive rigid-body baseline (:mod:`flexmanip_estimator.baselines.naive`)."""
     from flexmanip_estimator.baselines.naive import NaiveEstimator
 
     return NaiveEstimator(rig, params, **kw)
 
 
-def _six(value: Any) -> list[float] | None:
-    """``value`` as a list of 6 floats (a tare bias), or None if it is not one."""
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        return None
-    return arr.tolist() if arr.size == 6 else None
-
-
-def find_bias(est: Any) -> list[float] | None:
-    """The tare bias an estimator found (fx fy fz tx ty tz, sensor frame), if it exposes it."""
-    for obj, name in ((est, "bias"), (est, "tare_bias"), (getattr(est, "wrench", None), "bias"),
-                      (getattr(est, "wrench_map", None), "bias"), (getattr(est, "_wrench", None), "bias")):
-        if obj is None:
-            continue
-        val = getattr(obj, name, None)
-        if val is not None and not callable(val) and (six := _six(val)) is not None:
-            return six
-    try:
-        h = est.health()
-    except Exception:
-        return None
-    stack = [h]
-    while stack:
-        d = stack.pop()
-        if not isinstance(d, Mapping):
-            continue
-        for k, v in d.items():
-            if isinstance(v, Mapping):
-                stack.append(v)
-            elif "bias" in str(k).lower() and (six := _six(v)) is not None:
-                return six
-    return None
-
-
 def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str = "",
                tare_window_s: float = 0.5, until_s: float | None = None,
-               estimators: Mapping[str, Any] | None = None, baseline: bool = True,
+               estimators: Mapping[str, ContactEstimator] | None = None, baseline: bool = True,
                baseline_kw: Mapping[str, Any] | None = None, measured_topic: str | None = None,
                truth_topic: str | None = None, progress: bool = False) -> ReplayData:
     """Replay ``bag`` through the Estimator (``model``) and the naive baseline (``naive``).
@@ -215,10 +180,6 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
         raw_sum = np.zeros(6)
         raw_n = 0
         model_name = next(iter(estimators))
-        world = str(params.get("frames.world", "world"))
-        # pose/markers frame ids: checked by an estimator that takes them (the node does the same), else here
-        frame_ok = {name: (convert.takes_frame_id(est.on_pose), convert.takes_frame_id(est.on_markers))
-                    for name, est in ests}
         n_msg = 0
         for role, log_ns, msg in reader.messages(roles, stop_ns=stop_ns):
             n_msg += 1
@@ -237,7 +198,7 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
                 for name, est in ests:
                     res = est.on_wrench(st, frame, force, torque)
                     tracks[name].add(res)
-                    if name == model_name and R is not None and getattr(res, "tau", None) is not None:
+                    if name == model_name and R is not None and not isinstance(res, Rejection):
                         tau = np.asarray(res.tau, dtype=float)
                         fin.stamps.append(st)
                         fin.values.append(R @ tau[:3])
@@ -246,11 +207,8 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
             elif role == "pose":
                 st, p, quat = convert.pose_from_msg(msg)
                 frame = convert.frame_id(msg)
-                for name, est in ests:
-                    if frame_ok[name][0]:
-                        est.on_pose(st, p, quat, frame)
-                    elif frame == world:
-                        est.on_pose(st, p, quat)
+                for _, est in ests:
+                    est.on_pose(st, p, quat, frame)
                 n = float(np.linalg.norm(quat))
                 if 0.5 < n < 1.5:  # a bad quaternion is the estimator's business; keep the last R
                     R = quat_to_matrix(quat / n)
@@ -261,11 +219,8 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
             elif role == "markers":
                 st, pts = convert.markers_from_msg(msg)
                 frame = convert.frame_id(msg)
-                for name, est in ests:
-                    if frame_ok[name][1]:
-                        est.on_markers(st, pts, frame)
-                    elif frame == world:
-                        est.on_markers(st, pts)
+                for _, est in ests:
+                    est.on_markers(st, pts, frame)
             else:
                 st, _, force, _ = convert.wrench_from_msg(msg)
                 ser = measured if role == "measured" else truth
@@ -277,10 +232,8 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
         bar.close()
     for name, est in ests:
         tracks[name].finish()
-        tracks[name].bias = find_bias(est)
-        counters = getattr(est, "counters", None)
-        if isinstance(counters, Mapping):
-            tracks[name].counters = {str(k): int(v) for k, v in counters.items()}
+        tracks[name].bias = [float(b) for b in est.tare_bias]
+        tracks[name].counters = {str(k): int(v) for k, v in est.counters.items()}
     return ReplayData(
         info=info, params_path=params_path, inputs=inputs, first_wrench_ns=first_ns,
         tare_window_s=max(0.0, tare_window_s), input_force=fin.finish(), input_torque=tin.finish(),

@@ -17,18 +17,30 @@ from typing import Any
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+from flexmanip_estimator.estimation.interface import ForceEstimate, Health, Input
 from flexmanip_estimator.params import NODE_NAME
 
 OK = DiagnosticStatus.OK
 WARN = DiagnosticStatus.WARN
 ERROR = DiagnosticStatus.ERROR
 
-# The four inputs: key -> (topic parameter, human name); in the order of their statuses.
-INPUTS: dict[str, tuple[str, str]] = {
-    "body_pose": ("topics.body_pose", "body pose"),
-    "body_twist": ("topics.body_twist", "body twist"),
-    "markers": ("topics.markers", "arm markers"),
-    "input_wrench": ("topics.input_wrench", "input wrench"),
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """One input of the node: its key (log names), topic parameter and human name."""
+
+    key: str
+    param: str
+    human: str
+
+
+# The four inputs, in the order of their statuses.
+INPUTS: dict[Input, Endpoint] = {
+    Input.POSE: Endpoint("body_pose", "topics.body_pose", "body pose"),
+    Input.TWIST: Endpoint("body_twist", "topics.body_twist", "body twist"),
+    Input.MARKERS: Endpoint("markers", "topics.markers", "arm markers"),
+    Input.WRENCH: Endpoint("input_wrench", "topics.input_wrench", "input wrench"),
 }
 
 
@@ -48,11 +60,11 @@ class InputCounters:
 class NodeCounters:
     """What the node counted since it started (inputs keyed as :data:`INPUTS`)."""
 
-    inputs: dict[str, InputCounters] = field(default_factory=lambda: {k: InputCounters() for k in INPUTS})
+    inputs: dict[Input, InputCounters] = field(default_factory=lambda: {k: InputCounters() for k in INPUTS})
     published: int = 0
     wrench_rejected: dict[str, int] = field(default_factory=dict)  # input wrenches without an estimate, by reason
     tare_requests: int = 0
-    last_estimate: Any = None  # the last published Estimate
+    last_estimate: ForceEstimate | None = None  # the last published one
 
 
 @dataclass(frozen=True)
@@ -60,9 +72,9 @@ class Mark:
     """The counts at the previous array (per-period rates and thresholds are taken against them)."""
 
     t: float
-    received: Mapping[str, int] = field(default_factory=dict)
-    rejected: Mapping[str, int] = field(default_factory=dict)
-    stale: Mapping[str, int] = field(default_factory=dict)
+    received: Mapping[Input, int] = field(default_factory=dict)
+    rejected: Mapping[Input, int] = field(default_factory=dict)
+    stale: Mapping[Input, int] = field(default_factory=dict)
     published: int = 0
     wrench_rejected: Mapping[str, int] = field(default_factory=dict)
 
@@ -76,7 +88,7 @@ class Settings:
     reject_warn: float
     residual_warn: float
     cond_warn: float
-    topics: Mapping[str, str]  # input key -> topic name
+    topics: Mapping[Input, str]  # input -> topic name
     estimate_topic: str
 
     @classmethod
@@ -86,24 +98,24 @@ class Settings:
             hardware_id=str(v["diagnostics.hardware_id"]), max_input_age=float(v["max_input_age"]),
             reject_warn=float(v["diagnostics.reject_warn"]), residual_warn=float(v["diagnostics.residual_warn"]),
             cond_warn=float(v["diagnostics.cond_warn"]),
-            topics={k: str(v[param]) for k, (param, _) in INPUTS.items()}, estimate_topic=str(v["topics.estimate"]))
+            topics={k: str(v[e.param]) for k, e in INPUTS.items()}, estimate_topic=str(v["topics.estimate"]))
 
 
-def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Mapping[str, Any],
+def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Health | None,
           counters: Mapping[str, int], s: Settings) -> tuple[DiagnosticArray, Mark]:
     """The DiagnosticArray at monotonic time ``now`` (header ``stamp``), and the :class:`Mark` for the next one.
 
-    ``health``: the estimator's flat health snapshot; ``counters``: its counters.
+    ``health``: the estimator's health (None: it failed); ``counters``: its counters.
     """
     dt = max(now - since.t, 1e-6)
     arr = DiagnosticArray()
     arr.header.stamp = stamp
-    wrench_stats = c.inputs["input_wrench"]
-    wrenches_period = wrench_stats.received - since.received.get("input_wrench", 0)
-    received: dict[str, int] = {}
-    rejected: dict[str, int] = {}
-    stale: dict[str, int] = {}
-    for key, (_, human) in INPUTS.items():
+    wrench_stats = c.inputs[Input.WRENCH]
+    wrenches_period = wrench_stats.received - since.received.get(Input.WRENCH, 0)
+    received: dict[Input, int] = {}
+    rejected: dict[Input, int] = {}
+    stale: dict[Input, int] = {}
+    for key, endpoint in INPUTS.items():
         st = c.inputs[key]
         n = st.received - since.received.get(key, 0)
         n_rej = sum(st.rejected.values())
@@ -117,7 +129,7 @@ def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Mapp
         elif age > s.max_input_age:
             level, msg = ERROR, (f"stale: last message {age:.2f} s ago on {topic} "
                                  f"(max_input_age {s.max_input_age:g} s)")
-        elif key != "input_wrench" and stale_period > 0 and wrenches_period > 0 and (
+        elif key is not Input.WRENCH and stale_period > 0 and wrenches_period > 0 and (
             stale_period > s.reject_warn * wrenches_period
         ):
             level, msg = ERROR, (
@@ -137,16 +149,38 @@ def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Mapp
         ]
         values += [(f"rejected.{r}", str(k)) for r, k in sorted(st.rejected.items())]
         values.append(("lost_in_transport", str(st.lost)))
-        if key != "input_wrench":
+        if key is not Input.WRENCH:
             values.append(("input_wrenches_dropped_for_it", str(st.stale_wrenches)))
-        values += [(k, _fmt(x)) for k, x in sorted(health.items()) if _belongs(k, key)]
-        arr.status.append(_status(f"{NODE_NAME}: {human}", s.hardware_id, level, msg, values))
+        if health is not None:
+            values += _input_health(health, key)
+        arr.status.append(_status(f"{NODE_NAME}: {endpoint.human}", s.hardware_id, level, msg, values))
     arr.status.append(_estimator_status(c, since, dt, wrenches_period, health=health, counters=counters, s=s))
     mark = Mark(now, received, rejected, stale, c.published, dict(c.wrench_rejected))
     return arr, mark
 
 
-def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: int, *, health: Mapping[str, Any],
+def _input_health(h: Health, inp: Input) -> list[tuple[str, str]]:
+    """The health entries shown on an input's status (sorted by key)."""
+    values = []
+    ih = h.inputs.get(inp)
+    if ih is not None:
+        values = [(f"{inp}.age_s", _fmt(ih.age_s)), (f"{inp}.last_stamp_ns", _fmt(ih.last_stamp_ns)),
+                  (f"{inp}.rate_hz", _fmt(ih.rate_hz))]
+    if inp is Input.MARKERS:
+        values = [("marker_residual", _fmt(h.marker_residual)), *values, ("markers_used", _fmt(h.markers_used))]
+    return values
+
+
+def _estimator_health(h: Health) -> list[tuple[str, str]]:
+    """The health entries shown on the estimator's status (sorted by key; the last estimate's are shown apart)."""
+    return [("constraint_error", _fmt(h.constraint_error)), ("contact_point", _fmt(h.contact_point)),
+            ("contact_point_samples", _fmt(h.contact_point_samples)), ("last_reset", _fmt(h.last_reset)),
+            ("newest_stamp_ns", _fmt(h.newest_stamp_ns)), ("pending", _fmt(h.pending)),
+            ("tare.bias", _fmt(h.tare_bias)), ("tare.samples", _fmt(h.tare_samples)),
+            ("tare.state", _fmt(h.tare_state)), ("time_resets", _fmt(h.time_resets))]
+
+
+def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: int, *, health: Health | None,
                       counters: Mapping[str, int], s: Settings) -> DiagnosticStatus:
     pub_period = c.published - since.published
     n_drop = sum(c.wrench_rejected.values())
@@ -154,9 +188,8 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
     by_reason = {r: k for r, k in by_reason.items() if k > 0}
     drop_period = sum(by_reason.values())
     est = c.last_estimate
-    cond = float(getattr(est, "cond", math.nan)) if est is not None else math.nan
-    resid = getattr(est, "marker_residual", None) if est is not None else None
-    rms = _rms(resid)
+    cond = float(est.cond) if est is not None else math.nan
+    rms = _rms(est.marker_residual if est is not None else None)
     levels: list[tuple[bytes, str]] = []
     if wrenches_period == 0:
         levels.append((ERROR, "no input wrench: no estimates"))
@@ -173,7 +206,7 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
         msg = "; ".join(m for lv, m in levels if lv == level)
     else:
         level, msg = OK, f"{pub_period / dt:.0f} estimates/s"
-    tare_state = health.get("tare.state")
+    tare_state = health.tare_state if health is not None else None
     if tare_state in ("armed", "running"):
         msg += f"; tare {tare_state}"
     values = [
@@ -185,31 +218,22 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
     values += [(f"dropped.{r}", str(k)) for r, k in sorted(c.wrench_rejected.items())]
     if est is not None:
         values += [
-            ("lambda_N", _fmt(getattr(est, "lam", None))),
+            ("lambda_N", _fmt(est.lam)),
             ("cond", _fmt(cond)),
             ("marker_residual_rms_m", _fmt(rms)),
-            ("q", _fmt(getattr(est, "q", None))),
-            ("alpha_rad", _fmt(getattr(est, "alpha", None))),
-            ("alpha_defined", _fmt(getattr(est, "alpha_defined", None))),
+            ("q", _fmt(est.q)),
+            ("alpha_rad", _fmt(est.alpha)),
+            ("alpha_defined", _fmt(est.alpha_defined)),
         ]
     values.append(("tare_requests", str(c.tare_requests)))
-    values += [(k, _fmt(x)) for k, x in sorted(health.items())
-               if k not in _SHOWN and not any(_belongs(k, i) for i in INPUTS)]
+    if health is not None:
+        values += _estimator_health(health)
     values += [(f"counter.{k}", str(n)) for k, n in sorted(counters.items()) if n]
     return _status(f"{NODE_NAME}: estimator", s.hardware_id, level, msg, values)
 
 
-# health() entries already shown from the last Estimate (or as counter.*).
-_SHOWN = frozenset({"counters", "last_cond", "last_q", "last_alpha", "alpha_defined"})
-
-
 def _why(by_reason: Mapping[str, int]) -> str:
     return ", ".join(f"{r} {c}" for r, c in sorted(by_reason.items(), key=lambda kv: -kv[1])) or "?"
-
-
-def _belongs(health_key: str, input_key: str) -> bool:
-    stem = {"body_pose": "pose", "body_twist": "twist", "markers": "marker", "input_wrench": "wrench"}[input_key]
-    return stem in health_key.lower()
 
 
 def _rms(x: Any) -> float:

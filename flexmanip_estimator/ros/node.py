@@ -35,6 +35,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from std_srvs.srv import Trigger
 
 from flexmanip_estimator import convert
+from flexmanip_estimator.estimation.interface import ContactEstimator, Health, Input, Reason, Rejection
 from flexmanip_estimator.params import NODE_NAME, ParamError
 from flexmanip_estimator.rig import RigParams
 from flexmanip_estimator.ros import diagnostics
@@ -55,30 +56,15 @@ def _topic_checked(param: str, values: Mapping[str, Any], create: Callable[..., 
         raise ParamError(f"parameter '{param}' = {topic!r} is not a valid topic name: {first}") from None
 
 
-EstimatorFactory = Callable[[RigParams, Mapping[str, Any]], Any]
+EstimatorFactory = Callable[[RigParams, Mapping[str, Any]], ContactEstimator]
+_EXCEPTION = "exception"  # the reason under which a sample the estimator raised on is counted
 
 
-def default_estimator_factory(rig: RigParams, values: Mapping[str, Any]) -> Any:
+def default_estimator_factory(rig: RigParams, values: Mapping[str, Any]) -> ContactEstimator:
     """The real :class:`flexmanip_estimator.estimation.estimator.Estimator` (imported lazily)."""
     from flexmanip_estimator.estimation.estimator import Estimator
 
     return Estimator(rig, dict(values))
-
-
-def input_of_reason(reason: str, detail: str = "") -> str | None:
-    """Which input a Rejection is about (for /diagnostics and the warning), from its reason/detail text."""
-    text = f"{reason} {detail}".lower()
-    for key, words in (
-        ("body_pose", ("pose",)),
-        ("body_twist", ("twist", "velocity")),
-        ("markers", ("marker",)),
-    ):
-        if any(w in reason.lower() for w in words):
-            return key
-    for key, words in (("body_pose", ("pose",)), ("body_twist", ("twist",)), ("markers", ("marker",))):
-        if any(w in text for w in words):
-            return key
-    return None
 
 
 class ContactForceEstimatorNode(Node):
@@ -95,7 +81,7 @@ class ContactForceEstimatorNode(Node):
         self._factory = estimator_factory or default_estimator_factory
         self.estimator = self._factory(self.rig, values)
         self._est_on_wrench = self.estimator.on_wrench
-        self._frame_warned: set[str] = set()
+        self._frame_warned: set[Input] = set()
 
         self._gate = Gate(self, float(values["log.throttle"]))
         self.counters = NodeCounters()
@@ -129,11 +115,11 @@ class ContactForceEstimatorNode(Node):
         # handlers in merge order on equal receive stamps: mocap before the wrench that needs it
         self._drain = Drain((self._on_pose, self._on_twist, self._on_markers, self._one_wrench))
         self._subs = [
-            _topic_checked(INPUTS[key][0], values, self.create_subscription, msg_type, self._drain.callback(kind),
+            _topic_checked(INPUTS[inp].param, values, self.create_subscription, msg_type, self._drain.callback(kind),
                            in_qos)
-            for kind, (msg_type, key) in enumerate((
-                (PoseStamped, "body_pose"), (TwistStamped, "body_twist"), (PoseArray, "markers"),
-                (WrenchStamped, "input_wrench"),
+            for kind, (msg_type, inp) in enumerate((
+                (PoseStamped, Input.POSE), (TwistStamped, Input.TWIST), (PoseArray, Input.MARKERS),
+                (WrenchStamped, Input.WRENCH),
             ))
         ]
         self._drain.attach(self._subs)
@@ -151,92 +137,100 @@ class ContactForceEstimatorNode(Node):
         )
 
     # --- inputs -----------------------------------------------------------------------------
-    def _mocap(self, key: str, result: Any) -> None:
-        st = self._stats[key]
-        st.received += 1
-        st.last_rx = time.monotonic()
-        if result is not None:
-            self._count_input_rejection(key, result)
-
     def _on_pose(self, msg: PoseStamped) -> None:
         stamp, p, q = convert.pose_from_msg(msg)
-        self._mocap("body_pose", self._guard("body_pose", self.estimator.on_pose, stamp, p, q, msg.header.frame_id))
+        self._mocap(Input.POSE, self.estimator.on_pose, stamp, p, q, msg.header.frame_id)
 
     def _on_twist(self, msg: TwistStamped) -> None:
         stamp, frame, lin, ang = convert.twist_from_msg(msg)
-        self._mocap("body_twist", self._guard("body_twist", self.estimator.on_twist, stamp, frame, lin, ang))
+        self._mocap(Input.TWIST, self.estimator.on_twist, stamp, frame, lin, ang)
 
     def _on_markers(self, msg: PoseArray) -> None:
         stamp, pts = convert.markers_from_msg(msg)
-        self._mocap("markers", self._guard("markers", self.estimator.on_markers, stamp, pts, msg.header.frame_id))
+        self._mocap(Input.MARKERS, self.estimator.on_markers, stamp, pts, msg.header.frame_id)
 
-    def _guard(self, key: str, fn: Callable[..., Any], *args: Any) -> Any:
+    def _mocap(self, inp: Input, fn: Callable[..., Rejection | None], *args: Any) -> None:
+        st = self._stats[inp]
+        st.received += 1
+        st.last_rx = time.monotonic()
         try:
-            return fn(*args)
-        except Exception as exc:
-            self._gate.warn(f"{key}_exception", f"estimator raised on {INPUTS[key][1]}: {exc!r}")
-            return _Fake("exception", repr(exc))
+            rej = fn(*args)
+        except Exception as exc:  # one bad sample must not take the node down: counted, warned
+            self._count_exception(inp, exc)
+            return
+        if rej is not None:
+            self._count_input_rejection(rej)
 
     def _one_wrench(self, msg: WrenchStamped) -> None:
         """One input wrench -> at most one estimate (hot path, 1-7 kHz): convert, estimate, fill, publish."""
-        st = self._stats["input_wrench"]
+        st = self._stats[Input.WRENCH]
         st.received += 1
         st.last_rx = time.monotonic()
         stamp, frame, force, torque = convert.wrench_from_msg(msg)
         try:
             out = self._est_on_wrench(stamp, frame, force, torque)
-        except Exception as exc:
-            out = _Fake("exception", repr(exc))
-        lam = getattr(out, "lam", None)
-        if lam is None:
+        except Exception as exc:  # never let one sample kill the node: counted, warned
+            self._count_exception(Input.WRENCH, exc)
+            return
+        if isinstance(out, Rejection):
             self._count_wrench_rejection(out)
             return
         f = self._out_force  # the pre-built message: only stamp and force change
-        f.x, f.y, f.z = lam.tolist()
+        f.x, f.y, f.z = out.lam.tolist()
         self._out.header.stamp = msg.header.stamp
         self._publish(self._out)
         self.counters.published += 1
         self.counters.last_estimate = out
 
     # --- rejections -------------------------------------------------------------------------
-    def _count_input_rejection(self, key: str, rej: Any) -> None:
-        reason = str(getattr(rej, "reason", "rejected"))
-        st = self._stats[key]
-        st.rejected[reason] = st.rejected.get(reason, 0) + 1
-        if reason == "bad_frame":
-            self._warn_frame_once(key, str(getattr(rej, "detail", "")))
-            return
-        self._gate.warn(f"{key}.{reason}", f"{INPUTS[key][1]} ({self.values[INPUTS[key][0]]}) rejected: "
-                        f"{reason}: {getattr(rej, 'detail', '')}")
+    def _count_exception(self, inp: Input, exc: Exception) -> None:
+        """The estimator raised on a sample: counted as reason ``exception`` of that input, warned (throttled)."""
+        self._stats[inp].rejected[_EXCEPTION] = self._stats[inp].rejected.get(_EXCEPTION, 0) + 1
+        if inp is Input.WRENCH:
+            dropped = self.counters.wrench_rejected
+            dropped[_EXCEPTION] = dropped.get(_EXCEPTION, 0) + 1
+        self._gate.warn(f"{INPUTS[inp].key}_exception", f"estimator raised on {INPUTS[inp].human}: {exc!r}")
 
-    def _warn_frame_once(self, key: str, detail: str) -> None:
-        """A wrong frame_id is a configuration error: one warning per topic, then only the counters."""
-        if key in self._frame_warned:
+    def _count_input_rejection(self, rej: Rejection) -> None:
+        reason = rej.reason.value
+        endpoint = INPUTS[rej.input]
+        st = self._stats[rej.input]
+        st.rejected[reason] = st.rejected.get(reason, 0) + 1
+        if rej.reason is Reason.BAD_FRAME:
+            self._warn_frame_once(rej.input, rej.detail)
             return
-        self._frame_warned.add(key)
+        self._gate.warn(f"{endpoint.key}.{reason}", f"{endpoint.human} ({self.values[endpoint.param]}) rejected: "
+                        f"{reason}: {rej.detail}")
+
+    def _warn_frame_once(self, inp: Input, detail: str) -> None:
+        """A wrong frame_id is a configuration error: one warning per topic, then only the counters."""
+        if inp in self._frame_warned:
+            return
+        self._frame_warned.add(inp)
+        endpoint = INPUTS[inp]
         self.get_logger().warning(
-            f"{INPUTS[key][1]} on {self.values[INPUTS[key][0]]}: wrong frame ({detail}); every such message "
+            f"{endpoint.human} on {self.values[endpoint.param]}: wrong frame ({detail}); every such message "
             "is rejected (bad_frame, counted in /diagnostics); this warning is not repeated")
 
-    def _count_wrench_rejection(self, rej: Any) -> None:
-        reason = str(getattr(rej, "reason", "rejected"))
-        detail = str(getattr(rej, "detail", ""))
+    def _count_wrench_rejection(self, rej: Rejection) -> None:
+        """An input wrench without an estimate: counted by reason, and for the mocap input it waited for."""
+        reason = rej.reason.value
         dropped = self.counters.wrench_rejected
         dropped[reason] = dropped.get(reason, 0) + 1
-        wrench = self._stats["input_wrench"]
-        if reason == "bad_frame":
+        wrench = self._stats[Input.WRENCH]
+        if rej.reason is Reason.BAD_FRAME:
             wrench.rejected[reason] = wrench.rejected.get(reason, 0) + 1
-            self._warn_frame_once("input_wrench", detail)
+            self._warn_frame_once(Input.WRENCH, rej.detail)
             return
-        key = input_of_reason(reason, detail)
-        if key is not None:
-            self._stats[key].stale_wrenches += 1
-            what = f"{INPUTS[key][1]} ({self.values[INPUTS[key][0]]})"
-            self._gate.warn(f"no_estimate.{reason}", f"no estimate: {reason}: {what}: {detail}")
+        missing = rej.reason.missing
+        if missing is not None:
+            self._stats[missing].stale_wrenches += 1
+            what = f"{INPUTS[missing].human} ({self.values[INPUTS[missing].param]})"
+            self._gate.warn(f"no_estimate.{reason}", f"no estimate: {reason}: {what}: {rej.detail}")
         else:
             wrench.rejected[reason] = wrench.rejected.get(reason, 0) + 1
             self._gate.warn(f"no_estimate.{reason}",
-                            f"no estimate: input wrench ({self.values['topics.input_wrench']}): {reason}: {detail}")
+                            f"no estimate: input wrench ({self.values['topics.input_wrench']}): {reason}: {rej.detail}")
 
     # --- tare ---------------------------------------------------------------------------------
     def _on_tare(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -302,14 +296,12 @@ class ContactForceEstimatorNode(Node):
 
     def diagnostics(self) -> DiagnosticArray:
         """Build the DiagnosticArray (:func:`.diagnostics.build`): one status per input and one for the estimator."""
+        health: Health | None = None
         try:
-            health = dict(self.estimator.health())
-        except Exception as exc:
-            health = {"health_error": repr(exc)}
-        try:
-            counters = dict(self.estimator.counters)
-        except Exception:
-            counters = {}
+            health = self.estimator.health()
+        except Exception as exc:  # the array is still published, without the estimator's health
+            self._gate.warn("health_exception", f"estimator health() raised: {exc!r}")
+        counters = dict(self.estimator.counters)
         for sub, key, gap in zip(self._subs, INPUTS, self._drain.seq, strict=True):
             st = self._stats[key]
             # publishers this node's graph knows on the topic: from the same discovery data that
@@ -320,16 +312,6 @@ class ContactForceEstimatorNode(Node):
                                             self._mark, health=health, counters=counters,
                                             s=diagnostics.Settings.from_values(self.values))
         return arr
-
-
-class _Fake:
-    """Stands in for a Rejection when the estimator raised."""
-
-    __slots__ = ("detail", "reason")
-
-    def __init__(self, reason: str, detail: str) -> None:
-        self.reason = reason
-        self.detail = detail
 
 
 def main(args: list[str] | None = None) -> int:
