@@ -56,6 +56,8 @@ class Reason(StrEnum):
     # the naive baseline's own
     TOO_FEW_SAMPLES = "too_few_samples"
     BAD_INPUT = "bad_input"
+    # a message the converters could not read (flexmanip_estimator.feed), before any estimator saw it
+    BAD_MESSAGE = "bad_message"
 
     @property
     def missing(self) -> Input | None:
@@ -69,7 +71,8 @@ _MISSING = {
 }
 
 #: The reasons of :class:`~flexmanip_estimator.estimation.estimator.Estimator`, in its counters' order.
-ESTIMATOR_REASONS: tuple[Reason, ...] = tuple(r for r in Reason if r not in (Reason.TOO_FEW_SAMPLES, Reason.BAD_INPUT))
+ESTIMATOR_REASONS: tuple[Reason, ...] = tuple(
+    r for r in Reason if r not in (Reason.TOO_FEW_SAMPLES, Reason.BAD_INPUT, Reason.BAD_MESSAGE))
 
 
 @dataclass

@@ -1,10 +1,8 @@
 """Offline replay: a bag -> the node's Estimator (and the naive baseline) -> estimates and metrics.
 
-The messages are fed in log-time order through the same converters
-(:mod:`flexmanip_estimator.convert`) and the same calls
-(``on_pose``/``on_twist``/``on_markers``/``on_wrench``/``tare``) that the node
-makes. The measured and true contact wrenches are only collected; they never
-reach an estimator. No ROS import here.
+The messages are fed in log-time order through the same function as in the node,
+:func:`flexmanip_estimator.feed.feed` (convert + dispatch); ``tare`` as the node's ``~/tare``.
+The measured and true contact wrenches are only collected; they never reach an estimator. No ROS import here.
 
 Tare: the bundled bags start hands-off with a constant bias on the input F/T.
 With ``tare_window_s > 0`` the replay calls ``Estimator.tare(tare_window_s)``
@@ -26,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from flexmanip_estimator import convert
-from flexmanip_estimator.estimation.interface import ContactEstimator, ForceEstimate, Rejection
+from flexmanip_estimator.estimation.interface import ContactEstimator, ForceEstimate, Input, Rejection
+from flexmanip_estimator.feed import feed
 from flexmanip_estimator.replay.bag import INPUT_ROLES, BagError, BagInfo, BagReader, role_topics
 from flexmanip_estimator.replay.metrics import compare, signal_stats
 from flexmanip_estimator.replay.progress import Progress
@@ -184,7 +183,7 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
         for role, log_ns, msg in reader.messages(roles, stop_ns=stop_ns):
             n_msg += 1
             if role == "input_wrench":
-                st, frame, force, torque = convert.wrench_from_msg(msg)
+                st, _, force, torque = convert.wrench_from_msg(msg)  # for the tare window and Fig. 5
                 if first_ns is None:
                     first_ns = st
                     if tare_window_s > 0:
@@ -196,7 +195,9 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
                     raw_n += 1
                 inputs += 1
                 for name, est in ests:
-                    res = est.on_wrench(st, frame, force, torque)
+                    res = feed(est, Input.WRENCH, msg)
+                    if res is None:  # not for a wrench (the protocol)
+                        continue
                     tracks[name].add(res)
                     if name == model_name and R is not None and not isinstance(res, Rejection):
                         tau = np.asarray(res.tau, dtype=float)
@@ -205,22 +206,18 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
                         tin.stamps.append(st)
                         tin.values.append(R @ tau[3:])
             elif role == "pose":
-                st, p, quat = convert.pose_from_msg(msg)
-                frame = convert.frame_id(msg)
                 for _, est in ests:
-                    est.on_pose(st, p, quat, frame)
+                    feed(est, Input.POSE, msg)
+                quat = convert.pose_from_msg(msg)[2]
                 n = float(np.linalg.norm(quat))
                 if 0.5 < n < 1.5:  # a bad quaternion is the estimator's business; keep the last R
                     R = quat_to_matrix(quat / n)
             elif role == "twist":
-                st, frame, lin, ang = convert.twist_from_msg(msg)
                 for _, est in ests:
-                    est.on_twist(st, frame, lin, ang)
+                    feed(est, Input.TWIST, msg)
             elif role == "markers":
-                st, pts = convert.markers_from_msg(msg)
-                frame = convert.frame_id(msg)
                 for _, est in ests:
-                    est.on_markers(st, pts, frame)
+                    feed(est, Input.MARKERS, msg)
             else:
                 st, _, force, _ = convert.wrench_from_msg(msg)
                 ser = measured if role == "measured" else truth

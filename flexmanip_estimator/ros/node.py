@@ -34,8 +34,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_srvs.srv import Trigger
 
-from flexmanip_estimator import convert
 from flexmanip_estimator.estimation.interface import ContactEstimator, Health, Input, Reason, Rejection
+from flexmanip_estimator.feed import feed
 from flexmanip_estimator.params import NODE_NAME, ParamError
 from flexmanip_estimator.rig import RigParams
 from flexmanip_estimator.ros import diagnostics
@@ -80,7 +80,6 @@ class ContactForceEstimatorNode(Node):
             self.get_logger().warning(f"ignoring unknown parameters (not in params.py): {', '.join(unknown)}")
         self._factory = estimator_factory or default_estimator_factory
         self.estimator = self._factory(self.rig, values)
-        self._est_on_wrench = self.estimator.on_wrench
         self._frame_warned: set[Input] = set()
 
         self._gate = Gate(self, float(values["log.throttle"]))
@@ -138,27 +137,24 @@ class ContactForceEstimatorNode(Node):
 
     # --- inputs -----------------------------------------------------------------------------
     def _on_pose(self, msg: PoseStamped) -> None:
-        stamp, p, q = convert.pose_from_msg(msg)
-        self._mocap(Input.POSE, self.estimator.on_pose, stamp, p, q, msg.header.frame_id)
+        self._mocap(Input.POSE, msg)
 
     def _on_twist(self, msg: TwistStamped) -> None:
-        stamp, frame, lin, ang = convert.twist_from_msg(msg)
-        self._mocap(Input.TWIST, self.estimator.on_twist, stamp, frame, lin, ang)
+        self._mocap(Input.TWIST, msg)
 
     def _on_markers(self, msg: PoseArray) -> None:
-        stamp, pts = convert.markers_from_msg(msg)
-        self._mocap(Input.MARKERS, self.estimator.on_markers, stamp, pts, msg.header.frame_id)
+        self._mocap(Input.MARKERS, msg)
 
-    def _mocap(self, inp: Input, fn: Callable[..., Rejection | None], *args: Any) -> None:
+    def _mocap(self, inp: Input, msg: Any) -> None:
         st = self._stats[inp]
         st.received += 1
         st.last_rx = time.monotonic()
         try:
-            rej = fn(*args)
-        except Exception as exc:  # one bad sample must not take the node down: counted, warned
+            rej = feed(self.estimator, inp, msg)
+        except Exception as exc:  # the outermost guard: one bad sample must not take the node down
             self._count_exception(inp, exc)
             return
-        if rej is not None:
+        if isinstance(rej, Rejection):
             self._count_input_rejection(rej)
 
     def _one_wrench(self, msg: WrenchStamped) -> None:
@@ -166,14 +162,15 @@ class ContactForceEstimatorNode(Node):
         st = self._stats[Input.WRENCH]
         st.received += 1
         st.last_rx = time.monotonic()
-        stamp, frame, force, torque = convert.wrench_from_msg(msg)
         try:
-            out = self._est_on_wrench(stamp, frame, force, torque)
-        except Exception as exc:  # never let one sample kill the node: counted, warned
+            out = feed(self.estimator, Input.WRENCH, msg)
+        except Exception as exc:  # the outermost guard: never let one sample kill the node
             self._count_exception(Input.WRENCH, exc)
             return
         if isinstance(out, Rejection):
             self._count_wrench_rejection(out)
+            return
+        if out is None:  # not for a wrench (the protocol): nothing to publish
             return
         f = self._out_force  # the pre-built message: only stamp and force change
         f.x, f.y, f.z = out.lam.tolist()
@@ -287,7 +284,6 @@ class ContactForceEstimatorNode(Node):
             wm_new.tare_samples = wm_old.tare_samples
             wm_new.tare_state = "done" if wm_old.tare_samples else "none"
         self.estimator = new
-        self._est_on_wrench = new.on_wrench
         self.get_logger().info("estimator re-configured (mocap buffers restart; tare bias kept)")
 
     # --- diagnostics --------------------------------------------------------------------------
