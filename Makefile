@@ -1,4 +1,5 @@
 # The two commands of the README: `make demo` (the main job on a bundled bag) and `make test`.
+# `make test`: ruff, mypy over the package ([mypy] in setup.cfg), pytest.
 # Each sets up .venv with what this machine is missing (scripts/setup.sh); a second run installs nothing.
 PY := .venv/bin/python
 BAG ?= bags/gentle
@@ -14,6 +15,7 @@ demo:
 test:
 	@scripts/setup.sh test
 	$(PY) -m ruff check .
+	$(PY) -m mypy
 	$(PY) -m pytest -q
 
 bench:

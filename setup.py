@@ -10,6 +10,7 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test", "test.*", "bench"]),
+    package_data={package_name: ["py.typed"]},  # PEP 561: the package's annotations are for its users too
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
@@ -20,7 +21,7 @@ setup(
         "replay": ["rosbags>=0.10", "matplotlib"],
         "sim": ["mujoco>=3.2", "rosbags>=0.10"],
     },
-    zip_safe=True,
+    zip_safe=False,  # PEP 561: a typed package is not used zipped
     maintainer="flexmanip_estimator developers",
     maintainer_email="dev@flexmanip.invalid",
     description="Contact-force estimation for a floating-base flexible manipulator (ROS 2 Jazzy).",

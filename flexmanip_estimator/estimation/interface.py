@@ -17,7 +17,7 @@ from functools import cached_property
 from typing import Any, Protocol
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
@@ -207,21 +207,21 @@ class ContactEstimator(Protocol):
         """The input F/T tare bias (6,) fx fy fz tx ty tz, sensor frame (zeros before a tare)."""
         ...
 
-    def on_pose(self, stamp_ns: int, position: ArrayLike, quat: ArrayLike,
+    def on_pose(self, stamp_ns: int, position: FloatArray, quat: FloatArray,
                 frame_id: str | None = None) -> Rejection | None:
         """Body pose in world (quaternion x y z w, body -> world)."""
         ...
 
-    def on_twist(self, stamp_ns: int, frame_id: str, linear: ArrayLike, angular: ArrayLike) -> Rejection | None:
+    def on_twist(self, stamp_ns: int, frame_id: str, linear: FloatArray, angular: FloatArray) -> Rejection | None:
         """Body twist; ``frame_id`` body: body axes, world: world axes."""
         ...
 
-    def on_markers(self, stamp_ns: int, points: ArrayLike, frame_id: str | None = None) -> Rejection | None:
+    def on_markers(self, stamp_ns: int, points: FloatArray, frame_id: str | None = None) -> Rejection | None:
         """Link markers in world (n, 3); NaN rows occluded."""
         ...
 
-    def on_wrench(self, stamp_ns: int, frame_id: str, force: ArrayLike,
-                  torque: ArrayLike) -> ForceEstimate | Rejection:
+    def on_wrench(self, stamp_ns: int, frame_id: str, force: FloatArray,
+                  torque: FloatArray) -> ForceEstimate | Rejection:
         """Handle F/T sample (sensor frame) -> λ at its stamp, or why not."""
         ...
 

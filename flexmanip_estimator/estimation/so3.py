@@ -13,9 +13,11 @@ from collections.abc import Sequence
 import numpy as np
 
 Quat = tuple[float, float, float, float]
+# a quaternion or vector: a tuple of floats or a 1-d float array (both index to floats)
+Vec = Sequence[float] | np.ndarray
 
 
-def quat_to_matrix(q: Sequence[float]) -> np.ndarray:
+def quat_to_matrix(q: Vec) -> np.ndarray:
     """Unit quaternion (x, y, z, w) -> rotation matrix R (3, 3), body -> world (R = J_cᵀ, eq. 9)."""
     x, y, z, w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
     xx, yy, zz = x * x, y * y, z * z
@@ -30,7 +32,7 @@ def quat_to_matrix(q: Sequence[float]) -> np.ndarray:
     )
 
 
-def quat_mul(p: Sequence[float], q: Sequence[float]) -> Quat:
+def quat_mul(p: Vec, q: Vec) -> Quat:
     """Hamilton product p ⊗ q of (x, y, z, w) quaternions."""
     px, py, pz, pw = p[0], p[1], p[2], p[3]
     qx, qy, qz, qw = q[0], q[1], q[2], q[3]
@@ -42,7 +44,7 @@ def quat_mul(p: Sequence[float], q: Sequence[float]) -> Quat:
     )
 
 
-def quat_exp(rotvec: Sequence[float]) -> Quat:
+def quat_exp(rotvec: Vec) -> Quat:
     """Rotation vector φ (rad) -> unit quaternion exp(φ/2)."""
     x, y, z = float(rotvec[0]), float(rotvec[1]), float(rotvec[2])
     th = math.sqrt(x * x + y * y + z * z)
@@ -53,12 +55,12 @@ def quat_exp(rotvec: Sequence[float]) -> Quat:
     return (k * x, k * y, k * z, math.cos(0.5 * th))
 
 
-def quat_integrate_body(q: Sequence[float], omega_body: Sequence[float], dt: float) -> Quat:
+def quat_integrate_body(q: Vec, omega_body: Vec, dt: float) -> Quat:
     """Orientation after rotating for ``dt`` s at constant body-axes angular velocity ω: q ⊗ exp(ω dt)."""
     return quat_mul(q, quat_exp((omega_body[0] * dt, omega_body[1] * dt, omega_body[2] * dt)))
 
 
-def slerp(q0: Sequence[float], q1: Sequence[float], w: float) -> Quat:
+def slerp(q0: Vec, q1: Vec, w: float) -> Quat:
     """Spherical linear interpolation from q0 (w = 0) to q1 (w = 1), shortest arc, unit result."""
     x0, y0, z0, w0 = q0[0], q0[1], q0[2], q0[3]
     x1, y1, z1, w1 = q1[0], q1[1], q1[2], q1[3]
@@ -77,7 +79,7 @@ def slerp(q0: Sequence[float], q1: Sequence[float], w: float) -> Quat:
     return (x * n, y * n, z * n, ww * n)
 
 
-def quat_angle(q0: Sequence[float], q1: Sequence[float]) -> float:
+def quat_angle(q0: Vec, q1: Vec) -> float:
     """Rotation angle (rad) between two unit quaternions (atan2 form, accurate near 0)."""
     x, y, z, w = quat_mul((-q0[0], -q0[1], -q0[2], q0[3]), q1)
     return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))

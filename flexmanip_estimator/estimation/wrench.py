@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexmanip_estimator.estimation.so3 import quat_to_matrix
+from flexmanip_estimator.estimation.so3 import Vec, quat_to_matrix
 
 
 class WrenchMap:
@@ -67,7 +67,7 @@ class WrenchMap:
         self._tare_n += 1
         return False
 
-    def tau(self, force: np.ndarray, torque: np.ndarray) -> np.ndarray:
+    def tau(self, force: Vec, torque: Vec) -> np.ndarray:
         """τ (6,) at the body origin in body axes from the raw sensor-frame force / torque."""
         b = self._bias_list
         fx, fy, fz = force[0] - b[0], force[1] - b[1], force[2] - b[2]

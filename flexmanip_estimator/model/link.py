@@ -251,7 +251,7 @@ class LinkModel:
             self._fixed = self._make_coeffs(v, 0.0, self._axial_vector(0.0) if self.axial_exact else None)
             self.tension_max = math.inf
             if self.axial_exact:
-                self._ax_tip_fixed = np.array(self._fixed.dphi2[0])
+                self._ax_tip_fixed = np.array(self._dphi2(self._fixed)[0])
                 self._ax_max_fixed = self._fixed.dphi2_max
 
     # -- shape --------------------------------------------------------------------------------

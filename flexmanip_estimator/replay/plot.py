@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from flexmanip_estimator.replay.core import ReplayData
 from flexmanip_estimator.replay.metrics import match_stamps
+
+if TYPE_CHECKING:  # matplotlib is imported lazily (only with --plot)
+    from matplotlib.axes import Axes
 
 _AX = ("x", "y", "z")
 _COLORS = ("tab:red", "tab:green", "tab:blue")
@@ -24,12 +28,12 @@ def _gaps(t: np.ndarray, *ys: np.ndarray, gap_s: float = 0.02) -> tuple[np.ndarr
     return tuple(out)
 
 
-def _robust_ylim(ax: object, values: list[np.ndarray], q: float = 99.9, pad: float = 1.3) -> None:
+def _robust_ylim(ax: Axes, values: list[np.ndarray], q: float = 99.9, pad: float = 1.3) -> None:
     vals = np.concatenate([np.abs(np.asarray(v, dtype=float)).ravel() for v in values if np.size(v)] or [np.zeros(1)])
     vals = vals[np.isfinite(vals)]
     if vals.size:
         lim = max(float(np.percentile(vals, q)) * pad, 1e-3)
-        ax.set_ylim(-lim, lim)  # type: ignore[attr-defined]
+        ax.set_ylim(-lim, lim)
 
 
 def plot_replay(path: str | Path, data: ReplayData, *, title: str | None = None, max_points: int = 20000) -> None:

@@ -325,7 +325,7 @@ def _node_report(offline: ReplayData, rx: list[tuple[int, bytes]], published: di
     track = Track("node")
     arrival: list[int] = []
     for t_rx, data in rx:
-        msg = ts.deserialize_cdr(data, _ESTIMATE_TYPE)
+        msg: Any = ts.deserialize_cdr(data, _ESTIMATE_TYPE)
         st = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         f = msg.wrench.force
         track.stamps.append(st)

@@ -106,7 +106,7 @@ def declare_from_table(node: Node, specs: Iterable[ParamSpec] = PARAMETERS) -> t
     (overrides are otherwise invisible to the public API and the defaults apply).
     Raises ParamError (naming the parameter) for an override of the wrong type or out of range.
     """
-    overrides = {name: p.value for name, p in node.get_parameters_by_prefix("").items()
+    overrides = {name: node.get_parameter(name).value for name in node.get_parameters_by_prefix("")
                  if not name.startswith(_ROS_OWNED_PREFIXES)}
     values: dict[str, Any] = {}
     for spec in specs:

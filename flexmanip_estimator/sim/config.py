@@ -111,7 +111,7 @@ class SimSettings:
     @classmethod
     def load(cls, path: str | Path) -> SimSettings:
         """Read a YAML written by :meth:`save`."""
-        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+        doc: dict[str, Any] = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
         return cls.from_dict(doc.get("flexmanip_sim", doc))
 
 

@@ -14,6 +14,7 @@ boundary layer ``sqrt(EI / P_z)``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_bvp
@@ -25,11 +26,11 @@ class ElasticaSolution:
 
     s: np.ndarray
     y: np.ndarray
-    sol: object
+    sol: Any  # scipy's BVP result (untyped)
 
     def position(self, s: np.ndarray | float) -> np.ndarray:
         """(x, z) at arclength(s)."""
-        y = self.sol.sol(np.atleast_1d(np.asarray(s, dtype=float)))  # type: ignore[attr-defined]
+        y = self.sol.sol(np.atleast_1d(np.asarray(s, dtype=float)))
         return y[:2].T
 
 
