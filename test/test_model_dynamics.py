@@ -2,8 +2,10 @@
 
 import math
 
+import link_polar
 import numpy as np
 import pytest
+from link_polar import H_alpha_e, H_qe
 
 from flexmanip_estimator.model import ContactModel, ModelError
 from flexmanip_estimator.model.rotations import J_d, euler_zyx_to_matrix, skew, so3_exp
@@ -340,7 +342,8 @@ def test_polar_form_equivalence():
             dUq = (U(q + h, al) - U(q - h, al)) / (2 * h)
             dUa = (U(q, al + h) - U(q, al - h)) / (2 * h)
             Re = lk.tip_position(co, ab)
-            K1, K2, K3 = lk.K1(co, q, al), lk.K2(co, q, al), lk.K3(co, q, al, qd, ald)
+            K1, K2 = link_polar.K1(lk, co, q, al), link_polar.K2(lk, co, q, al)
+            K3 = link_polar.K3(lk, co, q, al, qd, ald)
             Ap = R @ np.column_stack([np.eye(3), -skew(Re), K1, K2])
             Red = K1 * qd + K2 * ald
             Bp = R @ (np.cross(w, V) + np.cross(w, np.cross(w, Re)) + 2 * np.cross(w, Red) + K3)
@@ -351,8 +354,8 @@ def test_polar_form_equivalence():
             assert np.allclose(x[8:], s.lam, atol=1e-6 * (1 + np.abs(s.lam).max()))
             # polar modal equations satisfied by the Cartesian solution
             lb = s.lam_body
-            assert abs(dUq + lk.H_qe(co, q, al) @ lb) < 1e-6
-            assert abs(dUa + lk.H_alpha_e(co, q, al) @ lb) < 1e-6
+            assert abs(dUq + H_qe(lk, co, q, al) @ lb) < 1e-6
+            assert abs(dUa + H_alpha_e(lk, co, q, al) @ lb) < 1e-6
             # accelerations map: ä = q̈ cos α - 2 q̇ α̇ sin α - q α̇² cos α - q α̈ sin α, ...
             qdd, aldd = x[6], x[7]
             ca_, sa_ = math.cos(al), math.sin(al)

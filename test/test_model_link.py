@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from link_polar import K1, K2, K3, H_alpha_e, H_qe
 
 from flexmanip_estimator.model import LinkModel, ModelError
 from flexmanip_estimator.model.link import BETA_L
@@ -145,15 +146,15 @@ def test_link_jacobians_fd(shape):
         # polar forms
         q, al = math.hypot(*ab), math.atan2(ab[1], ab[0])
         tip = lambda q_, a_: lm.tip_position(co, [q_ * math.cos(a_), q_ * math.sin(a_)])  # noqa: E731
-        assert np.allclose((tip(q + h, al) - tip(q - h, al)) / (2 * h), lm.H_qe(co, q, al), atol=1e-9)
-        assert np.allclose((tip(q, al + h) - tip(q, al - h)) / (2 * h), lm.H_alpha_e(co, q, al), atol=1e-9)
+        assert np.allclose((tip(q + h, al) - tip(q - h, al)) / (2 * h), H_qe(lm, co, q, al), atol=1e-9)
+        assert np.allclose((tip(q, al + h) - tip(q, al - h)) / (2 * h), H_alpha_e(lm, co, q, al), atol=1e-9)
         # K1, K2, K3 from d²R_e/dt² along q(t), α(t)
         qd, ad, qdd, add = rng.normal(size=4) * 0.1
         dt = 1e-4
         f = lambda t, tip=tip, q=q, al=al, qd=qd, ad=ad, qdd=qdd, add=add: tip(  # noqa: E731
             q + qd * t + 0.5 * qdd * t * t, al + ad * t + 0.5 * add * t * t)
         acc = (f(dt) - 2 * f(0.0) + f(-dt)) / dt**2
-        ref = lm.K1(co, q, al) * qdd + lm.K2(co, q, al) * add + lm.K3(co, q, al, qd, ad)
+        ref = K1(lm, co, q, al) * qdd + K2(lm, co, q, al) * add + K3(lm, co, q, al, qd, ad)
         assert np.allclose(acc, ref, atol=1e-7)
 
 
@@ -299,13 +300,13 @@ def test_exact_link_jacobians_fd(shape):
         # polar forms (eqs. 43a-b, 45a-c) with the exact shortening
         q, al = math.hypot(*ab), math.atan2(ab[1], ab[0])
         tip = lambda q_, a_: lm.tip_position(co, [q_ * math.cos(a_), q_ * math.sin(a_)])  # noqa: E731
-        assert np.allclose((tip(q + h, al) - tip(q - h, al)) / (2 * h), lm.H_qe(co, q, al), atol=1e-9)
-        assert np.allclose((tip(q, al + h) - tip(q, al - h)) / (2 * h), lm.H_alpha_e(co, q, al), atol=1e-9)
+        assert np.allclose((tip(q + h, al) - tip(q - h, al)) / (2 * h), H_qe(lm, co, q, al), atol=1e-9)
+        assert np.allclose((tip(q, al + h) - tip(q, al - h)) / (2 * h), H_alpha_e(lm, co, q, al), atol=1e-9)
         qd, ad, qdd, add = rng.normal(size=4) * 0.1
         f = lambda t, tip=tip, q=q, al=al, qd=qd, ad=ad, qdd=qdd, add=add: tip(  # noqa: E731
             q + qd * t + 0.5 * qdd * t * t, al + ad * t + 0.5 * add * t * t)
         acc = (-f(2 * dt) + 16 * f(dt) - 30 * f(0.0) + 16 * f(-dt) - f(-2 * dt)) / (12 * dt * dt)
-        ref = lm.K1(co, q, al) * qdd + lm.K2(co, q, al) * add + lm.K3(co, q, al, qd, ad)
+        ref = K1(lm, co, q, al) * qdd + K2(lm, co, q, al) * add + K3(lm, co, q, al, qd, ad)
         assert np.allclose(acc, ref, atol=1e-8)
 
 

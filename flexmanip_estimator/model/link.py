@@ -373,10 +373,27 @@ class LinkModel:
         return tuple(r0[:, k] + w * d[:, k] for k in range(5))
 
     # -- exact axial shortening (our extension of eq. 5) ---------------------------------------
+    # One rule for f_s(ρ) = ∫0^s (sqrt(1 - ρ φ'²) - 1) dσ and its ρ-derivatives: the integrands at
+    # the rule's nodes come from _integrands (after _feasible); the callers only weight and sum them.
     def _infeasible(self, rho: float, dmax: float) -> ModelError:
         return ModelError(
             f"link bent beyond its length: rho = a^2 + b^2 = {rho:.6g} m^2, rho * max phi'^2 = {rho * dmax:.6g} >= 1 "
             "(exact axial shortening; the inextensible link would have to stretch)")
+
+    def _feasible(self, rho: float | np.ndarray, dmax: float | np.ndarray) -> None:
+        """ModelError unless ρ max φ'² < 1 (for one sample or, element-wise, a batch)."""
+        ok = rho * dmax < 1.0
+        if not np.all(ok):
+            k = int(np.flatnonzero(~np.atleast_1d(ok))[0])
+            raise self._infeasible(float(np.ravel(rho)[k % np.size(rho)]), float(np.ravel(dmax)[k % np.size(dmax)]))
+
+    @staticmethod
+    def _integrands(x: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Integrands of (-f, -2 f', -4 f'') at x = ρ φ'², d = φ'²: 1 - sqrt(1 - x), d / √(1 - x), d² / (1 - x)^1.5."""
+        y = 1.0 - x
+        sq = np.sqrt(y)
+        g1 = d / sq
+        return x / (1.0 + sq), g1, g1 * d / y
 
     def dyn_axial(self, tension: float, rho: float) -> tuple[float, float, float, float, float]:
         """Hot path of the ``exact`` shortening at one sample (our extension of eq. 5).
@@ -399,16 +416,8 @@ class LinkModel:
             dmax = self._ax_max_list[i] + w * self._ax_dmax_list[i]
         else:
             d, dmax = self._ax_tip_fixed, self._ax_max_fixed
-        if not rho * dmax < 1.0:
-            raise self._infeasible(rho, dmax)
-        x = rho * d
-        y = 1.0 - x
-        sq = np.sqrt(y)
-        G = np.empty((3, d.size))  # rows: 1 - sqrt(1 - x) (without cancellation), φ'²/sqrt, φ'⁴/()^{3/2}
-        np.divide(x, 1.0 + sq, out=G[0])
-        np.divide(d, sq, out=G[1])
-        np.multiply(G[1], d, out=G[2])
-        G[2] /= y
+        self._feasible(rho, dmax)
+        G = np.array(self._integrands(rho * d, d))
         (u_tip, c_tip, c2), (u_mean, c_mean, _) = (self._ax_w2 @ G.T).tolist()
         return -u_tip, c_tip, c2, -u_mean, c_mean
 
@@ -424,18 +433,12 @@ class LinkModel:
             dmax = self._ax_table[i, 0] + w * self._ax_dtable[i, 0]
         else:
             d, dmax = self._ax_tip_fixed[None, :], np.full(rho.shape, self._ax_max_fixed)
-        bad = ~(rho * dmax < 1.0)
-        if np.any(bad):
-            k = int(np.flatnonzero(bad)[0])
-            raise self._infeasible(float(rho[k]), float(dmax[k]))
-        x = rho[:, None] * d
-        y = 1.0 - x
-        sq = np.sqrt(y)
-        g1 = d / sq
+        self._feasible(rho, dmax)
+        g0, g1, g2 = self._integrands(rho[:, None] * d, d)
         W = self._ax_w2.T
-        u = (x / (1.0 + sq)) @ W
+        u = g0 @ W
         c = g1 @ W
-        c2 = (g1 * d / y) @ self._ax_w_tip
+        c2 = g2 @ self._ax_w_tip
         return -u[:, 0], c[:, 0], c2, -u[:, 1], c[:, 1]
 
     def shortening(self, co: LinkCoeffs, rho: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -451,13 +454,8 @@ class LinkModel:
             C = np.concatenate(([co.c_tip], co.c_m, [co.c_mean]))
             return -0.5 * C * rho, -0.5 * C, np.zeros_like(C)
         D = self._dphi2(co)
-        if not rho * co.dphi2_max < 1.0:
-            raise self._infeasible(rho, co.dphi2_max)
-        x = rho * D
-        sq = np.sqrt(1.0 - x)
-        g = x / (1.0 + sq)
-        g1 = D / sq
-        g2 = g1 * (D / (sq * sq))
+        self._feasible(rho, co.dphi2_max)
+        g, g1, g2 = self._integrands(rho * D, D)
         f = -np.einsum("ij,ij->i", self._ax_w, g)
         f1 = -0.5 * np.einsum("ij,ij->i", self._ax_w, g1)
         f2 = -0.25 * np.einsum("ij,ij->i", self._ax_w, g2)
@@ -471,16 +469,13 @@ class LinkModel:
                              "LinkModel with axial_shortening='exact'")
         return co.dphi2
 
-    def _axial_tip(self, co: LinkCoeffs, rho: float) -> tuple[float, float, float]:
+    def tip_axial(self, co: LinkCoeffs, rho: float) -> tuple[float, float, float]:
         """(f_La(ρ), -2 f_La'(ρ), -4 f_La''(ρ)) for the ``exact`` shortening (our extension of eq. 5)."""
         d = self._dphi2(co)[0]
-        if not rho * co.dphi2_max < 1.0:
-            raise self._infeasible(rho, co.dphi2_max)
-        x = rho * d
-        sq = np.sqrt(1.0 - x)
-        g1 = d / sq
+        self._feasible(rho, co.dphi2_max)
+        g0, g1, g2 = self._integrands(rho * d, d)
         w = self._ax_w_tip
-        return -float(w @ (x / (1.0 + sq))), float(w @ g1), float(w @ (g1 * (d / (sq * sq))))
+        return -float(w @ g0), float(w @ g1), float(w @ g2)
 
     def _axial_markers(self, co: LinkCoeffs, rho: float) -> tuple[np.ndarray, np.ndarray]:
         """(f_si(ρ), -2 f_si'(ρ)) (n,) at the marker arclengths (exact shortening).
@@ -491,13 +486,11 @@ class LinkModel:
         if last is not None and last[0] is co and last[1] == rho:
             return last[2], last[3]
         D = self._dphi2(co)[1:]
-        if not rho * co.dphi2_max < 1.0:
-            raise self._infeasible(rho, co.dphi2_max)
-        x = rho * D
-        sq = np.sqrt(1.0 - x)
+        self._feasible(rho, co.dphi2_max)
+        g0, g1, _ = self._integrands(rho * D, D)
         s = self.arclengths
-        f = -((x / (1.0 + sq)) @ _WA) * s
-        c = ((D / sq) @ _WA) * s
+        f = -(g0 @ _WA) * s
+        c = (g1 @ _WA) * s
         f.setflags(write=False)
         c.setflags(write=False)
         self._ax_m_last = (co, rho, f, c)  # one tuple store: safe to share between threads
@@ -506,12 +499,10 @@ class LinkModel:
     def _axial_mean(self, co: LinkCoeffs, rho: float) -> tuple[float, float]:
         """((1/L) ∫ f_s(ρ) ds, -2 d/dρ of it) for the link weight (exact shortening)."""
         d = self._dphi2(co)[0]
-        if not rho * co.dphi2_max < 1.0:
-            raise self._infeasible(rho, co.dphi2_max)
-        x = rho * d
-        sq = np.sqrt(1.0 - x)
+        self._feasible(rho, co.dphi2_max)
+        g0, g1, _ = self._integrands(rho * d, d)
         w = self._ax_w_mean
-        return -float(w @ (x / (1.0 + sq))), float(w @ (d / sq))
+        return -float(w @ g0), float(w @ g1)
 
     # -- kinematics ---------------------------------------------------------------------------
     def tip_position(self, co: LinkCoeffs, ab: ArrayLike) -> np.ndarray:
@@ -521,7 +512,7 @@ class LinkModel:
         """
         a, b = np.asarray(ab, dtype=float).reshape(2)
         if self.axial_exact:
-            return np.array([a, b, self.root_z + self.length + self._axial_tip(co, a * a + b * b)[0]])
+            return np.array([a, b, self.root_z + self.length + self.tip_axial(co, a * a + b * b)[0]])
         return np.array([a, b, self.root_z + self.length - 0.5 * co.c_tip * (a * a + b * b)])
 
     def tip_jacobian(self, co: LinkCoeffs, ab: ArrayLike) -> np.ndarray:
@@ -530,7 +521,7 @@ class LinkModel:
         Third row [-c a, -c b]: c = C(L_a) (eq. 5), or c = -2 f_La'(ρ) for ``exact``.
         """
         a, b = np.asarray(ab, dtype=float).reshape(2)
-        c = self._axial_tip(co, a * a + b * b)[1] if self.axial_exact else co.c_tip
+        c = self.tip_axial(co, a * a + b * b)[1] if self.axial_exact else co.c_tip
         return np.array([[1.0, 0.0], [0.0, 1.0], [-c * a, -c * b]])
 
     def tip_acceleration_bias(self, co: LinkCoeffs, ab: ArrayLike, ab_dot: ArrayLike) -> np.ndarray:
@@ -541,7 +532,7 @@ class LinkModel:
         a, b = np.asarray(ab, dtype=float).reshape(2)
         ad, bd = np.asarray(ab_dot, dtype=float).reshape(2)
         if self.axial_exact:
-            _, c, c2 = self._axial_tip(co, a * a + b * b)
+            _, c, c2 = self.tip_axial(co, a * a + b * b)
             return np.array([0.0, 0.0, -c * (ad * ad + bd * bd) - c2 * (a * ad + b * bd) ** 2])
         return np.array([0.0, 0.0, -co.c_tip * (ad * ad + bd * bd)])
 
@@ -583,43 +574,3 @@ class LinkModel:
         a, b = np.asarray(ab, dtype=float).reshape(2)
         c = self._axial_mean(co, a * a + b * b)[1] if self.axial_exact else co.c_mean
         return np.array([[co.phi_mean, 0.0], [0.0, co.phi_mean], [-c * a, -c * b]])
-
-    # -- the paper's polar forms (q, α), for equivalence tests -----------------------------------
-    def H_qe(self, co: LinkCoeffs, q: float, alpha: float) -> np.ndarray:
-        """H_qe = ∂R_e^B/∂q (3,), eq. (43a), dimensionless; q in m, α in rad (equals K1 of eq. 45a).
-
-        For ``exact`` (our extension of eq. 5) the third entry is 2 q f_La'(q²) instead of -q C(L_a).
-        """
-        c = self._axial_tip(co, q * q)[1] if self.axial_exact else co.c_tip
-        return np.array([co.phi_tip * math.cos(alpha), co.phi_tip * math.sin(alpha), -q * c])
-
-    def H_alpha_e(self, co: LinkCoeffs, q: float, alpha: float) -> np.ndarray:
-        """H_αe = ∂R_e^B/∂α (3,) m/rad, eq. (43b) (equals K2 of eq. 45b)."""
-        return np.array([-co.phi_tip * q * math.sin(alpha), co.phi_tip * q * math.cos(alpha), 0.0])
-
-    def K1(self, co: LinkCoeffs, q: float, alpha: float) -> np.ndarray:
-        """K1 (3,), eq. (45a): coefficient of q̈ in d²R_e^B/dt²."""
-        return self.H_qe(co, q, alpha)
-
-    def K2(self, co: LinkCoeffs, q: float, alpha: float) -> np.ndarray:
-        """K2 (3,) m/rad, eq. (45b): coefficient of α̈ in d²R_e^B/dt²."""
-        return self.H_alpha_e(co, q, alpha)
-
-    def K3(self, co: LinkCoeffs, q: float, alpha: float, q_dot: float, alpha_dot: float) -> np.ndarray:
-        """K3 (3,) m/s², eq. (45c): the velocity-quadratic part of d²R_e^B/dt².
-
-        For ``exact`` (our extension of eq. 5) the third entry is (2 f' + 4 f'' q²) q̇² (f at ρ = q²).
-        """
-        pe, sa, ca = co.phi_tip, math.sin(alpha), math.cos(alpha)
-        if self.axial_exact:
-            _, c, c2 = self._axial_tip(co, q * q)
-            kz = -(c + c2 * q * q) * q_dot**2
-        else:
-            kz = -(q_dot**2) * co.c_tip
-        return np.array(
-            [
-                -pe * (2.0 * q_dot * alpha_dot * sa + q * alpha_dot**2 * ca),
-                pe * (2.0 * q_dot * alpha_dot * ca - q * alpha_dot**2 * sa),
-                kz,
-            ]
-        )
