@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from flexmanip_estimator.replay.core import ReplayData, Track
+from flexmanip_estimator.replay.types import ReplayData, Track
 
 
 def _jsonable(x: Any) -> Any:

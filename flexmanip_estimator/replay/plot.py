@@ -7,8 +7,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from flexmanip_estimator.replay.core import ReplayData
 from flexmanip_estimator.replay.metrics import match_stamps
+from flexmanip_estimator.replay.types import ReplayData
 
 if TYPE_CHECKING:  # matplotlib is imported lazily (only with --plot)
     from matplotlib.axes import Axes

@@ -43,9 +43,9 @@ import numpy as np
 
 from flexmanip_estimator.params import NODE_NAME
 from flexmanip_estimator.replay.bag import INPUT_ROLES, BagReader, one_line, role_topics
-from flexmanip_estimator.replay.core import ReplayData, ReplayError, Track
 from flexmanip_estimator.replay.metrics import compare, latency_stats
 from flexmanip_estimator.replay.progress import Progress
+from flexmanip_estimator.replay.types import ReplayData, ReplayError, Track
 
 _ESTIMATE_TYPE = "geometry_msgs/msg/WrenchStamped"
 
