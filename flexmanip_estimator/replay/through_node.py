@@ -25,6 +25,7 @@ rclpy is imported only here, lazily.
 
 from __future__ import annotations
 
+import math
 import os
 import shlex
 import shutil
@@ -35,7 +36,7 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -74,17 +75,6 @@ def _tail(path: Path, n: int = 3) -> str:
     return " | ".join(lines[-n:])
 
 
-class _Recorder:
-    """Collects the node's estimates (raw CDR + arrival time) in the executor thread."""
-
-    def __init__(self) -> None:
-        self.rx: list[tuple[int, bytes]] = []
-
-    def __call__(self, data: bytes) -> None:
-        t = time.monotonic_ns()
-        self.rx.append((t, data))
-
-
 def _qos_like(info_list: list[Any], qos_mod: Any, *, keep_all: bool = False) -> Any:
     """A QoSProfile compatible with the first endpoint in ``info_list`` (same reliability, durability)."""
     QoSProfile = qos_mod.QoSProfile
@@ -99,118 +89,175 @@ def _qos_like(info_list: list[Any], qos_mod: Any, *, keep_all: bool = False) -> 
                       durability=q.durability)
 
 
-def run_through_node(bag: str | Path, params_path: str | Path, params: Mapping[str, Any], offline: ReplayData, *,
-                     rate: float = 1.0, node_exe: str | None = None, tare_window_s: float = 0.5,
-                     until_s: float | None = None, measured_topic: str | None = None,
-                     truth_topic: str | None = None, timeout_s: float = 20.0, progress: bool = False,
-                     settle_s: float = 1.0) -> dict[str, Any]:
-    """Run the bag through the live node; returns the ``through_node`` section of the report.
+class NodeProcess:
+    """The node as a subprocess (context manager): started with its log in a temporary folder, watched, stopped.
 
-    Raises :class:`ReplayError` (one line) if the node does not start or is not discovered.
+    ``check(what)`` raises :class:`ReplayError` (one line, with the log's tail) once the node has
+    exited or ``timeout_s`` has passed since the start; on exit the node (its pid only) is stopped.
     """
-    import rclpy
-    import rclpy.qos as rq
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, WrenchStamped
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-    from std_srvs.srv import Trigger
 
-    topics = role_topics(params, measured_topic, truth_topic)
-    est_topic = str(params["topics.estimate"])
-    types = {"pose": PoseStamped, "twist": TwistStamped, "markers": PoseArray, "input_wrench": WrenchStamped}
+    def __init__(self, cmd: list[str], timeout_s: float) -> None:
+        self.cmd = cmd
+        self.timeout_s = timeout_s
+        self.log_dir = Path(tempfile.mkdtemp(prefix="flexmanip_replay_node_"))
+        self.log_path = self.log_dir / "node.log"
+        self.proc: subprocess.Popen[bytes] | None = None
+        self.returncode: int | None = None
+        self._deadline = math.inf
 
-    # --- preload the input messages (raw CDR) so that reading does not disturb the timing ---
-    with BagReader(bag, topics) as reader:
-        info = reader.info(INPUT_ROLES)
-        stop_ns = None if until_s is None else info.start_ns + round(until_s * 1e9)
-        msgs = list(reader.raw_messages(INPUT_ROLES, stop_ns=stop_ns))
-    if not msgs:
-        raise ReplayError(f"bag {bag}: no input messages to play")
+    def __enter__(self) -> NodeProcess:
+        with self.log_path.open("wb") as log:
+            self.proc = subprocess.Popen(self.cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy(),
+                                         start_new_session=True)
+        self._deadline = time.monotonic() + self.timeout_s
+        return self
 
-    log_dir = Path(tempfile.mkdtemp(prefix="flexmanip_replay_node_"))
-    log_path = log_dir / "node.log"
-    cmd = _node_command(params_path, node_exe, tare_window_s)
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
-    proc: subprocess.Popen | None = None
-    executor = None
-    spin_thread = None
-    node = None
-    try:
-        node = rclpy.create_node("flexmanip_replay_player", context=ctx,
-                                 start_parameter_services=False, enable_rosout=False)
-        with log_path.open("wb") as log:
-            proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy(),
-                                    start_new_session=True)
-        deadline = time.monotonic() + timeout_s
+    def __exit__(self, *exc: object) -> None:
+        self.returncode = _stop(self.proc)
 
-        def check_alive(what: str) -> None:
-            if proc is not None and proc.poll() is not None:
-                raise ReplayError(f"the node exited with code {proc.returncode} while {what}: {_tail(log_path)}")
-            if time.monotonic() > deadline:
-                raise ReplayError(f"timed out after {timeout_s:g} s {what} (node log {log_path}: {_tail(log_path)})")
+    def exited(self) -> bool:
+        """True once the node process has ended."""
+        return self.proc is not None and self.proc.poll() is not None
 
-        # discovery of the node's endpoints
-        while True:
-            subs = {r: node.get_subscriptions_info_by_topic(topics[r]) for r in INPUT_ROLES}
-            pubs = node.get_publishers_info_by_topic(est_topic)
-            if all(subs.values()) and pubs:
+    def check(self, what: str) -> None:
+        """ReplayError if the node has exited or the start-up time is over (``what``: what we were waiting for)."""
+        if self.proc is not None and self.proc.poll() is not None:
+            raise ReplayError(f"the node exited with code {self.proc.returncode} while {what}: {_tail(self.log_path)}")
+        if time.monotonic() > self._deadline:
+            raise ReplayError(f"timed out after {self.timeout_s:g} s {what} (node log {self.log_path}: "
+                              f"{_tail(self.log_path)})")
+
+    def wait(self, ready: Callable[[], bool], what: str, poll_s: float = 0.05) -> None:
+        """Poll ``ready()`` until it is true, :meth:`check` between polls."""
+        while not ready():
+            self.check(what)
+            time.sleep(poll_s)
+
+
+class Recorder:
+    """The node's estimates (raw CDR + arrival time) and its /diagnostics, collected in the executor thread."""
+
+    def __init__(self, node: Any, est_topic: str, est_qos: Any) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import WrenchStamped
+
+        self.rx: list[tuple[int, bytes]] = []
+        self.diags: list[tuple[int, Any]] = []
+        self.sub = node.create_subscription(WrenchStamped, est_topic, self._on_estimate, est_qos, raw=True)
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+
+    def _on_estimate(self, data: bytes) -> None:
+        self.rx.append((time.monotonic_ns(), data))
+
+    def _on_diag(self, msg: Any) -> None:
+        self.diags.append((time.monotonic_ns(), msg))
+
+    def settle(self, want: int, settle_s: float) -> None:
+        """Wait until ``want`` estimates arrived, or none for ``settle_s`` (at most 10 s without progress)."""
+        last_n, last_change = -1, time.monotonic()
+        while time.monotonic() - last_change < settle_s and time.monotonic() - last_change < 10.0:
+            n = len(self.rx)
+            if n != last_n:
+                last_n, last_change = n, time.monotonic()
+            if n >= want:
+                time.sleep(0.05)
                 break
-            check_alive("waiting for the node's subscriptions and estimate publisher")
+            time.sleep(0.02)
+
+    def diagnostics_after(self, t_ns: int, timeout_s: float = 2.5) -> Any:
+        """The node's last DiagnosticArray, waiting up to ``timeout_s`` for one received after ``t_ns``."""
+        wait_until = time.monotonic() + timeout_s
+        while time.monotonic() < wait_until and not any(t > t_ns for t, _ in self.diags):
             time.sleep(0.05)
-        players = {r: node.create_publisher(types[r], topics[r], _qos_like(subs[r], rq)) for r in INPUT_ROLES}
-        recorder = _Recorder()
-        rec_sub = node.create_subscription(WrenchStamped, est_topic, recorder, _qos_like(pubs, rq, keep_all=True),
-                                           raw=True)
-        diags: list[tuple[int, Any]] = []
-        node.create_subscription(DiagnosticArray, "/diagnostics",
-                                 lambda m: diags.append((time.monotonic_ns(), m)), 10)
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(node)
-        spin_thread = threading.Thread(target=executor.spin, name="replay-recorder", daemon=True)
-        spin_thread.start()
-        sub_qos = {r: str(subs[r][0].qos_profile.reliability.name).lower() for r in INPUT_ROLES}
-        while not all(p.get_subscription_count() > 0 for p in players.values()):
-            check_alive("waiting for the player's publishers to match the node's subscriptions")
-            time.sleep(0.05)
-        while rec_sub.get_publisher_count() == 0:
-            check_alive("waiting for the recorder to match the estimate publisher")
-            time.sleep(0.05)
+        return self.diags[-1][1] if self.diags else None
+
+
+class Player:
+    """An rclpy node in its own context: publishers that copy the node's input QoS, the tare client, the play."""
+
+    def __init__(self, topics: Mapping[str, str], est_topic: str) -> None:
+        import rclpy
+        from rclpy.signals import SignalHandlerOptions
+
+        self._rclpy = rclpy
+        self.topics = topics
+        self.est_topic = est_topic
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("flexmanip_replay_player", context=self.ctx,
+                                      start_parameter_services=False, enable_rosout=False)
+        self.executor: Any = None
+        self._spin: threading.Thread | None = None
+        self.recorder: Recorder | None = None
+        self.sub_qos: dict[str, str] = {}
+        self._pubs: dict[str, Any] = {}
+
+    def connect(self, proc: NodeProcess) -> Recorder:
+        """Discover the node's endpoints, match publishers and the recorder to them, spin the recorder."""
+        import rclpy.qos as rq
+        from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, WrenchStamped
+        from rclpy.executors import SingleThreadedExecutor
+
+        node, topics = self.node, self.topics
+        types = {"pose": PoseStamped, "twist": TwistStamped, "markers": PoseArray, "input_wrench": WrenchStamped}
+        found: dict[str, Any] = {}
+
+        def discovered() -> bool:
+            found.update({r: node.get_subscriptions_info_by_topic(topics[r]) for r in INPUT_ROLES})
+            found["estimate"] = node.get_publishers_info_by_topic(self.est_topic)
+            return all(found.values())
+
+        proc.wait(discovered, "waiting for the node's subscriptions and estimate publisher")
+        self._pubs = {r: node.create_publisher(types[r], topics[r], _qos_like(found[r], rq)) for r in INPUT_ROLES}
+        rec = self.recorder = Recorder(node, self.est_topic, _qos_like(found["estimate"], rq, keep_all=True))
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(node)
+        self._spin = threading.Thread(target=self.executor.spin, name="replay-recorder", daemon=True)
+        self._spin.start()
+        self.sub_qos = {r: str(found[r][0].qos_profile.reliability.name).lower() for r in INPUT_ROLES}
+        proc.wait(lambda: all(p.get_subscription_count() > 0 for p in self._pubs.values()),
+                  "waiting for the player's publishers to match the node's subscriptions")
+        proc.wait(lambda: rec.sub.get_publisher_count() > 0, "waiting for the recorder to match the estimate publisher")
         # The publishers' subscription counts say our writers matched the node's readers; a best-effort
         # sample is only kept once the node's reader has matched the writer as well (seconds later,
         # once, under CI load). The node's /diagnostics shows the publishers its graph knows per input.
         t_ask = time.monotonic_ns()
-        while True:
-            known = [_inputs_known(m) for t, m in list(diags) if t > t_ask]
-            if any(k is not False for k in known):
-                if None in known:  # a node without the "publishers" key: the old fixed wait
-                    time.sleep(0.3)
-                break
-            check_alive("waiting for the node's /diagnostics to list a publisher on each input")
-            time.sleep(0.05)
-        tare_answer = None
-        if tare_window_s > 0:
-            client = node.create_client(Trigger, f"/{NODE_NAME}/tare")
-            while not client.service_is_ready():
-                check_alive(f"waiting for the service /{NODE_NAME}/tare")
-                time.sleep(0.05)
-            fut = client.call_async(Trigger.Request())
-            while not fut.done():
-                check_alive("waiting for the ~/tare answer")
-                time.sleep(0.01)
-            res = fut.result()
-            if res is None or not res.success:
-                raise ReplayError(f"~/tare failed: {getattr(res, 'message', '')}")
-            tare_answer = res.message
+        known: list[bool | None] = []
 
-        # --- play ---
-        published: dict[int, int] = {}  # wrench stamp -> monotonic ns at publish
+        def listed() -> bool:
+            known[:] = [_inputs_known(m) for t, m in list(rec.diags) if t > t_ask]
+            return any(k is not False for k in known)
+
+        proc.wait(listed, "waiting for the node's /diagnostics to list a publisher on each input")
+        if None in known:  # a node without the "publishers" key: the old fixed wait
+            time.sleep(0.3)
+        return rec
+
+    def tare(self, proc: NodeProcess) -> str:
+        """Call the node's ``~/tare``; its answer (ReplayError if it refuses)."""
+        from std_srvs.srv import Trigger
+
+        client = self.node.create_client(Trigger, f"/{NODE_NAME}/tare")
+        proc.wait(client.service_is_ready, f"waiting for the service /{NODE_NAME}/tare")
+        fut = client.call_async(Trigger.Request())
+        proc.wait(fut.done, "waiting for the ~/tare answer", poll_s=0.01)
+        res = fut.result()
+        if res is None or not res.success:
+            raise ReplayError(f"~/tare failed: {getattr(res, 'message', '')}")
+        return str(res.message)
+
+    def play(self, msgs: list[tuple[str, int, bytes]], rate: float, proc: NodeProcess,
+             progress: bool) -> tuple[dict[int, int], dict[str, int], list[int], float]:
+        """Publish ``msgs`` (role, log ns, CDR) with their log spacing / ``rate``.
+
+        Returns (wrench stamp -> monotonic ns at publish, messages per role, publish lateness ns, wall s).
+        """
+        published: dict[int, int] = {}
         n_pub = dict.fromkeys(INPUT_ROLES, 0)
         log0 = msgs[0][1]
         bar = Progress((msgs[-1][1] - log0) * 1e-9, progress, label="through node")
         t_start = time.monotonic_ns() + 50_000_000
-        pub_fns = {r: p.publish for r, p in players.items()}
+        pub_fns = {r: p.publish for r, p in self._pubs.items()}
         late_ns = []
         for k, (role, log_ns, data) in enumerate(msgs):
             target = t_start + int((log_ns - log0) / rate)
@@ -229,44 +276,57 @@ def run_through_node(bag: str | Path, params_path: str | Path, params: Mapping[s
             n_pub[role] += 1
             if k % 500 == 0:
                 bar.update((log_ns - log0) * 1e-9)
-                if proc.poll() is not None:
-                    raise ReplayError(f"the node exited with code {proc.returncode} during the play: "
-                                      f"{_tail(log_path)}")
+                if proc.exited():
+                    proc.check("during the play")
         bar.close()
-        play_wall_s = (time.monotonic_ns() - t_start) * 1e-9
-        # --- wait for the last estimates ---
-        want = offline.tracks[next(iter(offline.tracks))].count
-        last_n, last_change = -1, time.monotonic()
-        while time.monotonic() - last_change < settle_s and time.monotonic() - last_change < 10.0:
-            n = len(recorder.rx)
-            if n != last_n:
-                last_n, last_change = n, time.monotonic()
-            if n >= want:
-                time.sleep(0.05)
-                break
-            time.sleep(0.02)
-        # the node's own counts (received / rejected / tare) from its next /diagnostics
-        t_end = time.monotonic_ns()
-        wait_until = time.monotonic() + 2.5
-        while time.monotonic() < wait_until and not any(t > t_end for t, _ in diags):
-            time.sleep(0.05)
-        node_diag = _diag_summary(diags[-1][1]) if diags else None
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if spin_thread is not None:
-            spin_thread.join(timeout=2.0)
-        node_rc = _stop(proc)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        return published, n_pub, late_ns, (time.monotonic_ns() - t_start) * 1e-9
 
-    rep = _node_report(offline, recorder.rx, published, n_pub, late_ns, rate=rate, cmd=cmd, node_rc=node_rc,
-                       log_path=log_path, tare_answer=tare_answer, sub_qos=sub_qos, play_wall_s=play_wall_s,
-                       until_s=until_s)
+    def close(self) -> None:
+        """Stop the recorder's executor and leave the context."""
+        if self.executor is not None:
+            self.executor.shutdown(timeout_sec=1.0)
+        if self._spin is not None:
+            self._spin.join(timeout=2.0)
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.ctx)
+
+
+def run_through_node(bag: str | Path, params_path: str | Path, params: Mapping[str, Any], offline: ReplayData, *,
+                     rate: float = 1.0, node_exe: str | None = None, tare_window_s: float = 0.5,
+                     until_s: float | None = None, measured_topic: str | None = None,
+                     truth_topic: str | None = None, timeout_s: float = 20.0, progress: bool = False,
+                     settle_s: float = 1.0) -> dict[str, Any]:
+    """Run the bag through the live node; returns the ``through_node`` section of the report.
+
+    Raises :class:`ReplayError` (one line) if the node does not start or is not discovered.
+    """
+    topics = role_topics(params, measured_topic, truth_topic)
+    # preload the input messages (raw CDR) so that reading does not disturb the timing
+    with BagReader(bag, topics) as reader:
+        info = reader.info(INPUT_ROLES)
+        stop_ns = None if until_s is None else info.start_ns + round(until_s * 1e9)
+        msgs = list(reader.raw_messages(INPUT_ROLES, stop_ns=stop_ns))
+    if not msgs:
+        raise ReplayError(f"bag {bag}: no input messages to play")
+    cmd = _node_command(params_path, node_exe, tare_window_s)
+    player = Player(topics, str(params["topics.estimate"]))
+    try:
+        with NodeProcess(cmd, timeout_s) as proc:
+            rec = player.connect(proc)
+            tare_answer = player.tare(proc) if tare_window_s > 0 else None
+            published, n_pub, late_ns, play_wall_s = player.play(msgs, rate, proc, progress)
+            rec.settle(offline.tracks[next(iter(offline.tracks))].count, settle_s)
+            # the node's own counts (received / rejected / tare) from its next /diagnostics
+            last = rec.diagnostics_after(time.monotonic_ns())
+            node_diag = _diag_summary(last) if last is not None else None
+    finally:
+        player.close()
+    rep = _node_report(offline, rec.rx, published, n_pub, late_ns, rate=rate, cmd=cmd, node_rc=proc.returncode,
+                       log_path=proc.log_path, tare_answer=tare_answer, sub_qos=player.sub_qos,
+                       play_wall_s=play_wall_s, until_s=until_s)
     rep["node_diagnostics"] = node_diag
     if rep["missing"] == 0 and rep["extra"] == 0 and rep["n_diff_over_1e-6"] == 0:
-        shutil.rmtree(log_dir, ignore_errors=True)  # keep the node's log only when something is off
+        shutil.rmtree(proc.log_dir, ignore_errors=True)  # keep the node's log only when something is off
         rep["node_log"] = None
     return rep
 
