@@ -103,6 +103,7 @@ class BagReader:
         self.path = Path(path)
         self.topics = dict(topics)
         self._reader: Any = None
+        self.close_error: str | None = None  # why closing the bag failed (after the stream; nothing is lost)
 
     def __enter__(self) -> BagReader:
         from rosbags.highlevel import AnyReader
@@ -122,10 +123,12 @@ class BagReader:
 
     def __exit__(self, *exc: object) -> None:
         if self._reader is not None:
+            from rosbags.highlevel import AnyReaderError
+
             try:
                 self._reader.close()
-            except Exception:
-                pass
+            except (OSError, sqlite3.Error, AnyReaderError) as err:  # a damaged bag may fail to close too
+                self.close_error = one_line(err)
             self._reader = None
 
     def info(self, required: tuple[str, ...] = INPUT_ROLES) -> BagInfo:

@@ -64,6 +64,7 @@ class NodeCounters:
     published: int = 0
     wrench_rejected: dict[str, int] = field(default_factory=dict)  # input wrenches without an estimate, by reason
     tare_requests: int = 0
+    diagnostics_errors: int = 0  # periods whose array could not be built (the node's timer guard)
     last_estimate: ForceEstimate | None = None  # the last published one
 
 
@@ -226,6 +227,8 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
             ("alpha_defined", _fmt(est.alpha_defined)),
         ]
     values.append(("tare_requests", str(c.tare_requests)))
+    if c.diagnostics_errors:
+        values.append(("diagnostics_errors", str(c.diagnostics_errors)))
     if health is not None:
         values += _estimator_health(health)
     values += [(f"counter.{k}", str(n)) for k, n in sorted(counters.items()) if n]

@@ -29,12 +29,13 @@ from typing import Any
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_srvs.srv import Trigger
 
-from flexmanip_estimator.estimation.interface import ContactEstimator, Health, Input, Reason, Rejection
+from flexmanip_estimator.estimation.interface import ContactEstimator, Input, Reason, Rejection
 from flexmanip_estimator.feed import feed
 from flexmanip_estimator.params import NODE_NAME, ParamError
 from flexmanip_estimator.rig import RigParams
@@ -51,7 +52,7 @@ def _topic_checked(param: str, values: Mapping[str, Any], create: Callable[..., 
     topic = str(values[param])
     try:
         return create(msg_type, topic, *args)
-    except Exception as exc:
+    except (NameValidationException, ValueError) as exc:  # invalid name; ValueError: a bad {substitution}
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise ParamError(f"parameter '{param}' = {topic!r} is not a valid topic name: {first}") from None
 
@@ -235,7 +236,7 @@ class ContactForceEstimatorNode(Node):
         window = float(self.values["tare.window"])
         try:
             self.estimator.tare(window)
-        except Exception as exc:
+        except ValueError as exc:  # e.g. a window the estimator refuses
             response.success = False
             response.message = f"tare not started: {exc}"
             self.get_logger().error(response.message)
@@ -288,15 +289,16 @@ class ContactForceEstimatorNode(Node):
 
     # --- diagnostics --------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
-        self._diag_pub.publish(self.diagnostics())
+        # the timer's outermost guard: a failing diagnostics period is counted and warned, never fatal
+        try:
+            self._diag_pub.publish(self.diagnostics())
+        except Exception as exc:
+            self.counters.diagnostics_errors += 1
+            self._gate.warn("diagnostics_exception", f"/diagnostics not published: {exc!r}")
 
     def diagnostics(self) -> DiagnosticArray:
         """Build the DiagnosticArray (:func:`.diagnostics.build`): one status per input and one for the estimator."""
-        health: Health | None = None
-        try:
-            health = self.estimator.health()
-        except Exception as exc:  # the array is still published, without the estimator's health
-            self._gate.warn("health_exception", f"estimator health() raised: {exc!r}")
+        health = self.estimator.health()
         counters = dict(self.estimator.counters)
         for sub, key, gap in zip(self._subs, INPUTS, self._drain.seq, strict=True):
             st = self._stats[key]
