@@ -1,8 +1,8 @@
 """Closed-form quaternion helpers for the per-sample hot path (plain floats, no scipy).
 
-Quaternions are (x, y, z, w), body -> world (contract). These are 3-10x cheaper
-than ``scipy.spatial.transform`` for one sample at a time (measured in
-``test/test_estimation_timeline.py``), which matters at 1-7 kHz.
+Quaternions are (x, y, z, w), body -> world (contract). For one sample at a time these
+are cheaper than ``scipy.spatial.transform`` (``test/test_estimation_timeline.py`` asserts
+it), which matters at 1-7 kHz.
 """
 
 from __future__ import annotations

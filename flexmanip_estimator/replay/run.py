@@ -71,7 +71,7 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
     tracks = {name: Track(name) for name in estimators}
     ests = list(estimators.items())
     topics = role_topics(params, measured_topic, truth_topic)
-    from flexmanip_estimator.estimation.so3 import quat_to_matrix  # closed form: scipy costs ~50 µs a call
+    from flexmanip_estimator.estimation.so3 import quat_to_matrix  # closed form, cheaper than scipy per call
 
     with BagReader(bag, topics) as reader:
         info = reader.info(INPUT_ROLES)
