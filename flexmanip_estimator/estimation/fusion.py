@@ -329,6 +329,7 @@ class StateFusion:
             # change little in a few ms) rather than lost
             if not self.warm:
                 world, v, w = payload
+                assert self.anchor is not None
                 R = f.state.R if t <= self.t_anchor else self._integrate(self.t_anchor, self.anchor, t).R
                 if world:
                     v, w = R.T @ v, R.T @ w

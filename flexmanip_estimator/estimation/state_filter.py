@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexmanip_estimator.model.dynamics import ContactModel
+from flexmanip_estimator.model.link import LinkCoeffs
 from flexmanip_estimator.model.rotations import skew
 
 # error-state layout
@@ -154,7 +156,7 @@ class ConstrainedStateFilter:
         q_pc: random-walk intensity of P_C, m²/s.
     """
 
-    def __init__(self, model, *, q_ab: float = 1e-2, q_w: float = 0.2, q_pc: float = 1e-12) -> None:
+    def __init__(self, model: ContactModel, *, q_ab: float = 1e-2, q_w: float = 0.2, q_pc: float = 1e-12) -> None:
         self.model = model
         self.link = model.link
         self.q_ab0, self.q_w0, self.q_pc = float(q_ab), float(q_w), float(q_pc)
@@ -176,7 +178,7 @@ class ConstrainedStateFilter:
         self.last_marker_residual: np.ndarray | None = None
 
     # ---------------------------------------------------------------- kinematics
-    def coeffs(self, tension: float):
+    def coeffs(self, tension: float) -> LinkCoeffs:
         """Link coefficients at ``tension`` (N; only the ``tensioned`` shape depends on it)."""
         return self.link.coeffs(tension) if self.link.tension_dependent else self.link.coeffs()
 

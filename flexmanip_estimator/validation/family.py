@@ -438,7 +438,7 @@ def generate(d: Draw, cache: str | Path = DEFAULT_CACHE, *, force: bool = False)
     epoch_ns = round(d.sim.epoch * 1e9)
     W = d.meta["weight_N"]
     hands = truth.ft_t < d.sim.hands_off
-    checks = {
+    checks: dict[str, Any] = {
         "dt": float(truth.dt) if truth.dt else float(auto_timestep(d.sim)),
         "lam_z_max_over_weight": float(truth.lam[:, 2].max() / W),        # < 0: the link pulls (tension)
         "tip_lateral_max_over_L": float(truth.tip_lateral.max() / d.rig["link.length"]),

@@ -18,7 +18,6 @@ from typing import Any
 
 import numpy as np
 
-from flexmanip_estimator import convert
 from flexmanip_estimator.params import load_params_file, validate
 
 AXES = ("x", "y", "z")
@@ -186,8 +185,6 @@ class Guarded:
     def __init__(self, est: Any) -> None:
         self._est = est
         self.exceptions: Counter = Counter()
-        self._pose_frame = convert.takes_frame_id(est.on_pose)
-        self._markers_frame = convert.takes_frame_id(est.on_markers)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._est, name)
@@ -201,14 +198,12 @@ class Guarded:
             return _Failed(int(stamp), key)
 
     def on_pose(self, stamp_ns: int, position: Any, quat: Any, frame_id: str | None = None) -> Any:
-        """Pose; the frame is passed on if the estimator takes it."""
-        args = (stamp_ns, position, quat) + ((frame_id,) if self._pose_frame else ())
-        return self._call(stamp_ns, self._est.on_pose, *args)
+        """Pose, guarded."""
+        return self._call(stamp_ns, self._est.on_pose, stamp_ns, position, quat, frame_id)
 
     def on_markers(self, stamp_ns: int, points: Any, frame_id: str | None = None) -> Any:
-        """Markers; the frame is passed on if the estimator takes it."""
-        args = (stamp_ns, points) + ((frame_id,) if self._markers_frame else ())
-        return self._call(stamp_ns, self._est.on_markers, *args)
+        """Markers, guarded."""
+        return self._call(stamp_ns, self._est.on_markers, stamp_ns, points, frame_id)
 
     def on_twist(self, stamp_ns: int, frame_id: str, linear: Any, angular: Any) -> Any:
         """Twist, guarded."""
