@@ -11,20 +11,30 @@
   <maintainer email="dev@flexmanip.invalid">flexmanip_estimator developers</maintainer>
   <license>Apache-2.0</license>
 
+  <!-- the node (contact_force_estimator): every ROS package it imports -->
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
-  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- replay plots (not needed by the node itself); the replay also needs `pip install rosbags`,
-       which has no rosdep key -->
+  <!-- launch/contact_force_estimator.launch.py (`ros2 launch`) -->
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
+  <!-- flexmanip-replay: its plots (imported only when plotting; the node never imports matplotlib).
+       The replay also reads bags with rosbags and flexmanip-simulate needs mujoco: neither has a
+       rosdep key, so `pip install rosbags mujoco` (README, "Dependencies"); the tests that need
+       them skip without them. -->
   <exec_depend>python3-matplotlib</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -3,7 +3,7 @@
 #   ros2 run flexmanip_estimator contact_force_estimator --ros-args \
 #       --params-file install/flexmanip_estimator/share/flexmanip_estimator/config/paper_rig.yaml
 #
-# Names and meanings are the contract's (../shared/contract.md); every parameter with its unit,
+# Names and meanings are those of docs/interfaces.md; every parameter with its unit,
 # range and default is in flexmanip_estimator/params.py (test/test_params_paper_rig.py checks that
 # this file matches it). Parameters left out take their defaults, e.g. the estimator.* group.
 # Copy this file for your rig and put your numbers in.

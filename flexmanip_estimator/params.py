@@ -2,8 +2,9 @@
 
 The node declares its parameters from this table, the replay and the simulator
 read params files through it, and a test checks that ``config/*.yaml`` matches
-it. Names are the dotted names of ``../shared/contract.md``; a params file is
-the usual ``<node>: ros__parameters:`` YAML whose nested keys are these names.
+it, and ``docs/interfaces.md`` carries it as :func:`markdown_table` prints it (a
+test checks that too). A params file is the usual ``/**: ros__parameters:`` (or
+``<node>: ros__parameters:``) YAML whose nested keys are these dotted names.
 No ROS import here.
 """
 
@@ -288,3 +289,66 @@ def load_params_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, 
     if section is None:
         raise ParamError(f"params file {path} has no '{node_name}: ros__parameters:' section")
     return validate(flatten(section))
+
+
+def _fmt_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_fmt_value(v) for v in value) + "]"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def _fmt_range(spec: ParamSpec) -> str:
+    parts: list[str] = []
+    if spec.length is not None:
+        parts.append(f"{spec.length} elements")
+    if spec.low is not None:
+        parts.append(f"{'>' if spec.low_open else '>='} {spec.low:g}")
+    if spec.high is not None:
+        parts.append(f"<= {spec.high:g}")
+    if spec.choices:
+        parts.append(" \\| ".join(spec.choices))
+    return ", ".join(parts)
+
+
+def run_time_effect(spec: ParamSpec) -> str:
+    """What setting ``spec`` on a running node does (the node applies it so; docs/interfaces.md lists it)."""
+    if spec.read_only:
+        return "read-only"
+    return "live"
+
+
+def markdown_table(specs: tuple[ParamSpec, ...] = PARAMETERS) -> str:
+    """The parameter table as the Markdown of docs/interfaces.md (one row per parameter)."""
+    rows = ["| parameter | type | default | unit | range | at run time | meaning |",
+            "|---|---|---|---|---|---|---|"]
+    for p in specs:
+        meaning = p.description.replace("|", "\\|")
+        rows.append(f"| `{p.name}` | {p.kind} | `{_fmt_value(p.default)}` | {p.unit} | {_fmt_range(p)} | "
+                    f"{run_time_effect(p)} | {meaning} |")
+    return "\n".join(rows) + "\n"
+
+
+DOC_BEGIN, DOC_END = "<!-- parameters:begin -->\n", "<!-- parameters:end -->"
+
+
+def with_table(doc: str) -> str:
+    """``doc`` (docs/interfaces.md) with the text between its parameter markers replaced by the table."""
+    head, sep, rest = doc.partition(DOC_BEGIN)
+    _, sep2, tail = rest.partition(DOC_END)
+    if not (sep and sep2):
+        raise ValueError("no parameter markers in the document")
+    return head + DOC_BEGIN + markdown_table() + DOC_END + tail
+
+
+if __name__ == "__main__":  # python -m flexmanip_estimator.params [docs/interfaces.md]: print or update
+    import sys
+
+    if len(sys.argv) > 1:
+        doc_path = Path(sys.argv[1])
+        doc_path.write_text(with_table(doc_path.read_text(encoding="utf-8")), encoding="utf-8")
+    else:
+        print(markdown_table(), end="")

@@ -2,7 +2,7 @@
 
 Built from the contract's parameter names (see :mod:`flexmanip_estimator.params`).
 Every array is a read-only numpy array in SI units; frames as in
-``../shared/contract.md`` (world Z up; body origin at the body's centre of
+``docs/interfaces.md`` (world Z up; body origin at the body's centre of
 volume; the undeformed link leaves the top face centre ``[0, 0, Lz/2]`` along +z).
 """
 

@@ -13,7 +13,7 @@ from flexmanip_estimator.rig import RigParams
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_RIG = ROOT / "config" / "paper_rig.yaml"
 
-# The contract's parameter names (../shared/contract.md, "Parameter names") with its example values.
+# The contract's parameter names (docs/interfaces.md, "Parameters") with the paper rig's values.
 CONTRACT = {
     "body.mass": 1.377,
     "body.size": [0.171, 0.121, 0.110],

@@ -8,6 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+pytest.importorskip("rosbags")  # no rosdep key: pip install rosbags (README)
+
 import replay_fixtures as fx
 
 REPO = Path(__file__).resolve().parents[1]

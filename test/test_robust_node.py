@@ -26,6 +26,7 @@ import pytest
 from ros_helpers import wait_for
 
 rclpy = pytest.importorskip("rclpy")
+pytest.importorskip("hypothesis")  # its rig and corruptions come from test_robust_estimator
 
 from builtin_interfaces.msg import Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402

@@ -115,8 +115,8 @@ def test_mcap_bags_read_with_independent_reader(bag):
     _name, path, s, msgs = bag
     if s.storage != "mcap":
         pytest.skip("sqlite3 bag")
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
+    make_reader = pytest.importorskip("mcap.reader").make_reader
+    DecoderFactory = pytest.importorskip("mcap_ros2.decoder").DecoderFactory
 
     files = list(path.glob("*.mcap"))
     assert len(files) == 1
