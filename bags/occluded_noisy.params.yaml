@@ -1,5 +1,5 @@
-# Estimator params for the simulated bag occluded_noisy (written by flexmanip-simulate from /work/main/config/paper_rig.yaml).
-contact_force_estimator:
+# Estimator params for the simulated bag occluded_noisy (written by flexmanip-simulate from config/paper_rig.yaml).
+/**:
   ros__parameters:
     body:
       mass: 1.377
@@ -66,6 +66,7 @@ contact_force_estimator:
       inputs: sensor_data
       depth: 100
       estimate_depth: 100
+    executor: single
     tare:
       window: 0.5
     diagnostics:

@@ -16,7 +16,7 @@
 # marker publisher. An ATI Net F/T driver publishes geometry_msgs/WrenchStamped, e.g. on
 # /netft_data (frame_id = its sensor frame: set estimator.input_ft_frame to it). Either set topics.*:
 #
-#   contact_force_estimator:
+#   /**:
 #     ros__parameters:
 #       topics:
 #         body_pose: /vrpn_mocap/flexmanip_body/pose
@@ -34,7 +34,7 @@
 #
 # A best-effort driver connects to the default qos.inputs: sensor_data; keep that unless every
 # publisher is reliable.
-contact_force_estimator:
+/**:  # every node of this params file's command line, under any namespace
   ros__parameters:
     body:
       mass: 1.377                       # kg, m_r of the rigid body

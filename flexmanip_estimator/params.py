@@ -19,6 +19,9 @@ from typing import Any
 import yaml
 
 NODE_NAME = "contact_force_estimator"
+# Top key of the shipped params files: ROS applies ``/**`` to the node under any namespace (a file keyed
+# by the node name is silently ignored by a namespaced node).
+PARAMS_KEY = "/**"
 
 
 class ParamError(ValueError):
@@ -272,23 +275,32 @@ def validate(values: Mapping[str, Any], *, allow_unknown: bool = False) -> dict[
 def load_params_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:
     """Read a ROS 2 params file (safe YAML loader) -> flat, validated dict of dotted names.
 
-    Accepts the ``<node_name>: ros__parameters:`` section, or ``/**:`` as ROS does.
+    Accepts the ``/**: ros__parameters:`` section, or ``<node_name>:`` / ``/<node_name>:`` as ROS does.
     """
     path = Path(path)
     try:
         doc = yaml.safe_load(path.read_text(encoding="utf-8"))
     except (OSError, yaml.YAMLError) as exc:
         raise ParamError(f"cannot read params file {path}: {exc}") from None
-    if not isinstance(doc, Mapping):
-        raise ParamError(f"params file {path} is not a YAML mapping")
-    section = None
-    for key in (node_name, "/" + node_name, "/**"):
-        if isinstance(doc.get(key), Mapping) and isinstance(doc[key].get("ros__parameters"), Mapping):
-            section = doc[key]["ros__parameters"]
-            break
+    section = params_section(doc, node_name)
     if section is None:
-        raise ParamError(f"params file {path} has no '{node_name}: ros__parameters:' section")
+        raise ParamError(f"params file {path} has no '{PARAMS_KEY}: ros__parameters:' (or '{node_name}:') section")
     return validate(flatten(section))
+
+
+def params_section(doc: Any, node_name: str = NODE_NAME) -> dict[str, Any] | None:
+    """The ``ros__parameters`` mapping of a params-file document (under ``/**``, ``<node>`` or ``/<node>``)."""
+    if not isinstance(doc, Mapping):
+        return None
+    for key in (PARAMS_KEY, node_name, "/" + node_name):
+        if isinstance(doc.get(key), Mapping) and isinstance(doc[key].get("ros__parameters"), Mapping):
+            return doc[key]["ros__parameters"]
+    return None
+
+
+def params_document(tree: Mapping[str, Any]) -> dict[str, Any]:
+    """A params-file document (``/**: ros__parameters:``) holding the nested mapping ``tree``."""
+    return {PARAMS_KEY: {"ros__parameters": dict(tree)}}
 
 
 def _fmt_value(value: Any) -> str:

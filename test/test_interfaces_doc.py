@@ -29,7 +29,7 @@ def test_every_default_topic_is_documented() -> None:
 def test_nothing_refers_outside_the_repository() -> None:
     files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard"], cwd=ROOT,
                            check=True, capture_output=True, text=True).stdout.split()
-    outside = re.compile(r"\.\./shared|shared/contract")
+    outside = re.compile(r"\.\./shared|shared/contract|/work/|/home/|/root/")  # sibling trees, machine paths
     hits = []
     for rel in files:
         path = ROOT / rel

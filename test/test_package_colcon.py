@@ -72,6 +72,19 @@ def test_colcon_install_layout(workspace: Path) -> None:
         assert os.access(install / "lib" / PKG / exe, os.X_OK), exe
 
 
+def test_installed_launch_file_points_at_installed_files(workspace: Path) -> None:
+    """``ros2 launch flexmanip_estimator contact_force_estimator.launch.py`` finds the installed file and params."""
+    from launch_stub import command_line, load
+
+    share = workspace / "install" / PKG / "share" / PKG
+    launch_file = share / "launch" / "contact_force_estimator.launch.py"
+    assert launch_file.is_file()
+    compile(launch_file.read_text(encoding="utf-8"), str(launch_file), "exec")
+    _, executable, args = command_line(load(launch_file, lambda pkg: str(share)))
+    assert os.access(workspace / "install" / PKG / "lib" / PKG / executable, os.X_OK)
+    assert Path(args[args.index("--params-file") + 1]) == share / "config" / "paper_rig.yaml"
+
+
 def test_installed_executable_starts_and_stops_on_sigint(workspace: Path) -> None:
     env = _install_env(workspace)
     # Find the params file through the install share directory, as a launch file would.

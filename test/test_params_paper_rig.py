@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from flexmanip_estimator.params import NODE_NAME, SPECS, flatten, load_params_file
+from flexmanip_estimator.params import NODE_NAME, PARAMS_KEY, SPECS, flatten, load_params_file, params_section
 from flexmanip_estimator.rig import RigParams
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -42,9 +42,9 @@ CONTRACT = {
 
 def _section() -> dict:
     doc = yaml.safe_load(PAPER_RIG.read_text(encoding="utf-8"))
-    assert list(doc) == [NODE_NAME]
-    assert list(doc[NODE_NAME]) == ["ros__parameters"]
-    return flatten(doc[NODE_NAME]["ros__parameters"])
+    assert list(doc) == [PARAMS_KEY]  # applies under any namespace (a node-name key would not)
+    assert list(doc[PARAMS_KEY]) == ["ros__parameters"]
+    return flatten(doc[PARAMS_KEY]["ros__parameters"])
 
 
 def test_every_contract_name_present_with_the_contract_value() -> None:
@@ -93,3 +93,18 @@ def test_table_defaults_are_the_paper_rig() -> None:
 
 def test_contract_names_are_in_the_table() -> None:
     assert set(CONTRACT) <= set(SPECS)
+
+
+@pytest.mark.parametrize("path", [PAPER_RIG, *sorted((ROOT / "bags").glob("*.params.yaml"))],
+                         ids=lambda p: p.name)
+def test_shipped_params_files_apply_under_any_namespace(path: Path) -> None:
+    doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    assert list(doc) == [PARAMS_KEY], f"{path.name}: key it '/**:' so that a namespaced node reads it"
+    assert params_section(doc, NODE_NAME) is doc[PARAMS_KEY]["ros__parameters"]
+
+
+def test_loader_accepts_the_node_name_key_too(tmp_path: Path) -> None:
+    for key in (NODE_NAME, "/" + NODE_NAME, PARAMS_KEY):
+        f = tmp_path / "p.yaml"
+        f.write_text(yaml.safe_dump({key: {"ros__parameters": {"body": {"mass": 2.5}}}}))
+        assert load_params_file(f)["body.mass"] == 2.5, key

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from flexmanip_estimator.params import NODE_NAME, load_params_file
+from flexmanip_estimator.params import NODE_NAME, load_params_file, params_section
 from flexmanip_estimator.replay import core
 
 BAGS_DIR = Path(__file__).resolve().parents[1] / "bags"
@@ -75,7 +75,7 @@ def through_node(request, tmp_path_factory):
     # samples whatever the arrival order, so node and replay must agree to the last bit.
     pfile = tmp_path_factory.mktemp("params") / f"{bag.name}.lagged.yaml"
     doc = yaml.safe_load(params_of(bag).read_text(encoding="utf-8"))
-    doc[NODE_NAME]["ros__parameters"].setdefault("estimator", {}).update(ALIGNMENT_LAGS)
+    params_section(doc).setdefault("estimator", {}).update(ALIGNMENT_LAGS)
     pfile.write_text(yaml.safe_dump(doc), encoding="utf-8")
     params = load_params_file(pfile)
     data = core.run_replay(bag, params, tare_window_s=TARE_S, until_s=THROUGH_NODE_S, baseline=False)

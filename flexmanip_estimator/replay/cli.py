@@ -36,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
                "calls Estimator.tare(0.5 s) at the first input wrench (as calling the node's ~/tare service "
                "at the start of a run) and scores the estimates after that window. Exit 2: bad bag or params.")
     p.add_argument("bag", help="rosbag2 folder (or a single .mcap/.db3 file)")
-    p.add_argument("--params", required=True, help="ROS 2 params file (contact_force_estimator: ros__parameters:)")
+    p.add_argument("--params", required=True, help="ROS 2 params file (/**: ros__parameters:)")
     p.add_argument("--json", metavar="OUT.json", help="write the report as JSON")
     p.add_argument("--plot", metavar="OUT.png", help="write Figs. 5-7 style plots (plus q and alpha)")
     p.add_argument("--csv", metavar="OUT.csv", help="write the estimates as CSV")

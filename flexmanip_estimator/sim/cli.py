@@ -24,7 +24,7 @@ from flexmanip_estimator.sim.config import SCENARIOS, STORAGES, TWIST_FRAMES, Si
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flexmanip-simulate", description=__doc__.split("\n")[0])
-    p.add_argument("--params", required=True, help="estimator params file (contact_force_estimator: ros__parameters:)")
+    p.add_argument("--params", required=True, help="estimator params file (/**: ros__parameters:)")
     p.add_argument("--scenario", required=True, choices=SCENARIOS)
     p.add_argument("--duration", type=float, default=None, help="recorded seconds (default 22; 20 for occluded_noisy)")
     p.add_argument("--out", required=True, help="bag folder to create (must not exist)")
@@ -61,11 +61,27 @@ def settings_from_args(a: argparse.Namespace) -> SimSettings:
     return s.check()
 
 
+def write_bag_params(out: str | Path, params: str | Path) -> Path:
+    """Write ``<out>.params.yaml``: the estimator's params (every parameter, from ``params``), keyed ``/**``."""
+    from flexmanip_estimator.params import load_params_file, params_document
+
+    flat = load_params_file(params)
+    source = Path(params).resolve()
+    try:  # name the source inside the repository relative to it, never by a machine's absolute path
+        source = source.relative_to(Path(__file__).resolve().parents[2])
+    except ValueError:
+        source = Path(source.name)
+    header = (f"# Estimator params for the simulated bag {Path(out).name} "
+              f"(written by flexmanip-simulate from {source}).\n")
+    path = Path(f"{out}.params.yaml")
+    path.write_text(header + yaml.safe_dump(params_document(nest(flat)), sort_keys=False), encoding="utf-8")
+    return path
+
+
 def generate(params: str | Path, settings: SimSettings, out: str | Path, *, quiet: bool = True) -> dict[str, Any]:
     """Simulate, measure, record; returns a summary (counts, sizes, truth ranges)."""
     import numpy as np
 
-    from flexmanip_estimator.params import load_params_file
     from flexmanip_estimator.rig import RigParams
     from flexmanip_estimator.sim.recorder import TOPICS, build_messages, write_bag
     from flexmanip_estimator.sim.sensors import measure
@@ -83,10 +99,7 @@ def generate(params: str | Path, settings: SimSettings, out: str | Path, *, quie
                           input_stride=settings.truth_input_stride, mocap_stride=settings.truth_mocap_stride)
     out.parent.mkdir(parents=True, exist_ok=True)
     counts = write_bag(out, msgs, storage=settings.storage)
-    flat = load_params_file(params)
-    doc = {"contact_force_estimator": {"ros__parameters": nest(flat)}}
-    header = (f"# Estimator params for the simulated bag {out.name} (written by flexmanip-simulate from {params}).\n")
-    Path(f"{out}.params.yaml").write_text(header + yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+    write_bag_params(out, params)
     settings.save(f"{out}.sim.yaml")
     size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
     summary = {

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import yaml
 
-from flexmanip_estimator.params import defaults
-from flexmanip_estimator.sim.cli import generate, nest
+from flexmanip_estimator.params import defaults, params_document
+from flexmanip_estimator.sim.cli import generate, nest, write_bag_params
 from flexmanip_estimator.sim.config import preset
 
 REPO = Path(__file__).resolve().parents[2]
@@ -35,7 +35,7 @@ def params_file(tmpdir: Path) -> Path:
     if p.exists():
         return p
     q = tmpdir / "contract_defaults.yaml"
-    q.write_text(yaml.safe_dump({"contact_force_estimator": {"ros__parameters": nest(defaults())}}), encoding="utf-8")
+    q.write_text(yaml.safe_dump(params_document(nest(defaults()))), encoding="utf-8")
     return q
 
 
@@ -44,12 +44,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="make_bags", description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=str(REPO / "bags"))
     ap.add_argument("--only", nargs="*", choices=sorted(BAGS), default=None)
+    ap.add_argument("--params-only", action="store_true",
+                    help="rewrite only the <name>.params.yaml files (the bag data stays as it is)")
     a = ap.parse_args(argv)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as td:
         params = params_file(Path(td))
         for name in a.only or BAGS:
+            if a.params_only:
+                print(write_bag_params(out / name, params), flush=True)
+                continue
             scenario, seed = BAGS[name]
             bag = out / name
             if bag.exists():
