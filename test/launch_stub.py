@@ -7,6 +7,7 @@ Stand-ins for the few classes the package's launch file uses record what it decl
 
 from __future__ import annotations
 
+import re
 import runpy
 import sys
 import types
@@ -87,3 +88,11 @@ def command_line(ld: LaunchDescription, arguments: Mapping[str, str] = {}) -> tu
     for src, dst in kw.get("remappings", []):
         args += ["-r", f"{value(src)}:={value(dst)}"]
     return value(kw["package"]), value(kw["executable"]), args
+
+
+def console_script(setup_py: Path, executable: str) -> list[str]:
+    """``python -c ...`` running the console script ``executable`` of setup.py from the source tree."""
+    m = re.search(rf'"{re.escape(executable)} = ([\w.]+):(\w+)"', setup_py.read_text(encoding="utf-8"))
+    assert m, f"{executable} is not a console script of {setup_py}"
+    module, func = m.groups()
+    return [sys.executable, "-c", f"import sys, {module} as m; sys.exit(m.{func}(sys.argv))"]

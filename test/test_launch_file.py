@@ -11,11 +11,10 @@ import os
 import runpy
 import signal
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from launch_stub import command_line, load
+from launch_stub import command_line, console_script, load
 from ros_helpers import wait_for
 
 from flexmanip_estimator.params import NODE_NAME, SPECS
@@ -40,7 +39,7 @@ def test_names_only_parameters_and_topics_that_exist() -> None:
     assert set(ld.arguments) == ARGUMENTS
     package, executable, args = command_line(ld)
     assert package == "flexmanip_estimator"
-    assert f'"{executable} = flexmanip_estimator.ros.node:main"' in (ROOT / "setup.py").read_text()
+    console_script(ROOT / "setup.py", executable)  # an executable that setup.py installs
     assert args[:3] == ["--ros-args", "-r", f"__node:={NODE_NAME}"]
     params = Path(args[args.index("--params-file") + 1])
     assert params == ROOT / "config" / "paper_rig.yaml" and params.is_file()
@@ -73,10 +72,10 @@ def test_namespaced_node_gets_the_params_files_values(tmp_path: Path) -> None:
     assert "      mass: 1.377 " in text
     params = tmp_path / "rig1.yaml"
     params.write_text(text.replace("      mass: 1.377 ", "      mass: 2.5 ", 1), encoding="utf-8")
-    _, _, args = command_line(load(LAUNCH, _share), {
+    _, executable, args = command_line(load(LAUNCH, _share), {
         "namespace": "rig1", "params_file": str(params), "body_pose": "/mocap/rig1/pose"})
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
-    proc = subprocess.Popen([sys.executable, "-m", "flexmanip_estimator.ros.node", *args], cwd=ROOT, env=env,
+    proc = subprocess.Popen([*console_script(ROOT / "setup.py", executable), *args], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     context = rclpy.Context()
     rclpy.init(context=context)
