@@ -35,8 +35,9 @@ class ParamSpec:
     ``kind`` is one of ``float``, ``int``, ``bool``, ``str``, ``float[]``.
     ``length`` fixes the length of a ``float[]`` (``None``: any length >= 1).
     ``low``/``high`` bound a number or every element of an array (inclusive
-    unless ``low_open``). ``choices`` restricts a ``str``. ``read_only`` marks
-    the rig's structure, which cannot change at run time.
+    unless ``low_open``). ``choices`` restricts a ``str``. ``nonzero`` refuses a
+    ``float[]`` of (near) zero length (a direction). ``read_only`` marks the rig's
+    structure, which cannot change at run time.
     """
 
     name: str
@@ -50,6 +51,7 @@ class ParamSpec:
     length: int | None = None
     choices: tuple[str, ...] = ()
     read_only: bool = True
+    nonzero: bool = False
 
     def check(self, value: Any) -> Any:
         """Return ``value`` coerced to this parameter's kind, or raise ParamError."""
@@ -79,6 +81,8 @@ class ParamSpec:
                 raise ParamError(f"{where} must have {self.length} elements, got {len(values)}")
             if not values:
                 raise ParamError(f"{where} must not be empty")
+            if self.nonzero and not math.sqrt(sum(v * v for v in values)) > 1e-6:
+                raise ParamError(f"{where} must not be a zero vector, got {values}")
             return values
         raise AssertionError(self.kind)
 
@@ -236,6 +240,23 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        low=0.0, high=1.0, read_only=False),
     _p("estimator.buffer_size", 512, "int", "samples", "ring-buffer length per mocap stream", low=4,
        high=1000000),
+    # --- contact state and visualization (ros/outputs.py; nothing in the estimator) -----------
+    _p("contact.normal", [0.0, 0.0, 1.0], "float[]", "",
+       "outward normal n of the contact surface in world (normalised by the node): ~/contact_state has "
+       "F_n = -lambda.n. [0, 0, 1]: a floor; the hanging rig's stand underside is [0, 0, -1]",
+       length=3, low=-1.0, high=1.0, nonzero=True, read_only=False),
+    _p("contact.friction_coefficient", 0.0, "float", "",
+       "Coulomb friction coefficient mu of the contact; 0: no friction-cone margin (z of ~/contact_state is 0)",
+       low=0.0, high=10.0, read_only=False),
+    _p("contact.margin_warn", 0.5, "float", "N",
+       "WARN in /diagnostics when mu > 0 and the friction-cone margin mu F_n - |F_t| falls below this",
+       low=-1000.0, high=1000.0, read_only=False),
+    _p("visualization.enabled", True, "bool", "",
+       "publish ~/visualization (MarkerArray: link centreline, markers, contact point, lambda, input force)",
+       read_only=False),
+    _p("visualization.rate", 30.0, "float", "Hz",
+       "highest ~/visualization rate, by estimate stamp (at most one MarkerArray per 1/rate s)",
+       low=0.0, low_open=True, high=30.0, read_only=False),
 )
 
 SPECS: dict[str, ParamSpec] = {p.name: p for p in PARAMETERS}

@@ -603,3 +603,27 @@ class Estimator:
             "counters": dict(self.counters),
         })
         return out
+
+    def reconfigure(self, config: EstimatorConfig | Mapping[str, Any]) -> bool:
+        """Apply new settings in place if they leave buffers, filters and the tare valid; False if not.
+
+        Limits, thresholds, ``input_ft_frame``, ``q_eps``, ``marker_residual_max``, the alignment lags and
+        ``max_input_age`` take effect from the next sample, nothing reset. A change of the filters
+        (``twist_cutoff``, ``ab_rate_cutoff``, ``ab_rate_model``, ``ab_noise_ref``), ``buffer_size`` or the
+        frames needs a new Estimator: nothing is applied and False is returned.
+        """
+        if not isinstance(config, EstimatorConfig):
+            config = EstimatorConfig.from_params(config)
+        rebuild = ("twist_cutoff", "ab_rate_cutoff", "ab_rate_model", "ab_noise_ref", "buffer_size",
+                   "frame_world", "frame_body")
+        if any(getattr(config, f) != getattr(self.config, f) for f in rebuild):
+            return False
+        self.config = config
+        self.fitter.q_eps = float(config.q_eps)
+        self.fitter.residual_max = float(config.marker_residual_max)
+        self.timeline.max_age_ns = round(config.max_input_age * 1e9)
+        self.timeline.set_lags(config.lag_pose, config.lag_twist, config.lag_markers)
+        self._age_ns = round(config.max_input_age * 1e9)
+        self._future_ns = round(config.future_tolerance * 1e9)
+        self._reset_ns = round(config.time_reset_threshold * 1e9)
+        return True
