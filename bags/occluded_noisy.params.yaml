@@ -98,3 +98,13 @@
       lag_twist: 0.0
       lag_markers: 0.0
       buffer_size: 512
+    contact:
+      normal:
+      - 0.0
+      - 0.0
+      - 1.0
+      friction_coefficient: 0.0
+      margin_warn: 0.5
+    visualization:
+      enabled: true
+      rate: 30.0

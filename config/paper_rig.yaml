@@ -88,3 +88,12 @@
       reject_warn: 0.05                 # WARN above this fraction of rejected messages per period
     log:
       throttle: 2.0                     # s between repeated warnings of the same kind
+    # --- ~/contact_state and ~/visualization (docs/interfaces.md) ----------------------------
+    contact:
+      normal: [0.0, 0.0, 1.0]           # outward normal of the contact surface, world. This rig hangs from the
+                                        # stand's underside ([0, 0, -1]): F_n < 0, an attachment, not friction
+      friction_coefficient: 0.0         # mu; 0: no friction-cone margin
+      margin_warn: 0.5                  # N, WARN when mu > 0 and the margin falls below this
+    visualization:
+      enabled: true                     # ~/visualization MarkerArray (RViz: the link, markers, P_C, forces)
+      rate: 30.0                        # Hz at most, by estimate stamp

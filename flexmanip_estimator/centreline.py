@@ -62,3 +62,12 @@ class Centreline:
     def world(self, ab: ArrayLike, R: np.ndarray, position: ArrayLike) -> np.ndarray:
         """(k, 3) centreline points in world, m: body pose R (3, 3) body -> world, position (3,)."""
         return self.body(ab) @ np.asarray(R, dtype=float).T + np.asarray(position, dtype=float)
+
+
+def distance_to_polyline(x: ArrayLike, line: ArrayLike) -> float:
+    """Shortest distance (m) from point ``x`` (3,) to the polyline through ``line`` (k, 3), k >= 2."""
+    x = np.asarray(x, dtype=float)
+    P = np.asarray(line, dtype=float)
+    a, d = P[:-1], np.diff(P, axis=0)
+    t = np.clip(np.einsum("ij,ij->i", x - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0.0, 1.0)
+    return float(np.min(np.linalg.norm(a + t[:, None] * d - x, axis=1)))

@@ -347,10 +347,20 @@ def _fmt_range(spec: ParamSpec) -> str:
     return ", ".join(parts)
 
 
+# Live parameters whose change rebuilds the node's Estimator (``Estimator.reconfigure`` refuses them: the
+# filters' state depends on them); test_node_params.py checks the node does exactly this.
+REBUILDS_ESTIMATOR = frozenset({"estimator.twist_cutoff", "estimator.ab_rate_cutoff", "estimator.ab_rate_model",
+                                "estimator.ab_noise_ref"})
+
+
 def run_time_effect(spec: ParamSpec) -> str:
     """What setting ``spec`` on a running node does (the node applies it so; docs/interfaces.md lists it)."""
     if spec.read_only:
         return "read-only"
+    if spec.name in REBUILDS_ESTIMATOR:
+        return "live: restarts buffers and filters"
+    if spec.name == "tare.window":
+        return "live: the next ~/tare"
     return "live"
 
 

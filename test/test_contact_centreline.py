@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from flexmanip_estimator.centreline import Centreline
+from flexmanip_estimator.centreline import Centreline, distance_to_polyline
 from flexmanip_estimator.contact import contact_state, unit_normal
 from flexmanip_estimator.model.link import LinkModel
 from flexmanip_estimator.params import ParamError
@@ -82,7 +82,7 @@ def test_line_passes_the_models_markers_and_ends_at_its_tip(rig: RigParams, ab: 
     assert np.array_equal(line[-1], link.tip_position(co, ab))
     # the model's marker points lie on the polyline (to the sampling's chord error)
     for m in link.marker_positions(co, ab):
-        assert _distance_to_polyline(m, line) < 2e-4, m
+        assert distance_to_polyline(m, line) < 2e-4, m
     # inextensible: the polyline is as long as the link (chords slightly shorter)
     length = np.linalg.norm(np.diff(line, axis=0), axis=1).sum()
     assert length == pytest.approx(rig.link_length, rel=2e-3)
@@ -106,10 +106,3 @@ def test_world_applies_the_body_pose(rig: RigParams) -> None:
     p = np.array([0.5, -1.0, 2.0])
     assert np.allclose(cl.world((0.02, 0.01), R, p), cl.body((0.02, 0.01)) @ R.T + p)
     assert math.isfinite(cl.world((0.0, 0.0), np.eye(3), p).sum())
-
-
-def _distance_to_polyline(x: np.ndarray, line: np.ndarray) -> float:
-    a, b = line[:-1], line[1:]
-    d = b - a
-    t = np.clip(np.einsum("ij,ij->i", x - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
-    return float(np.min(np.linalg.norm(a + t[:, None] * d - x, axis=1)))

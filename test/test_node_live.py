@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from ros_helpers import wait_for
 
@@ -23,12 +24,17 @@ rclpy = pytest.importorskip("rclpy")
 
 from builtin_interfaces.msg import Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, WrenchStamped  # noqa: E402
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, Vector3Stamped, WrenchStamped  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
 
+from flexmanip_estimator.centreline import distance_to_polyline  # noqa: E402
 from flexmanip_estimator.rig import RigParams  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -101,6 +107,12 @@ class Rig(Node):
                                  QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
         self.tare = self.create_client(Trigger, "/contact_force_estimator/tare")
+        self.set_params = self.create_client(SetParameters, "/contact_force_estimator/set_parameters")
+        self.contact: list[tuple[int, tuple[float, float, float], str]] = []  # stamp, (F_n, F_t, margin), frame
+        self.views: list[tuple[int, MarkerArray]] = []
+        self.create_subscription(Vector3Stamped, "/contact_force_estimator/contact_state", self._on_contact,
+                                 QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+        self.create_subscription(MarkerArray, "/contact_force_estimator/visualization", self._on_view, 100)
         self.publish_pose = True
         self.bias = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._stop = threading.Event()
@@ -111,6 +123,15 @@ class Rig(Node):
         f = msg.wrench.force
         with self.lock:
             self.estimates.append((_ns(msg.header.stamp), rx, (f.x, f.y, f.z), msg.header.frame_id))
+
+    def _on_contact(self, msg: Vector3Stamped) -> None:
+        v = msg.vector
+        with self.lock:
+            self.contact.append((_ns(msg.header.stamp), (v.x, v.y, v.z), msg.header.frame_id))
+
+    def _on_view(self, msg: MarkerArray) -> None:
+        with self.lock:
+            self.views.append((_ns(msg.markers[0].header.stamp), msg))
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         with self.lock:
@@ -338,6 +359,97 @@ def test_tare_removes_constant_input_bias(live) -> None:
     for _, _, (fx, fy, fz), _ in tared:
         assert abs(fx) < 0.05 and abs(fy) < 0.05
         assert fz == pytest.approx(LAM_Z, abs=0.05)
+
+
+def test_contact_state_beside_every_estimate(live) -> None:
+    """~/contact_state: one per estimate, same stamp, world; default n = +z, mu = 0: (F_n = -lambda_z, 0, 0)."""
+    rig, _, _ = live
+    t0 = time.time_ns() + int(0.2 * NS)
+    time.sleep(1.2)
+    t1 = time.time_ns()
+    wait_for(lambda: rig.estimates_since(t1), timeout=15.0)
+    time.sleep(0.2)
+    with rig.lock:
+        est = {e[0]: e[2] for e in rig.estimates if t0 <= e[0] < t1}
+        cs = {c[0]: c for c in rig.contact if t0 <= c[0] < t1}
+    print(f"\n{len(cs)} contact states for {len(est)} estimates")
+    assert est and set(cs) == set(est)
+    for stamp, (_, (fn, ft, margin), frame) in cs.items():
+        assert frame == "world"
+        assert fn == pytest.approx(-est[stamp][2], abs=1e-9) and fn == pytest.approx(-LAM_Z, abs=0.05)
+        assert ft < 0.05 and margin == 0.0
+
+
+def _set(rig: Rig, **values: object) -> None:
+    params = []
+    for name, value in values.items():
+        v = (ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
+             if isinstance(value, list) else ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+        params.append(ParameterMsg(name=name.replace("__", "."), value=v))
+    assert rig.set_params.wait_for_service(timeout_sec=10.0)
+    fut = rig.set_params.call_async(SetParameters.Request(parameters=params))
+    assert wait_for(fut.done, timeout=15.0), "set_parameters did not answer"
+    assert all(r.successful for r in fut.result().results), fut.result().results
+
+
+def test_friction_margin_warns_for_a_pulling_contact(live) -> None:
+    """The hanging rig's stand underside (n = -z) with mu = 0.5: F_n < 0, margin mu F_n < margin_warn: WARN."""
+    rig, _, _ = live
+    _set(rig, contact__normal=[0.0, 0.0, -1.0], contact__friction_coefficient=0.5)
+    try:
+        t0 = time.time_ns() + int(0.1 * NS)
+
+        def warned():
+            d = rig.latest_diag(t0 + int(0.3 * NS))
+            st = None if d is None else d["contact_force_estimator: estimator"]
+            return st if st is not None and st.level == DiagnosticStatus.WARN and "margin" in st.message else None
+
+        st = wait_for(warned, timeout=15.0)
+        assert st is not None, "no WARN for the friction margin"
+        assert "attachment" in st.message
+        values = {kv.key: kv.value for kv in st.values}
+        def since_change():
+            with rig.lock:
+                return [c for c in rig.contact if c[0] >= t0]
+
+        cs = wait_for(since_change, timeout=10.0)
+        assert cs, "no ~/contact_state after the parameter change"
+        fn, ft, margin = cs[-1][1]
+        print(f"\nF_n {fn:.3f} N, F_t {ft:.4f} N, margin {margin:.3f} N (min in period "
+              f"{values['contact.margin_min_N']} N); diagnostics: {st.message}")
+        assert fn == pytest.approx(LAM_Z, abs=0.05) and margin == pytest.approx(0.5 * fn - ft, abs=1e-9)
+    finally:
+        _set(rig, contact__normal=[0.0, 0.0, 1.0], contact__friction_coefficient=0.0)
+
+
+def test_visualization_at_rest(live) -> None:
+    """~/visualization: <= 30 Hz by stamp, world; the centreline ends at P_C and passes the measured markers."""
+    rig, _, _ = live
+    t0 = time.time_ns()
+    time.sleep(1.0)
+    with rig.lock:
+        views = [v for v in rig.views if v[0] >= t0]
+    assert len(views) >= 10, f"{len(views)} MarkerArrays in 1 s"
+    stamps = [v[0] for v in views]
+    gaps = np.diff(stamps) * 1e-9
+    print(f"\n{len(views)} MarkerArrays in 1 s, smallest stamp gap {gaps.min() * 1e3:.1f} ms")
+    assert gaps.min() >= 1.0 / 30.0 - 1e-9
+    d = wait_for(lambda: rig.latest_diag(t0), timeout=15.0)
+    resid = float({kv.key: kv.value for kv in d["contact_force_estimator: estimator"].values}["marker_residual_rms_m"])
+    pc = np.array(RIG.contact_point)
+    worst_end = worst_marker = 0.0
+    for _, arr in views:
+        by = {m.ns + str(m.id): m for m in arr.markers}
+        assert all(m.header.frame_id == "world" for m in arr.markers)
+        line = np.array([[p.x, p.y, p.z] for p in by["flexmanip1"].points])
+        measured = np.array([[p.x, p.y, p.z] for p in by["flexmanip2"].points])
+        assert len(measured) == 2
+        worst_end = max(worst_end, float(np.linalg.norm(line[-1] - pc)))
+        worst_marker = max(worst_marker, *(distance_to_polyline(m, line) for m in measured))
+    print(f"centreline end vs P_C: {worst_end * 1e3:.4f} mm; markers off the line: {worst_marker * 1e3:.4f} mm "
+          f"(fit residual RMS {resid * 1e3:.4f} mm)")
+    assert worst_end < 1e-3
+    assert worst_marker <= resid + 1e-4
 
 
 def test_sigint_exits_zero(live) -> None:

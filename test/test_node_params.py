@@ -12,8 +12,9 @@ rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from rcl_interfaces.msg import ParameterType  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
 
-from flexmanip_estimator.params import PARAMETERS, SPECS, ParamError  # noqa: E402
+from flexmanip_estimator.params import PARAMETERS, REBUILDS_ESTIMATOR, SPECS, ParamError, ParamSpec  # noqa: E402
 from flexmanip_estimator.ros.node import ContactForceEstimatorNode  # noqa: E402
 from flexmanip_estimator.ros.parameters import declare_from_table, descriptor_for  # noqa: E402
 
@@ -127,5 +128,73 @@ def test_diagnostics_without_inputs_are_errors(ros) -> None:
         assert est.level == DiagnosticStatus.ERROR
         keys = {kv.key for kv in est.values}
         assert {"estimates_published", "input_wrenches_dropped", "tare.state"} <= keys
+    finally:
+        node.destroy_node()
+
+
+def _changed(spec: ParamSpec):
+    """A valid value other than the default."""
+    if spec.choices:
+        return next(c for c in spec.choices if c != spec.default)
+    if spec.kind == "str":
+        return spec.default + "_other"
+    if spec.kind == "bool":
+        return not spec.default
+    return spec.default * 0.5 if spec.default else 0.01
+
+
+ESTIMATOR_LIVE = [p.name for p in PARAMETERS
+                  if not p.read_only and (p.name == "max_input_age" or p.name.startswith("estimator."))]
+
+
+@pytest.mark.parametrize("name", ESTIMATOR_LIVE)
+def test_estimator_settings_apply_in_place_unless_filters_change(ros, name) -> None:
+    """What docs/interfaces.md says (params.REBUILDS_ESTIMATOR): only the filter settings rebuild; the tare stays."""
+    node = make(ros)
+    try:
+        old = node.estimator
+        old.wrench_map.bias = [1.0, 2.0, 3.0, 0.1, 0.2, 0.3]
+        res = node.set_parameters([Parameter(name, value=_changed(SPECS[name]))])[0]
+        assert res.successful, res.reason
+        assert (node.estimator is old) == (name not in REBUILDS_ESTIMATOR), name
+        assert list(node.estimator.wrench_map.bias) == [1.0, 2.0, 3.0, 0.1, 0.2, 0.3]
+        assert node.estimator.config == node.estimator.config.from_params(node.values)
+    finally:
+        node.destroy_node()
+
+
+def test_tare_in_progress_is_kept_or_restarted_never_reported_done(ros) -> None:
+    node = make(ros)
+    try:
+        node._on_tare(None, Trigger.Response())
+        wm = node.estimator.wrench_map
+        assert wm.tare_state == "armed"
+        assert node.set_parameters([Parameter("estimator.force_max", value=500.0)])[0].successful
+        assert node.estimator.wrench_map is wm and wm.tare_state == "armed"  # applied in place: tare goes on
+        assert node.set_parameters([Parameter("estimator.twist_cutoff", value=5.0)])[0].successful
+        assert node.estimator.wrench_map is not wm
+        assert node.estimator.wrench_map.tare_state == "armed"  # restarted, not "done"
+        est = {s.name: s for s in node.diagnostics().status}["contact_force_estimator: estimator"]
+        assert "tare armed (restarted after a parameter change)" in est.message
+        assert {kv.key: kv.value for kv in est.values}["tare_restarts"] == "1"
+    finally:
+        node.destroy_node()
+
+
+def test_contact_and_visualization_parameters_live(ros) -> None:
+    node = make(ros)
+    try:
+        assert not node.set_parameters([Parameter("contact.normal", value=[0.0, 0.0, 0.0])])[0].successful
+        assert not node.set_parameters([Parameter("contact.friction_coefficient", value=-0.1)])[0].successful
+        assert not node.set_parameters([Parameter("visualization.rate", value=60.0)])[0].successful
+        old = node.estimator
+        for name, value in (("contact.normal", [0.0, 0.0, -0.5]), ("contact.friction_coefficient", 0.4),
+                            ("contact.margin_warn", 1.0), ("visualization.enabled", False),
+                            ("visualization.rate", 10.0)):
+            res = node.set_parameters([Parameter(name, value=value)])[0]
+            assert res.successful, (name, res.reason)
+        assert node.estimator is old
+        assert node._contact.normal == (0.0, 0.0, -1.0) and node._contact.mu == 0.4
+        assert not node._view.enabled and node._view.period_ns == 100_000_000
     finally:
         node.destroy_node()

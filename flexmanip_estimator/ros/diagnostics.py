@@ -10,7 +10,7 @@ No node needed (test_ros_diagnostics.py).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,6 +52,8 @@ class NodeCounters:
     published: int = 0
     wrench_rejected: dict[str, int] = field(default_factory=dict)  # input wrenches without an estimate, by reason
     tare_requests: int = 0
+    tare_restarts: int = 0  # tares in progress restarted because a parameter change rebuilt the estimator
+    tare_restarted: bool = False  # the tare in progress is such a restart (until the next ~/tare)
     last_estimate: Any = None  # the last published Estimate
 
 
@@ -90,10 +92,12 @@ class Settings:
 
 
 def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Mapping[str, Any],
-          counters: Mapping[str, int], s: Settings) -> tuple[DiagnosticArray, Mark]:
+          counters: Mapping[str, int], s: Settings,
+          contact: tuple[Sequence[str], Sequence[tuple[str, str]]] = ((), ())) -> tuple[DiagnosticArray, Mark]:
     """The DiagnosticArray at monotonic time ``now`` (header ``stamp``), and the :class:`Mark` for the next one.
 
-    ``health``: the estimator's flat health snapshot; ``counters``: its counters.
+    ``health``: the estimator's flat health snapshot; ``counters``: its counters; ``contact``: the
+    contact state's (warnings, key/values) (:meth:`.outputs.ContactStateOutput.diagnostics`).
     """
     dt = max(now - since.t, 1e-6)
     arr = DiagnosticArray()
@@ -141,13 +145,15 @@ def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Mapp
             values.append(("input_wrenches_dropped_for_it", str(st.stale_wrenches)))
         values += [(k, _fmt(x)) for k, x in sorted(health.items()) if _belongs(k, key)]
         arr.status.append(_status(f"{NODE_NAME}: {human}", s.hardware_id, level, msg, values))
-    arr.status.append(_estimator_status(c, since, dt, wrenches_period, health=health, counters=counters, s=s))
+    arr.status.append(_estimator_status(c, since, dt, wrenches_period, health=health, counters=counters, s=s,
+                                        contact=contact))
     mark = Mark(now, received, rejected, stale, c.published, dict(c.wrench_rejected))
     return arr, mark
 
 
 def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: int, *, health: Mapping[str, Any],
-                      counters: Mapping[str, int], s: Settings) -> DiagnosticStatus:
+                      counters: Mapping[str, int], s: Settings,
+                      contact: tuple[Sequence[str], Sequence[tuple[str, str]]]) -> DiagnosticStatus:
     pub_period = c.published - since.published
     n_drop = sum(c.wrench_rejected.values())
     by_reason = {r: k - since.wrench_rejected.get(r, 0) for r, k in c.wrench_rejected.items()}
@@ -168,6 +174,7 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
         levels.append((WARN, f"high marker-fit residual {rms * 1e3:.1f} mm"))
     if math.isfinite(cond) and cond > s.cond_warn:
         levels.append((WARN, f"ill-conditioned solve (cond {cond:.3g})"))
+    levels += [(WARN, w) for w in contact[0]]
     if levels:
         level = max(lv for lv, _ in levels)
         msg = "; ".join(m for lv, m in levels if lv == level)
@@ -175,7 +182,7 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
         level, msg = OK, f"{pub_period / dt:.0f} estimates/s"
     tare_state = health.get("tare.state")
     if tare_state in ("armed", "running"):
-        msg += f"; tare {tare_state}"
+        msg += f"; tare {tare_state}" + (" (restarted after a parameter change)" if c.tare_restarted else "")
     values = [
         ("estimate_topic", s.estimate_topic),
         ("estimates_per_s", f"{pub_period / dt:.1f}"),
@@ -193,6 +200,8 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
             ("alpha_defined", _fmt(getattr(est, "alpha_defined", None))),
         ]
     values.append(("tare_requests", str(c.tare_requests)))
+    values.append(("tare_restarts", str(c.tare_restarts)))
+    values += list(contact[1])
     values += [(k, _fmt(x)) for k, x in sorted(health.items())
                if k not in _SHOWN and not any(_belongs(k, i) for i in INPUTS)]
     values += [(f"counter.{k}", str(n)) for k, n in sorted(counters.items()) if n]

@@ -15,6 +15,15 @@ averaging happens in the following wrench callbacks). ``/diagnostics``
 (:mod:`.diagnostics`) reports the tare state, one status per input and one for the
 estimator every ``diagnostics.period``.
 
+Beside each estimate ``~/contact_state`` (Vector3Stamped: F_n, ‖F_t‖, friction-cone margin) is
+published, and at most ``visualization.rate`` times per second of estimate stamps
+``~/visualization`` (MarkerArray in world): :mod:`.outputs`.
+
+Run-time parameter changes keep what they can: ``contact.*``, ``visualization.*``, ``log.throttle``,
+``diagnostics.*`` and ``tare.window`` apply at once; ``max_input_age`` and the ``estimator.*``
+limits and thresholds go to :meth:`Estimator.reconfigure` (buffers, filters and tare kept); the
+filter settings rebuild the Estimator, keeping the tare bias and restarting a tare in progress.
+
 Every subscription callback drains what all four subscriptions already hold and handles it
 in receive order (:mod:`.drain`); :mod:`.main` spins the node.
 """
@@ -27,12 +36,13 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray
-from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, WrenchStamped
+from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, Vector3Stamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from std_srvs.srv import Trigger
+from visualization_msgs.msg import MarkerArray
 
 from flexmanip_estimator import convert
 from flexmanip_estimator.params import NODE_NAME, ParamError
@@ -40,6 +50,7 @@ from flexmanip_estimator.rig import RigParams
 from flexmanip_estimator.ros import diagnostics
 from flexmanip_estimator.ros.diagnostics import INPUTS, Mark, NodeCounters
 from flexmanip_estimator.ros.drain import Drain
+from flexmanip_estimator.ros.outputs import ContactStateOutput, LinkView
 from flexmanip_estimator.ros.parameters import check_set, declare_from_table
 from flexmanip_estimator.ros.throttle import Gate
 
@@ -125,6 +136,14 @@ class ContactForceEstimatorNode(Node):
         self._out_force = self._out.wrench.force
         self._pub = _topic_checked("topics.estimate", values, self.create_publisher, WrenchStamped, out_qos)
         self._publish = self._pub.publish
+        # beside the estimate: its contact state (same rate and QoS) and, rate-limited, what to draw
+        self._contact = ContactStateOutput(values)
+        self._publish_contact = self.create_publisher(Vector3Stamped, "~/contact_state", out_qos).publish
+        self._view = LinkView(self.rig, values)
+        self._view_pub = self.create_publisher(MarkerArray, "~/visualization", 5)
+        self._pose: tuple[Any, Any] | None = None  # last body pose (position, quaternion), for the view
+        self._markers: Any = None  # last marker positions (world), for the view
+        self._tare_window = float(values["tare.window"])  # window of the last ~/tare (restarted on a rebuild)
 
         # handlers in merge order on equal receive stamps: mocap before the wrench that needs it
         self._drain = Drain((self._on_pose, self._on_twist, self._on_markers, self._one_wrench))
@@ -160,6 +179,7 @@ class ContactForceEstimatorNode(Node):
 
     def _on_pose(self, msg: PoseStamped) -> None:
         stamp, p, q = convert.pose_from_msg(msg)
+        self._pose = (p, q)
         self._mocap("body_pose", self._guard("body_pose", self.estimator.on_pose, stamp, p, q, msg.header.frame_id))
 
     def _on_twist(self, msg: TwistStamped) -> None:
@@ -168,6 +188,7 @@ class ContactForceEstimatorNode(Node):
 
     def _on_markers(self, msg: PoseArray) -> None:
         stamp, pts = convert.markers_from_msg(msg)
+        self._markers = pts
         self._mocap("markers", self._guard("markers", self.estimator.on_markers, stamp, pts, msg.header.frame_id))
 
     def _guard(self, key: str, fn: Callable[..., Any], *args: Any) -> Any:
@@ -192,11 +213,31 @@ class ContactForceEstimatorNode(Node):
             self._count_wrench_rejection(out)
             return
         f = self._out_force  # the pre-built message: only stamp and force change
-        f.x, f.y, f.z = lam.tolist()
+        lam3 = lam.tolist()
+        f.x, f.y, f.z = lam3
         self._out.header.stamp = msg.header.stamp
         self._publish(self._out)
         self.counters.published += 1
         self.counters.last_estimate = out
+        self._publish_contact(self._contact.update(lam3, msg.header.stamp))
+        if self._view.due(stamp):
+            self._publish_view(out, msg.header.stamp)
+
+    def _publish_view(self, est: Any, stamp: Any) -> None:
+        """~/visualization for one estimate (≤ visualization.rate per second of stamps, off the hot path's budget)."""
+        if self._pose is None:
+            return
+        try:
+            p, q = self._pose
+            tau = getattr(est, "tau", None)
+            arr = self._view.update(
+                stamp, ab=getattr(est, "ab", (0.0, 0.0)), position=p, quat=q, markers_world=self._markers,
+                contact_point=getattr(self.estimator, "contact_point", None), lam=est.lam,
+                force_body=(0.0, 0.0, 0.0) if tau is None else tau[:3])
+        except Exception as exc:  # a drawing problem must never cost an estimate
+            self._gate.warn("visualization", f"~/visualization not published: {exc!r}")
+            return
+        self._view_pub.publish(arr)
 
     # --- rejections -------------------------------------------------------------------------
     def _count_input_rejection(self, key: str, rej: Any) -> None:
@@ -250,6 +291,8 @@ class ContactForceEstimatorNode(Node):
             self.get_logger().error(response.message)
             return response
         self.counters.tare_requests += 1
+        self.counters.tare_restarted = False
+        self._tare_window = window
         response.success = True
         response.message = (
             f"tare started: averaging the input F/T over {window:g} s (keep the handle unloaded); "
@@ -263,38 +306,59 @@ class ContactForceEstimatorNode(Node):
         return check_set(parameters)
 
     def _after_set_parameters(self, parameters: list[Parameter]) -> None:
-        rebuild = False
+        estimator = False
         for p in parameters:
             if p.name not in self.values:
                 continue
             value = p.value
             self.values[p.name] = value
             if p.name == "max_input_age" or p.name.startswith("estimator."):
-                rebuild = True
+                estimator = True
+            elif p.name.startswith("contact."):
+                self._contact.configure(self.values)
+            elif p.name.startswith("visualization."):
+                self._view.configure(self.values)
             elif p.name == "log.throttle":
                 self._gate.set_period(float(value))
             elif p.name == "diagnostics.period":
                 self._diag_timer.timer_period_ns = int(float(value) * 1e9)
                 self._diag_timer.reset()
             self.get_logger().info(f"parameter '{p.name}' set to {value!r}")
-        if rebuild:
-            self._rebuild_estimator()
+        if estimator:
+            self._reconfigure_estimator()
+
+    def _reconfigure_estimator(self) -> None:
+        """Apply changed estimator settings in place if the Estimator allows, else rebuild it."""
+        reconfigure = getattr(self.estimator, "reconfigure", None)
+        if reconfigure is not None and reconfigure(self.values):
+            self.get_logger().info("estimator settings applied live (buffers, filters and tare kept)")
+            return
+        self._rebuild_estimator()
 
     def _rebuild_estimator(self) -> None:
-        """Apply changed estimator settings: a new Estimator (its config is immutable), keeping the tare bias.
+        """A new Estimator (filter settings changed), carrying the tare over.
 
-        The mocap buffers and filters restart, so estimates pause for a few mocap samples.
+        The mocap buffers and filters restart, so estimates pause for a few mocap samples. The tare
+        bias is kept; a tare in progress starts again over its window (its samples so far were
+        taken with the old settings' timing) and is reported as restarted, not as done.
         """
         old = self.estimator
         new = self._factory(self.rig, self.values)
         wm_old, wm_new = getattr(old, "wrench_map", None), getattr(new, "wrench_map", None)
+        restarted = False
         if wm_old is not None and wm_new is not None:
             wm_new.bias = wm_old.bias
             wm_new.tare_samples = wm_old.tare_samples
             wm_new.tare_state = "done" if wm_old.tare_samples else "none"
+            if wm_old.tare_state in ("armed", "running"):
+                new.tare(self._tare_window)
+                restarted = True
+                self.counters.tare_restarts += 1
+                self.counters.tare_restarted = True
         self.estimator = new
         self._est_on_wrench = new.on_wrench
-        self.get_logger().info("estimator re-configured (mocap buffers restart; tare bias kept)")
+        self.get_logger().info("estimator rebuilt for the new filter settings (mocap buffers and filters restart; "
+                               + ("the tare in progress restarted)" if restarted else "tare bias kept)"))
 
     # --- diagnostics --------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
@@ -318,7 +382,8 @@ class ContactForceEstimatorNode(Node):
             st.lost = gap.lost
         arr, self._mark = diagnostics.build(time.monotonic(), self.get_clock().now().to_msg(), self.counters,
                                             self._mark, health=health, counters=counters,
-                                            s=diagnostics.Settings.from_values(self.values))
+                                            s=diagnostics.Settings.from_values(self.values),
+                                            contact=self._contact.diagnostics())
         return arr
 
 
