@@ -9,13 +9,12 @@ from __future__ import annotations
 
 import os
 import runpy
-import signal
 import subprocess
 from pathlib import Path
 
 import pytest
 from launch_stub import command_line, console_script, load
-from ros_helpers import wait_for
+from ros_helpers import stop_process, wait_for
 
 from flexmanip_estimator.params import NODE_NAME, SPECS
 
@@ -100,10 +99,5 @@ def test_namespaced_node_gets_the_params_files_values(tmp_path: Path) -> None:
         executor.shutdown()
         probe.destroy_node()
         rclpy.try_shutdown(context=context)
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(15.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        stop_process(proc)
     assert proc.returncode == 0, proc.stdout.read() if proc.stdout else ""

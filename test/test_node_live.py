@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_helpers import wait_for
+from ros_helpers import stop_process, wait_for
 
 rclpy = pytest.importorskip("rclpy")
 
@@ -243,13 +243,7 @@ def live(request, tmp_path_factory: pytest.TempPathFactory):
         yield rig, proc, output
     finally:
         rig.stop()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(15.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5.0)
+        stop_process(proc)
         executor.shutdown()
         rig.destroy_node()
         rclpy.try_shutdown()
