@@ -90,7 +90,8 @@ def _ns(t: Time) -> int:
 class Rig(Node):
     """Publishes the hanging-at-rest inputs from a thread; records estimates and diagnostics."""
 
-    def __init__(self, context: rclpy.context.Context | None = None, ft_hz: float = FT_HZ) -> None:
+    def __init__(self, context: rclpy.context.Context | None = None, ft_hz: float = FT_HZ, *,
+                 outputs: bool = False) -> None:
         super().__init__("fake_rig", context=context)
         self.ft_hz = ft_hz
         qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
@@ -110,9 +111,10 @@ class Rig(Node):
         self.set_params = self.create_client(SetParameters, "/contact_force_estimator/set_parameters")
         self.contact: list[tuple[int, tuple[float, float, float], str]] = []  # stamp, (F_n, F_t, margin), frame
         self.views: list[tuple[int, MarkerArray]] = []
-        self.create_subscription(Vector3Stamped, "/contact_force_estimator/contact_state", self._on_contact,
-                                 QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(MarkerArray, "/contact_force_estimator/visualization", self._on_view, 100)
+        if outputs:  # ~/contact_state doubles the messages this process takes: only where a test reads them
+            self.create_subscription(Vector3Stamped, "/contact_force_estimator/contact_state", self._on_contact,
+                                     QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+            self.create_subscription(MarkerArray, "/contact_force_estimator/visualization", self._on_view, 100)
         self.publish_pose = True
         self.bias = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._stop = threading.Event()
@@ -223,7 +225,7 @@ def spawn_node(params: Path, executor: str) -> tuple[subprocess.Popen, list[str]
 def live(request, tmp_path_factory: pytest.TempPathFactory):
     proc, output, _ = spawn_node(tmp_path_factory.mktemp("node") / "params.yaml", request.param)
     rclpy.init()
-    rig = Rig()
+    rig = Rig(outputs=True)
     executor = SingleThreadedExecutor()
     executor.add_node(rig)
     spin = threading.Thread(target=executor.spin, daemon=True)

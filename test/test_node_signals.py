@@ -50,10 +50,11 @@ def flood():
 def test_signal_while_flooded_exits_zero(flood, tmp_path, executor: str, sig: int) -> None:
     rnd = random.Random(f"{executor}{sig}")
     for attempt in range(REPEATS):
+        t_spawn = time.time_ns()
         proc, output, reader = spawn_node(tmp_path / "params.yaml", executor)
         try:
-            n0 = len(flood.estimates)
-            busy = wait_for(lambda n0=n0: len(flood.estimates) > n0 + 200, timeout=30.0)
+            # stamped after the spawn: this node's estimates, not a backlog of the previous one's
+            busy = wait_for(lambda t=t_spawn: len(flood.estimates_since(t)) > 200, timeout=30.0)
             assert busy, "the node never estimated:\n" + "".join(output)
             time.sleep(rnd.uniform(0.0, 0.3))
             proc.send_signal(sig)
