@@ -58,7 +58,8 @@ def test_test_depends_cover_the_suite() -> None:
 
 
 def test_node_imports_no_plotting_or_bag_library() -> None:
-    code = ("import sys, flexmanip_estimator.ros.node, flexmanip_estimator.estimation.estimator\n"
+    code = ("import sys, flexmanip_estimator.ros.main, flexmanip_estimator.ros.node\n"
+            "import flexmanip_estimator.estimation.estimator\n"
             f"print(sorted(m for m in {OPTIONAL!r} if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, capture_output=True, text=True)
     assert out.stdout.strip() == "[]"
