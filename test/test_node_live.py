@@ -90,8 +90,7 @@ def _ns(t: Time) -> int:
 class Rig(Node):
     """Publishes the hanging-at-rest inputs from a thread; records estimates and diagnostics."""
 
-    def __init__(self, context: rclpy.context.Context | None = None, ft_hz: float = FT_HZ, *,
-                 outputs: bool = False) -> None:
+    def __init__(self, context: rclpy.context.Context | None = None, ft_hz: float = FT_HZ) -> None:
         super().__init__("fake_rig", context=context)
         self.ft_hz = ft_hz
         qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
@@ -111,11 +110,9 @@ class Rig(Node):
         self.set_params = self.create_client(SetParameters, "/contact_force_estimator/set_parameters")
         self.contact: list[tuple[int, tuple[float, float, float], str]] = []  # stamp, (F_n, F_t, margin), frame
         self.views: list[tuple[int, MarkerArray]] = []
-        if outputs:  # ~/contact_state doubles the messages this process takes: only where a test reads them
-            self.create_subscription(Vector3Stamped, "/contact_force_estimator/contact_state", self._on_contact,
-                                     QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
-            self.create_subscription(MarkerArray, "/contact_force_estimator/visualization", self._on_view, 100)
+        self._watching = False
         self.publish_pose = True
+        self.marker_points: np.ndarray | None = None  # (2, 3) world markers instead of the straight link's
         self.bias = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -125,6 +122,16 @@ class Rig(Node):
         f = msg.wrench.force
         with self.lock:
             self.estimates.append((_ns(msg.header.stamp), rx, (f.x, f.y, f.z), msg.header.frame_id))
+
+    def watch_outputs(self) -> None:
+        """Subscribe to ~/contact_state and ~/visualization (once; they double the messages this process takes,
+        which the latency test must not see) and wait until both deliver."""
+        if not self._watching:
+            self._watching = True
+            self.create_subscription(Vector3Stamped, "/contact_force_estimator/contact_state", self._on_contact,
+                                     QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+            self.create_subscription(MarkerArray, "/contact_force_estimator/visualization", self._on_view, 100)
+        assert wait_for(lambda: self.contact and self.views, timeout=20.0), "no ~/contact_state or ~/visualization"
 
     def _on_contact(self, msg: Vector3Stamped) -> None:
         v = msg.vector
@@ -175,6 +182,10 @@ class Rig(Node):
                 k_mocap += 1
                 st = _time(stamp)
                 twist.header.stamp = markers.header.stamp = st
+                pts = self.marker_points
+                if pts is not None:
+                    for mp, x in zip(markers.poses, pts.tolist(), strict=True):
+                        mp.position.x, mp.position.y, mp.position.z = x
                 if self.publish_pose:
                     pose.header.stamp = st
                     self.pub_pose.publish(pose)
@@ -225,7 +236,7 @@ def spawn_node(params: Path, executor: str) -> tuple[subprocess.Popen, list[str]
 def live(request, tmp_path_factory: pytest.TempPathFactory):
     proc, output, _ = spawn_node(tmp_path_factory.mktemp("node") / "params.yaml", request.param)
     rclpy.init()
-    rig = Rig(outputs=True)
+    rig = Rig()
     executor = SingleThreadedExecutor()
     executor.add_node(rig)
     spin = threading.Thread(target=executor.spin, daemon=True)
@@ -360,6 +371,7 @@ def test_tare_removes_constant_input_bias(live) -> None:
 def test_contact_state_beside_every_estimate(live) -> None:
     """~/contact_state: one per estimate, same stamp, world; default n = +z, mu = 0: (F_n = -lambda_z, 0, 0)."""
     rig, _, _ = live
+    rig.watch_outputs()
     t0 = time.time_ns() + int(0.2 * NS)
     time.sleep(1.2)
     t1 = time.time_ns()
@@ -391,6 +403,7 @@ def _set(rig: Rig, **values: object) -> None:
 def test_friction_margin_warns_for_a_pulling_contact(live) -> None:
     """The hanging rig's stand underside (n = -z) with mu = 0.5: F_n < 0, margin mu F_n < margin_warn: WARN."""
     rig, _, _ = live
+    rig.watch_outputs()
     _set(rig, contact__normal=[0.0, 0.0, -1.0], contact__friction_coefficient=0.5)
     try:
         t0 = time.time_ns() + int(0.1 * NS)
@@ -418,19 +431,27 @@ def test_friction_margin_warns_for_a_pulling_contact(live) -> None:
         _set(rig, contact__normal=[0.0, 0.0, 1.0], contact__friction_coefficient=0.0)
 
 
+def _views_over_one_second(rig: Rig) -> list[tuple[int, MarkerArray]]:
+    """The MarkerArrays stamped in the next second (waiting for them: a loaded node may lag)."""
+    rig.watch_outputs()
+    t0 = time.time_ns()
+    t1 = t0 + NS
+    assert wait_for(lambda: rig.views and rig.views[-1][0] >= t1, timeout=20.0), "no ~/visualization"
+    with rig.lock:
+        views = [v for v in rig.views if t0 <= v[0] < t1]
+    assert len(views) >= 10, f"{len(views)} MarkerArrays in 1 s"
+    return views
+
+
 def test_visualization_at_rest(live) -> None:
     """~/visualization: <= 30 Hz by stamp, world; the centreline ends at P_C and passes the measured markers."""
     rig, _, _ = live
-    t0 = time.time_ns()
-    time.sleep(1.0)
-    with rig.lock:
-        views = [v for v in rig.views if v[0] >= t0]
-    assert len(views) >= 10, f"{len(views)} MarkerArrays in 1 s"
+    views = _views_over_one_second(rig)
     stamps = [v[0] for v in views]
     gaps = np.diff(stamps) * 1e-9
     print(f"\n{len(views)} MarkerArrays in 1 s, smallest stamp gap {gaps.min() * 1e3:.1f} ms")
     assert gaps.min() >= 1.0 / 30.0 - 1e-9
-    d = wait_for(lambda: rig.latest_diag(t0), timeout=15.0)
+    d = wait_for(lambda: rig.latest_diag(stamps[0]), timeout=15.0)
     resid = float({kv.key: kv.value for kv in d["contact_force_estimator: estimator"].values}["marker_residual_rms_m"])
     pc = np.array(RIG.contact_point)
     worst_end = worst_marker = 0.0
@@ -446,6 +467,39 @@ def test_visualization_at_rest(live) -> None:
           f"(fit residual RMS {resid * 1e3:.4f} mm)")
     assert worst_end < 1e-3
     assert worst_marker <= resid + 1e-4
+
+
+def test_visualization_follows_a_bent_link(live) -> None:
+    """Markers of a bent link (the model's own shape): the centreline bends with them and passes them within the
+    fit residual (plus the 32-point polyline's chord error, ~15 µm)."""
+    from flexmanip_estimator.model.link import LinkModel
+
+    rig, _, _ = live
+    link = LinkModel(RIG)
+    ab = np.array([0.03, -0.02])
+    rig.marker_points = link.marker_positions(link.coeffs(link.hanging_tension), ab)  # body = world at rest
+    try:
+        time.sleep(0.5)  # the modal filter settles on the new (a, b)
+        t0 = time.time_ns()
+        views = _views_over_one_second(rig)
+        with rig.lock:
+            diags = [d for rx, d in rig.diags if rx >= t0]
+        assert diags
+        resid = [float(x) for d in diags for x in
+                 {kv.key: kv.value for kv in d["contact_force_estimator: arm markers"].values}["marker_residual"]
+                 .strip("[]").split(",")]
+        worst = 0.0
+        for _, arr in views:
+            by = {m.id: m for m in arr.markers}
+            line = np.array([[p.x, p.y, p.z] for p in by[1].points])
+            measured = np.array([[p.x, p.y, p.z] for p in by[2].points])
+            worst = max(worst, *(distance_to_polyline(m, line) for m in measured))
+            assert np.linalg.norm(line[-1, :2] - ab) < 1e-4  # the tip follows the bending
+        print(f"\nbent link (q = {np.hypot(*ab) * 1e3:.0f} mm): markers off the centreline at most "
+              f"{worst * 1e6:.1f} µm; fit residuals up to {max(resid) * 1e6:.1f} µm")
+        assert worst <= max(resid) + 3e-5
+    finally:
+        rig.marker_points = None
 
 
 def test_sigint_exits_zero(live) -> None:
