@@ -17,7 +17,7 @@ estimator every ``diagnostics.period``.
 
 Beside each estimate ``~/contact_state`` (Vector3Stamped: F_n, ‖F_t‖, friction-cone margin) is
 published, and at most ``visualization.rate`` times per second of estimate stamps
-``~/visualization`` (MarkerArray in world): :mod:`.outputs`.
+``~/visualization`` (MarkerArray in world): :mod:`.outputs`; each only while it has a subscriber.
 
 Run-time parameter changes keep what they can: ``contact.*``, ``visualization.*``, ``log.throttle``,
 ``diagnostics.*`` and ``tare.window`` apply at once; ``max_input_age`` and the ``estimator.*``
@@ -138,7 +138,7 @@ class ContactForceEstimatorNode(Node):
         self._publish = self._pub.publish
         # beside the estimate: its contact state (same rate and QoS) and, rate-limited, what to draw
         self._contact = ContactStateOutput(values)
-        self._publish_contact = self.create_publisher(Vector3Stamped, "~/contact_state", out_qos).publish
+        self._contact_pub = self.create_publisher(Vector3Stamped, "~/contact_state", out_qos)
         self._view = LinkView(self.rig, values)
         self._view_pub = self.create_publisher(MarkerArray, "~/visualization", 5)
         self._pose: tuple[Any, Any] | None = None  # last body pose (position, quaternion), for the view
@@ -219,8 +219,12 @@ class ContactForceEstimatorNode(Node):
         self._publish(self._out)
         self.counters.published += 1
         self.counters.last_estimate = out
-        self._publish_contact(self._contact.update(lam3, msg.header.stamp))
-        if self._view.due(stamp):
+        # Published only to subscribers (0.7 µs to ask; a publish to none costs ~8 µs, a MarkerArray ~0.3 ms);
+        # the contact state is always computed: /diagnostics reports its margin.
+        contact = self._contact.update(lam3, msg.header.stamp)
+        if self._contact_pub.get_subscription_count():
+            self._contact_pub.publish(contact)
+        if self._view.due(stamp) and self._view_pub.get_subscription_count():
             self._publish_view(out, msg.header.stamp)
 
     def _publish_view(self, est: Any, stamp: Any) -> None:
