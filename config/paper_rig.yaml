@@ -3,7 +3,7 @@
 #   ros2 run flexmanip_estimator contact_force_estimator --ros-args \
 #       --params-file install/flexmanip_estimator/share/flexmanip_estimator/config/paper_rig.yaml
 #
-# Names and meanings are the contract's (../shared/contract.md); every parameter with its unit,
+# Names and meanings are those of docs/interfaces.md; every parameter with its unit,
 # range and default is in flexmanip_estimator/params.py (test/test_params_paper_rig.py checks that
 # this file matches it). Parameters left out take their defaults, e.g. the estimator.* group.
 # Copy this file for your rig and put your numbers in.
@@ -16,7 +16,7 @@
 # marker publisher. An ATI Net F/T driver publishes geometry_msgs/WrenchStamped, e.g. on
 # /netft_data (frame_id = its sensor frame: set estimator.input_ft_frame to it). Either set topics.*:
 #
-#   contact_force_estimator:
+#   /**:
 #     ros__parameters:
 #       topics:
 #         body_pose: /vrpn_mocap/flexmanip_body/pose
@@ -34,7 +34,7 @@
 #
 # A best-effort driver connects to the default qos.inputs: sensor_data; keep that unless every
 # publisher is reliable.
-contact_force_estimator:
+/**:  # every node of this params file's command line, under any namespace
   ros__parameters:
     body:
       mass: 1.377                       # kg, m_r of the rigid body
@@ -88,3 +88,12 @@ contact_force_estimator:
       reject_warn: 0.05                 # WARN above this fraction of rejected messages per period
     log:
       throttle: 2.0                     # s between repeated warnings of the same kind
+    # --- ~/contact_state and ~/visualization (docs/interfaces.md) ----------------------------
+    contact:
+      normal: [0.0, 0.0, 1.0]           # outward normal of the contact surface, world. This rig hangs from the
+                                        # stand's underside ([0, 0, -1]): F_n < 0, an attachment, not friction
+      friction_coefficient: 0.0         # mu; 0: no friction-cone margin
+      margin_warn: 0.5                  # N, WARN when mu > 0 and the margin falls below this
+    visualization:
+      enabled: true                     # ~/visualization MarkerArray (RViz: the link, markers, P_C, forces)
+      rate: 30.0                        # Hz at most, by estimate stamp

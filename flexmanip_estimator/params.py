@@ -2,8 +2,9 @@
 
 The node declares its parameters from this table, the replay and the simulator
 read params files through it, and a test checks that ``config/*.yaml`` matches
-it. Names are the dotted names of ``../shared/contract.md``; a params file is
-the usual ``<node>: ros__parameters:`` YAML whose nested keys are these names.
+it, and ``docs/interfaces.md`` carries it as :func:`markdown_table` prints it (a
+test checks that too). A params file is the usual ``/**: ros__parameters:`` (or
+``<node>: ros__parameters:``) YAML whose nested keys are these dotted names.
 No ROS import here.
 """
 
@@ -18,6 +19,9 @@ from typing import Any
 import yaml
 
 NODE_NAME = "contact_force_estimator"
+# Top key of the shipped params files: ROS applies ``/**`` to the node under any namespace (a file keyed
+# by the node name is silently ignored by a namespaced node).
+PARAMS_KEY = "/**"
 
 
 class ParamError(ValueError):
@@ -31,8 +35,9 @@ class ParamSpec:
     ``kind`` is one of ``float``, ``int``, ``bool``, ``str``, ``float[]``.
     ``length`` fixes the length of a ``float[]`` (``None``: any length >= 1).
     ``low``/``high`` bound a number or every element of an array (inclusive
-    unless ``low_open``). ``choices`` restricts a ``str``. ``read_only`` marks
-    the rig's structure, which cannot change at run time.
+    unless ``low_open``). ``choices`` restricts a ``str``. ``nonzero`` refuses a
+    ``float[]`` of (near) zero length (a direction). ``read_only`` marks the rig's
+    structure, which cannot change at run time.
     """
 
     name: str
@@ -46,6 +51,7 @@ class ParamSpec:
     length: int | None = None
     choices: tuple[str, ...] = ()
     read_only: bool = True
+    nonzero: bool = False
 
     def check(self, value: Any) -> Any:
         """Return ``value`` coerced to this parameter's kind, or raise ParamError."""
@@ -75,6 +81,8 @@ class ParamSpec:
                 raise ParamError(f"{where} must have {self.length} elements, got {len(values)}")
             if not values:
                 raise ParamError(f"{where} must not be empty")
+            if self.nonzero and not math.sqrt(sum(v * v for v in values)) > 1e-6:
+                raise ParamError(f"{where} must not be a zero vector, got {values}")
             return values
         raise AssertionError(self.kind)
 
@@ -259,6 +267,23 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        "online); the link cannot stretch, so F/T noise would otherwise land in lambda_z", read_only=False),
     _p("estimator.buffer_size", 512, "int", "samples", "ring-buffer length per mocap stream", low=4,
        high=1000000),
+    # --- contact state and visualization (ros/outputs.py; nothing in the estimator) -----------
+    _p("contact.normal", [0.0, 0.0, 1.0], "float[]", "",
+       "outward normal n of the contact surface in world (normalised by the node): ~/contact_state has "
+       "F_n = -lambda.n. [0, 0, 1]: a floor; the hanging rig's stand underside is [0, 0, -1]",
+       length=3, low=-1.0, high=1.0, nonzero=True, read_only=False),
+    _p("contact.friction_coefficient", 0.0, "float", "",
+       "Coulomb friction coefficient mu of the contact; 0: no friction-cone margin (z of ~/contact_state is 0)",
+       low=0.0, high=10.0, read_only=False),
+    _p("contact.margin_warn", 0.5, "float", "N",
+       "WARN in /diagnostics when mu > 0 and the friction-cone margin mu F_n - |F_t| falls below this",
+       low=-1000.0, high=1000.0, read_only=False),
+    _p("visualization.enabled", True, "bool", "",
+       "publish ~/visualization (MarkerArray: link centreline, markers, contact point, lambda, input force)",
+       read_only=False),
+    _p("visualization.rate", 30.0, "float", "Hz",
+       "highest ~/visualization rate, by estimate stamp (at most one MarkerArray per 1/rate s)",
+       low=0.0, low_open=True, high=30.0, read_only=False),
 )
 
 SPECS: dict[str, ParamSpec] = {p.name: p for p in PARAMETERS}
@@ -298,20 +323,102 @@ def validate(values: Mapping[str, Any], *, allow_unknown: bool = False) -> dict[
 def load_params_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:
     """Read a ROS 2 params file (safe YAML loader) -> flat, validated dict of dotted names.
 
-    Accepts the ``<node_name>: ros__parameters:`` section, or ``/**:`` as ROS does.
+    Accepts the ``/**: ros__parameters:`` section, or ``<node_name>:`` / ``/<node_name>:`` as ROS does.
     """
     path = Path(path)
     try:
         doc = yaml.safe_load(path.read_text(encoding="utf-8"))
     except (OSError, yaml.YAMLError) as exc:
         raise ParamError(f"cannot read params file {path}: {exc}") from None
-    if not isinstance(doc, Mapping):
-        raise ParamError(f"params file {path} is not a YAML mapping")
-    section = None
-    for key in (node_name, "/" + node_name, "/**"):
-        if isinstance(doc.get(key), Mapping) and isinstance(doc[key].get("ros__parameters"), Mapping):
-            section = doc[key]["ros__parameters"]
-            break
+    section = params_section(doc, node_name)
     if section is None:
-        raise ParamError(f"params file {path} has no '{node_name}: ros__parameters:' section")
+        raise ParamError(f"params file {path} has no '{PARAMS_KEY}: ros__parameters:' (or '{node_name}:') section")
     return validate(flatten(section))
+
+
+def params_section(doc: Any, node_name: str = NODE_NAME) -> dict[str, Any] | None:
+    """The ``ros__parameters`` mapping of a params-file document (under ``/**``, ``<node>`` or ``/<node>``)."""
+    if not isinstance(doc, Mapping):
+        return None
+    for key in (PARAMS_KEY, node_name, "/" + node_name):
+        if isinstance(doc.get(key), Mapping) and isinstance(doc[key].get("ros__parameters"), Mapping):
+            return doc[key]["ros__parameters"]
+    return None
+
+
+def params_document(tree: Mapping[str, Any]) -> dict[str, Any]:
+    """A params-file document (``/**: ros__parameters:``) holding the nested mapping ``tree``."""
+    return {PARAMS_KEY: {"ros__parameters": dict(tree)}}
+
+
+def _fmt_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_fmt_value(v) for v in value) + "]"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def _fmt_range(spec: ParamSpec) -> str:
+    parts: list[str] = []
+    if spec.length is not None:
+        parts.append(f"{spec.length} elements")
+    if spec.low is not None:
+        parts.append(f"{'>' if spec.low_open else '>='} {spec.low:g}")
+    if spec.high is not None:
+        parts.append(f"<= {spec.high:g}")
+    if spec.choices:
+        parts.append(" \\| ".join(spec.choices))
+    return ", ".join(parts)
+
+
+# Live parameters whose change rebuilds the node's Estimator (``Estimator.reconfigure`` refuses them: the
+# filters' state depends on them); test_node_params.py checks the node does exactly this.
+REBUILDS_ESTIMATOR = frozenset({"estimator.twist_cutoff", "estimator.ab_rate_cutoff", "estimator.ab_rate_model",
+                                "estimator.ab_noise_ref", "estimator.input_smoothing"})
+
+
+def run_time_effect(spec: ParamSpec) -> str:
+    """What setting ``spec`` on a running node does (the node applies it so; docs/interfaces.md lists it)."""
+    if spec.read_only:
+        return "read-only"
+    if spec.name in REBUILDS_ESTIMATOR:
+        return "live: restarts buffers and filters"
+    if spec.name == "tare.window":
+        return "live: the next ~/tare"
+    return "live"
+
+
+def markdown_table(specs: tuple[ParamSpec, ...] = PARAMETERS) -> str:
+    """The parameter table as the Markdown of docs/interfaces.md (one row per parameter)."""
+    rows = ["| parameter | type | default | unit | range | at run time | meaning |",
+            "|---|---|---|---|---|---|---|"]
+    for p in specs:
+        meaning = p.description.replace("|", "\\|")
+        rows.append(f"| `{p.name}` | {p.kind} | `{_fmt_value(p.default)}` | {p.unit} | {_fmt_range(p)} | "
+                    f"{run_time_effect(p)} | {meaning} |")
+    return "\n".join(rows) + "\n"
+
+
+DOC_BEGIN, DOC_END = "<!-- parameters:begin -->\n", "<!-- parameters:end -->"
+
+
+def with_table(doc: str) -> str:
+    """``doc`` (docs/interfaces.md) with the text between its parameter markers replaced by the table."""
+    head, sep, rest = doc.partition(DOC_BEGIN)
+    _, sep2, tail = rest.partition(DOC_END)
+    if not (sep and sep2):
+        raise ValueError("no parameter markers in the document")
+    return head + DOC_BEGIN + markdown_table() + DOC_END + tail
+
+
+if __name__ == "__main__":  # python -m flexmanip_estimator.params [docs/interfaces.md]: print or update
+    import sys
+
+    if len(sys.argv) > 1:
+        doc_path = Path(sys.argv[1])
+        doc_path.write_text(with_table(doc_path.read_text(encoding="utf-8")), encoding="utf-8")
+    else:
+        print(markdown_table(), end="")

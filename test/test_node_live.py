@@ -16,19 +16,25 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
-from ros_helpers import wait_for
+from ros_helpers import stop_process, wait_for
 
 rclpy = pytest.importorskip("rclpy")
 
 from builtin_interfaces.msg import Time  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus  # noqa: E402
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, WrenchStamped  # noqa: E402
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, Vector3Stamped, WrenchStamped  # noqa: E402
+from rcl_interfaces.msg import Parameter as ParameterMsg  # noqa: E402
+from rcl_interfaces.msg import ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
+from visualization_msgs.msg import MarkerArray  # noqa: E402
 
+from flexmanip_estimator.centreline import distance_to_polyline  # noqa: E402
 from flexmanip_estimator.rig import RigParams  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -101,7 +107,12 @@ class Rig(Node):
                                  QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
         self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
         self.tare = self.create_client(Trigger, "/contact_force_estimator/tare")
+        self.set_params = self.create_client(SetParameters, "/contact_force_estimator/set_parameters")
+        self.contact: list[tuple[int, tuple[float, float, float], str]] = []  # stamp, (F_n, F_t, margin), frame
+        self.views: list[tuple[int, MarkerArray]] = []
+        self._watching = False
         self.publish_pose = True
+        self.marker_points: np.ndarray | None = None  # (2, 3) world markers instead of the straight link's
         self.bias = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -111,6 +122,25 @@ class Rig(Node):
         f = msg.wrench.force
         with self.lock:
             self.estimates.append((_ns(msg.header.stamp), rx, (f.x, f.y, f.z), msg.header.frame_id))
+
+    def watch_outputs(self) -> None:
+        """Subscribe to ~/contact_state and ~/visualization (once; they double the messages this process takes,
+        which the latency test must not see) and wait until both deliver."""
+        if not self._watching:
+            self._watching = True
+            self.create_subscription(Vector3Stamped, "/contact_force_estimator/contact_state", self._on_contact,
+                                     QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+            self.create_subscription(MarkerArray, "/contact_force_estimator/visualization", self._on_view, 100)
+        assert wait_for(lambda: self.contact and self.views, timeout=20.0), "no ~/contact_state or ~/visualization"
+
+    def _on_contact(self, msg: Vector3Stamped) -> None:
+        v = msg.vector
+        with self.lock:
+            self.contact.append((_ns(msg.header.stamp), (v.x, v.y, v.z), msg.header.frame_id))
+
+    def _on_view(self, msg: MarkerArray) -> None:
+        with self.lock:
+            self.views.append((_ns(msg.markers[0].header.stamp), msg))
 
     def _on_diag(self, msg: DiagnosticArray) -> None:
         with self.lock:
@@ -152,6 +182,10 @@ class Rig(Node):
                 k_mocap += 1
                 st = _time(stamp)
                 twist.header.stamp = markers.header.stamp = st
+                pts = self.marker_points
+                if pts is not None:
+                    for mp, x in zip(markers.poses, pts.tolist(), strict=True):
+                        mp.position.x, mp.position.y, mp.position.z = x
                 if self.publish_pose:
                     pose.header.stamp = st
                     self.pub_pose.publish(pose)
@@ -222,13 +256,7 @@ def live(request, tmp_path_factory: pytest.TempPathFactory):
         yield rig, proc, output
     finally:
         rig.stop()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(15.0)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5.0)
+        stop_process(proc)
         executor.shutdown()
         rig.destroy_node()
         rclpy.try_shutdown()
@@ -338,6 +366,140 @@ def test_tare_removes_constant_input_bias(live) -> None:
     for _, _, (fx, fy, fz), _ in tared:
         assert abs(fx) < 0.05 and abs(fy) < 0.05
         assert fz == pytest.approx(LAM_Z, abs=0.05)
+
+
+def test_contact_state_beside_every_estimate(live) -> None:
+    """~/contact_state: one per estimate, same stamp, world; default n = +z, mu = 0: (F_n = -lambda_z, 0, 0)."""
+    rig, _, _ = live
+    rig.watch_outputs()
+    t0 = time.time_ns() + int(0.2 * NS)
+    time.sleep(1.2)
+    t1 = time.time_ns()
+    wait_for(lambda: rig.estimates_since(t1), timeout=15.0)
+    time.sleep(0.2)
+    with rig.lock:
+        est = {e[0]: e[2] for e in rig.estimates if t0 <= e[0] < t1}
+        cs = {c[0]: c for c in rig.contact if t0 <= c[0] < t1}
+    print(f"\n{len(cs)} contact states for {len(est)} estimates")
+    assert est and set(cs) == set(est)
+    for stamp, (_, (fn, ft, margin), frame) in cs.items():
+        assert frame == "world"
+        assert fn == pytest.approx(-est[stamp][2], abs=1e-9) and fn == pytest.approx(-LAM_Z, abs=0.05)
+        assert ft < 0.05 and margin == 0.0
+
+
+def _set(rig: Rig, **values: object) -> None:
+    params = []
+    for name, value in values.items():
+        v = (ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=value)
+             if isinstance(value, list) else ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value))
+        params.append(ParameterMsg(name=name.replace("__", "."), value=v))
+    assert rig.set_params.wait_for_service(timeout_sec=10.0)
+    fut = rig.set_params.call_async(SetParameters.Request(parameters=params))
+    assert wait_for(fut.done, timeout=15.0), "set_parameters did not answer"
+    assert all(r.successful for r in fut.result().results), fut.result().results
+
+
+def test_friction_margin_warns_for_a_pulling_contact(live) -> None:
+    """The hanging rig's stand underside (n = -z) with mu = 0.5: F_n < 0, margin mu F_n < margin_warn: WARN."""
+    rig, _, _ = live
+    rig.watch_outputs()
+    _set(rig, contact__normal=[0.0, 0.0, -1.0], contact__friction_coefficient=0.5)
+    try:
+        t0 = time.time_ns() + int(0.1 * NS)
+
+        def warned():
+            d = rig.latest_diag(t0 + int(0.3 * NS))
+            st = None if d is None else d["contact_force_estimator: estimator"]
+            return st if st is not None and st.level == DiagnosticStatus.WARN and "margin" in st.message else None
+
+        st = wait_for(warned, timeout=15.0)
+        assert st is not None, "no WARN for the friction margin"
+        assert "attachment" in st.message
+        values = {kv.key: kv.value for kv in st.values}
+        def since_change():
+            with rig.lock:
+                return [c for c in rig.contact if c[0] >= t0]
+
+        cs = wait_for(since_change, timeout=10.0)
+        assert cs, "no ~/contact_state after the parameter change"
+        fn, ft, margin = cs[-1][1]
+        print(f"\nF_n {fn:.3f} N, F_t {ft:.4f} N, margin {margin:.3f} N (min in period "
+              f"{values['contact.margin_min_N']} N); diagnostics: {st.message}")
+        assert fn == pytest.approx(LAM_Z, abs=0.05) and margin == pytest.approx(0.5 * fn - ft, abs=1e-9)
+    finally:
+        _set(rig, contact__normal=[0.0, 0.0, 1.0], contact__friction_coefficient=0.0)
+
+
+def _views_over_one_second(rig: Rig) -> list[tuple[int, MarkerArray]]:
+    """The MarkerArrays stamped in the next second (waiting for them: a loaded node may lag)."""
+    rig.watch_outputs()
+    t0 = time.time_ns()
+    t1 = t0 + NS
+    assert wait_for(lambda: rig.views and rig.views[-1][0] >= t1, timeout=20.0), "no ~/visualization"
+    with rig.lock:
+        views = [v for v in rig.views if t0 <= v[0] < t1]
+    assert len(views) >= 10, f"{len(views)} MarkerArrays in 1 s"
+    return views
+
+
+def test_visualization_at_rest(live) -> None:
+    """~/visualization: <= 30 Hz by stamp, world; the centreline ends at P_C and passes the measured markers."""
+    rig, _, _ = live
+    views = _views_over_one_second(rig)
+    stamps = [v[0] for v in views]
+    gaps = np.diff(stamps) * 1e-9
+    print(f"\n{len(views)} MarkerArrays in 1 s, smallest stamp gap {gaps.min() * 1e3:.1f} ms")
+    assert gaps.min() >= 1.0 / 30.0 - 1e-9
+    d = wait_for(lambda: rig.latest_diag(stamps[0]), timeout=15.0)
+    resid = float({kv.key: kv.value for kv in d["contact_force_estimator: estimator"].values}["marker_residual_rms_m"])
+    pc = np.array(RIG.contact_point)
+    worst_end = worst_marker = 0.0
+    for _, arr in views:
+        by = {m.ns + str(m.id): m for m in arr.markers}
+        assert all(m.header.frame_id == "world" for m in arr.markers)
+        line = np.array([[p.x, p.y, p.z] for p in by["flexmanip1"].points])
+        measured = np.array([[p.x, p.y, p.z] for p in by["flexmanip2"].points])
+        assert len(measured) == 2
+        worst_end = max(worst_end, float(np.linalg.norm(line[-1] - pc)))
+        worst_marker = max(worst_marker, *(distance_to_polyline(m, line) for m in measured))
+    print(f"centreline end vs P_C: {worst_end * 1e3:.4f} mm; markers off the line: {worst_marker * 1e3:.4f} mm "
+          f"(fit residual RMS {resid * 1e3:.4f} mm)")
+    assert worst_end < 1e-3
+    assert worst_marker <= resid + 1e-4
+
+
+def test_visualization_follows_a_bent_link(live) -> None:
+    """Markers of a bent link (the model's own shape): the centreline bends with them and passes them within the
+    fit residual (plus the 32-point polyline's chord error, ~15 µm)."""
+    from flexmanip_estimator.model.link import LinkModel
+
+    rig, _, _ = live
+    link = LinkModel(RIG)
+    ab = np.array([0.03, -0.02])
+    rig.marker_points = link.marker_positions(link.coeffs(link.hanging_tension), ab)  # body = world at rest
+    try:
+        time.sleep(0.5)  # the modal filter settles on the new (a, b)
+        t0 = time.time_ns()
+        views = _views_over_one_second(rig)
+        with rig.lock:
+            diags = [d for rx, d in rig.diags if rx >= t0]
+        assert diags
+        resid = [float(x) for d in diags for x in
+                 {kv.key: kv.value for kv in d["contact_force_estimator: arm markers"].values}["marker_residual"]
+                 .strip("[]").split(",")]
+        worst = 0.0
+        for _, arr in views:
+            by = {m.id: m for m in arr.markers}
+            line = np.array([[p.x, p.y, p.z] for p in by[1].points])
+            measured = np.array([[p.x, p.y, p.z] for p in by[2].points])
+            worst = max(worst, *(distance_to_polyline(m, line) for m in measured))
+            assert np.linalg.norm(line[-1, :2] - ab) < 1e-4  # the tip follows the bending
+        print(f"\nbent link (q = {np.hypot(*ab) * 1e3:.0f} mm): markers off the centreline at most "
+              f"{worst * 1e6:.1f} µm; fit residuals up to {max(resid) * 1e6:.1f} µm")
+        assert worst <= max(resid) + 3e-5
+    finally:
+        rig.marker_points = None
 
 
 def test_sigint_exits_zero(live) -> None:

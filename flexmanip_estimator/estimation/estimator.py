@@ -675,3 +675,36 @@ class Estimator:
             contact_point_samples=self._cp_n, tare_state=wm.tare_state, tare_bias=wm.bias.tolist(),
             tare_samples=wm.tare_samples, time_resets=self.time_resets, last_reset=self._last_reset,
             pending=len(self._pending), counters=dict(self.counters), filter=extra)
+
+    def reconfigure(self, config: EstimatorConfig | Mapping[str, Any]) -> bool:
+        """Apply new settings in place if they leave buffers, filters and the tare valid; False if not.
+
+        Limits, thresholds, ``input_ft_frame``, ``q_eps``, ``marker_residual_max``, the alignment lags and
+        ``max_input_age`` (and for the state filter ``mocap_lag*``, ``warmup_*``) take effect from the next
+        sample, nothing reset. A change of the filters (``twist_cutoff``, ``ab_rate_cutoff``,
+        ``ab_rate_model``, ``ab_noise_ref``, ``state``, ``input_smoothing``), ``buffer_size`` or the frames
+        needs a new Estimator: nothing is applied and False is returned.
+        """
+        if not isinstance(config, EstimatorConfig):
+            config = EstimatorConfig.from_params(config)
+        rebuild = ("twist_cutoff", "ab_rate_cutoff", "ab_rate_model", "ab_noise_ref", "buffer_size",
+                   "frame_world", "frame_body", "state", "input_smoothing", "contact_point_sigma")
+        if any(getattr(config, f) != getattr(self.config, f) for f in rebuild):
+            return False
+        self.config = config
+        self.fitter.q_eps = float(config.q_eps)
+        self.fitter.residual_max = float(config.marker_residual_max)
+        self.timeline.max_age_ns = round(config.max_input_age * 1e9)
+        self.timeline.set_lags(config.lag_pose, config.lag_twist, config.lag_markers)
+        self._age_ns = round(config.max_input_age * 1e9)
+        self._future_ns = round(config.future_tolerance * 1e9)
+        self._reset_ns = round(config.time_reset_threshold * 1e9)
+        if self._filter_mode:
+            fc = self._fusion.cfg
+            fc.max_input_age_ns = self._age_ns
+            fc.mocap_lag, fc.lag_max = config.mocap_lag, config.mocap_lag_max
+            fc.warmup_rate_sigma, fc.warmup_angular_sigma = config.warmup_rate_sigma, config.warmup_angular_sigma
+            fc.warmup_contact_sigma = config.warmup_contact_sigma
+            if config.mocap_lag >= 0:
+                self._fusion.lag_ns = round(config.mocap_lag * 1e9)
+        return True

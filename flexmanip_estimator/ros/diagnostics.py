@@ -10,7 +10,7 @@ No node needed (test_ros_diagnostics.py).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -65,6 +65,8 @@ class NodeCounters:
     wrench_rejected: dict[str, int] = field(default_factory=dict)  # input wrenches without an estimate, by reason
     tare_requests: int = 0
     diagnostics_errors: int = 0  # periods whose array could not be built (the node's timer guard)
+    tare_restarts: int = 0  # tares in progress restarted because a parameter change rebuilt the estimator
+    tare_restarted: bool = False  # the tare in progress is such a restart (until the next ~/tare)
     last_estimate: ForceEstimate | None = None  # the last published one
 
 
@@ -103,10 +105,12 @@ class Settings:
 
 
 def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Health | None,
-          counters: Mapping[str, int], s: Settings) -> tuple[DiagnosticArray, Mark]:
+          counters: Mapping[str, int], s: Settings,
+          contact: tuple[Sequence[str], Sequence[tuple[str, str]]] = ((), ())) -> tuple[DiagnosticArray, Mark]:
     """The DiagnosticArray at monotonic time ``now`` (header ``stamp``), and the :class:`Mark` for the next one.
 
-    ``health``: the estimator's health (None: it failed); ``counters``: its counters.
+    ``health``: the estimator's health (None: it failed); ``counters``: its counters; ``contact``: the
+    contact state's (warnings, key/values) (:meth:`.outputs.ContactStateOutput.diagnostics`).
     """
     dt = max(now - since.t, 1e-6)
     arr = DiagnosticArray()
@@ -155,7 +159,8 @@ def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Heal
         if health is not None:
             values += _input_health(health, key)
         arr.status.append(_status(f"{NODE_NAME}: {endpoint.human}", s.hardware_id, level, msg, values))
-    arr.status.append(_estimator_status(c, since, dt, wrenches_period, health=health, counters=counters, s=s))
+    arr.status.append(_estimator_status(c, since, dt, wrenches_period, health=health, counters=counters, s=s,
+                                        contact=contact))
     mark = Mark(now, received, rejected, stale, c.published, dict(c.wrench_rejected))
     return arr, mark
 
@@ -178,11 +183,13 @@ def _estimator_health(h: Health) -> list[tuple[str, str]]:
             ("contact_point_samples", _fmt(h.contact_point_samples)), ("last_reset", _fmt(h.last_reset)),
             ("newest_stamp_ns", _fmt(h.newest_stamp_ns)), ("pending", _fmt(h.pending)),
             ("tare.bias", _fmt(h.tare_bias)), ("tare.samples", _fmt(h.tare_samples)),
-            ("tare.state", _fmt(h.tare_state)), ("time_resets", _fmt(h.time_resets))]
+            ("tare.state", _fmt(h.tare_state)), ("time_resets", _fmt(h.time_resets)),
+            *((f"filter.{k}", _fmt(v)) for k, v in sorted(h.filter.items()))]
 
 
 def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: int, *, health: Health | None,
-                      counters: Mapping[str, int], s: Settings) -> DiagnosticStatus:
+                      counters: Mapping[str, int], s: Settings,
+                      contact: tuple[Sequence[str], Sequence[tuple[str, str]]]) -> DiagnosticStatus:
     pub_period = c.published - since.published
     n_drop = sum(c.wrench_rejected.values())
     by_reason = {r: k - since.wrench_rejected.get(r, 0) for r, k in c.wrench_rejected.items()}
@@ -202,14 +209,17 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
         levels.append((WARN, f"high marker-fit residual {rms * 1e3:.1f} mm"))
     if math.isfinite(cond) and cond > s.cond_warn:
         levels.append((WARN, f"ill-conditioned solve (cond {cond:.3g})"))
+    levels += [(WARN, w) for w in contact[0]]
     if levels:
         level = max(lv for lv, _ in levels)
         msg = "; ".join(m for lv, m in levels if lv == level)
     else:
         level, msg = OK, f"{pub_period / dt:.0f} estimates/s"
+    if health is not None and health.filter.get("warming_up") and wrenches_period:
+        msg += "; state filter warming up (no estimate until its covariance is below the thresholds)"
     tare_state = health.tare_state if health is not None else None
     if tare_state in ("armed", "running"):
-        msg += f"; tare {tare_state}"
+        msg += f"; tare {tare_state}" + (" (restarted after a parameter change)" if c.tare_restarted else "")
     values = [
         ("estimate_topic", s.estimate_topic),
         ("estimates_per_s", f"{pub_period / dt:.1f}"),
@@ -227,8 +237,10 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
             ("alpha_defined", _fmt(est.alpha_defined)),
         ]
     values.append(("tare_requests", str(c.tare_requests)))
+    values.append(("tare_restarts", str(c.tare_restarts)))
     if c.diagnostics_errors:
         values.append(("diagnostics_errors", str(c.diagnostics_errors)))
+    values += list(contact[1])
     if health is not None:
         values += _estimator_health(health)
     values += [(f"counter.{k}", str(n)) for k, n in sorted(counters.items()) if n]
