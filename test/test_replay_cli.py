@@ -39,10 +39,12 @@ def test_hanging_at_rest_error_is_zero(work, bag, capsys):
     assert rep["inputs"] == 1500
     assert rep["estimates"] >= 1400
     assert rep["seconds"] == pytest.approx(1.5, abs=0.01)
+    # at rest and noise-free the state filter is exact but for the tare's end (the model was driven by the
+    # running mean's deviation during the window): a few µN
     for ax in ("x", "y", "z", "norm"):
         for k in ("rmse", "max_abs", "p99_abs"):
-            assert rep["error"][ax][k] < 1e-6, (ax, k, rep["error"][ax])
-            assert rep["error_truth"][ax][k] < 1e-6
+            assert rep["error"][ax][k] < 1e-5, (ax, k, rep["error"][ax])
+            assert rep["error_truth"][ax][k] < 1e-5
     # scored only after the tare window, against the fixture's measured force
     assert rep["scored_from_s"] == pytest.approx(0.5)
     assert rep["matched"] >= 900
@@ -62,7 +64,9 @@ def test_tare_window_zero_keeps_the_bias(work, capsys):
     assert rc == 0, err
     rep = json.loads(out_json.read_text())
     assert rep["tare"]["bias"] == [0.0] * 6
-    assert rep["error"]["z"]["rmse"] == pytest.approx(0.5, abs=1e-6)  # the F/T z bias goes straight into lambda_z
+    # the F/T z bias goes (almost) straight into lambda_z; the state filter's model also moves the body a
+    # little with the biased wrench, which the mocap pulls back: within 1 %
+    assert rep["error"]["z"]["rmse"] == pytest.approx(0.5, abs=5e-3)
     assert "baselines" not in rep
 
 
@@ -132,7 +136,7 @@ def test_empty_and_non_bags_exit_2(tmp_path, capsys):
     assert_one_line_error(rc, err)
 
 
-@pytest.mark.parametrize("role", ["twist", "input_wrench"])
+@pytest.mark.parametrize("role", ["pose", "input_wrench"])
 def test_missing_input_topic_exit_2_names_it(tmp_path, capsys, role):
     fx.write_params(tmp_path / "p.yaml")
     bag = fx.write_bag(tmp_path / "bag", omit=(role,), seconds=0.3)
@@ -140,11 +144,23 @@ def test_missing_input_topic_exit_2_names_it(tmp_path, capsys, role):
     assert_one_line_error(rc, err, fx.TOPICS[role])
 
 
+@pytest.mark.parametrize("role", ["twist", "markers"])
+def test_twist_and_markers_are_optional(tmp_path, capsys, role):
+    """The state filter needs the pose and the input wrench; a twist or markers are extra evidence."""
+    fx.write_params(tmp_path / "p.yaml")
+    bag = fx.write_bag(tmp_path / "bag", omit=(role,), seconds=1.0)
+    out_json = tmp_path / "o.json"
+    rc, _, err = run([bag, "--params", tmp_path / "p.yaml", "--json", out_json, "--no-baseline"], capsys)
+    assert rc == 0, err
+    rep = json.loads(out_json.read_text())
+    assert rep["estimates"] >= 0.9 * rep["inputs"]
+
+
 def test_topic_names_come_from_the_params(tmp_path, capsys):
-    fx.write_params(tmp_path / "p.yaml", fx.PARAMS_YAML + "    topics:\n      body_twist: /other/twist\n")
+    fx.write_params(tmp_path / "p.yaml", fx.PARAMS_YAML + "    topics:\n      body_pose: /other/pose\n")
     bag = fx.write_bag(tmp_path / "bag", seconds=0.3)
     rc, _, err = run([bag, "--params", tmp_path / "p.yaml"], capsys)
-    assert_one_line_error(rc, err, "/other/twist", "topics.body_twist")
+    assert_one_line_error(rc, err, "/other/pose", "topics.body_pose")
 
 
 def test_bad_params_file_exit_2(work, tmp_path, capsys):
@@ -190,7 +206,7 @@ def test_through_node_on_the_resting_bag(work, capsys):
     assert tn["estimates"] > 0 and tn["common"] == tn["estimates"] - tn["extra"]
     # a body at rest: whatever the scheduling, the node's estimates equal the offline ones
     assert tn["n_diff_over_1e-6"] == 0
-    assert tn["error"]["z"]["max_abs"] < 1e-6
+    assert tn["error"]["z"]["max_abs"] < 1e-5  # see test_hanging_at_rest_error_is_zero
     assert tn["tare_answer"].startswith("tare started")
     assert tn["latency_s"]["n"] == tn["estimates"] and tn["latency_s"]["p50"] > 0
     assert tn["node_exit_code"] == 0

@@ -484,11 +484,17 @@ class Estimator:
     def _wrench_filtered(self, t: int, f: np.ndarray, m: np.ndarray) -> Estimate | Rejection:
         """``estimator.state: filter``: the constrained-state filter at the F/T stamp (estimation/fusion.py)."""
         wm = self.wrench_map
+        # A tare means the handle is released: the true input wrench is zero while it runs. The model is then
+        # driven by the sensor's deviation from the mean so far, not by the bias being measured (else it
+        # accelerates the body with the bias and the mocap has to pull it back); the smoother sees the
+        # bias-corrected signal throughout, so the end of the tare is no step for it.
+        mean = wm.running_mean()
+        bias = wm.bias
+        z = np.concatenate((f, m)) - (bias if mean is None else mean)
         if self._smoother is not None:
-            z = self._smoother.update(t, np.concatenate((f, m)))
-            tau = wm.tau(z[:3], z[3:])
-        else:
-            tau = wm.tau(f, m)
+            z = self._smoother.update(t, z)
+        z = z + bias  # WrenchMap.tau subtracts the bias again
+        tau = wm.tau(z[:3], z[3:])
         try:
             reason, node = self._fusion.at_wrench(t, tau)
         except self._model_errors as exc:

@@ -67,6 +67,12 @@ class WrenchMap:
         self._tare_n += 1
         return False
 
+    def running_mean(self) -> np.ndarray | None:
+        """Mean raw wrench (6,) of the tare in progress so far, or None (no tare running)."""
+        if self.tare_state != "running":
+            return None
+        return self._tare_ref + self._tare_sum / max(self._tare_n, 1)
+
     def tau(self, force: Vec, torque: Vec) -> np.ndarray:
         """τ (6,) at the body origin in body axes from the raw sensor-frame force / torque."""
         b = self._bias_list
