@@ -22,7 +22,9 @@ THROUGH_NODE_S = 3.0  # > tare window; keeps the through-node tests to a few sec
 RMSE_MAX = 0.15
 P99_Z_MAX = 0.5
 NAIVE_RATIO_MAX = 0.5
-ALIGNMENT_LAGS = {"lag_pose": 0.02, "lag_twist": 0.04, "lag_markers": 0.02}  # s, > the bags' transport delays
+# s, above the bags' transport delays (mocap 3-8 ms; the twist, stamped mid-window, up to 33 ms at 120 Hz)
+ALIGNMENT_LAGS = {"mocap_lag": 0.04}
+LIVE_VS_OFFLINE_MAX = 0.05  # N, with the default (measured) lag: issue 12's target
 
 pytestmark = pytest.mark.skipif(not BAGS, reason="no bundled bags in bags/ yet (sim/ writes them)")
 
@@ -71,7 +73,7 @@ def through_node(request, tmp_path_factory):
 
     bag = request.param
     # Live, topics interleave differently from the recording (mocap is 3-8 ms late, the tracker's
-    # twist another half window); alignment lags above those delays make every estimate use the same
+    # twist another half window); a fixed mocap lag above those delays makes every estimate use the same
     # samples whatever the arrival order, so node and replay must agree to the last bit.
     pfile = tmp_path_factory.mktemp("params") / f"{bag.name}.lagged.yaml"
     doc = yaml.safe_load(params_of(bag).read_text(encoding="utf-8"))
@@ -122,3 +124,19 @@ def test_through_node_waits_for_a_publisher_on_each_input() -> None:
     assert _inputs_known(arr("1", "0", "1", "1")) is False  # the twist's writer not matched yet
     assert _inputs_known(arr("1", "1", "1")) is False  # an input missing from the array
     assert _inputs_known(arr("1", "1", "1", "1", key="other")) is None  # an older node: no such key
+
+
+@pytest.mark.skipif(not (BAGS_DIR / "gentle").is_dir(), reason="bundled bag gentle missing")
+def test_through_node_default_lag_close_to_offline():
+    """The shipped defaults (mocap lag measured online, 5 ms steps): live estimates within 50 mN of offline."""
+    from flexmanip_estimator.replay.through_node import run_through_node
+
+    bag = BAGS_DIR / "gentle"
+    params = load_params_file(params_of(bag))
+    data = core.run_replay(bag, params, tare_window_s=TARE_S, until_s=THROUGH_NODE_S, baseline=False)
+    rep = run_through_node(bag, params_of(bag), params, data, rate=1.0, tare_window_s=TARE_S,
+                           until_s=THROUGH_NODE_S, timeout_s=30.0)
+    print(f"\nlive vs offline, default lag: max |difference| {rep['max_abs_diff_vs_offline'] * 1e3:.2f} mN over "
+          f"{rep['common']} common estimates, {rep['missing']} missing")
+    assert rep["common"] >= 0.99 * rep["offline_estimates"]
+    assert rep["max_abs_diff_vs_offline"] <= LIVE_VS_OFFLINE_MAX

@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+pytest.importorskip("mujoco")  # the simulator's modules import it
+
 from flexmanip_estimator.sim.config import SimSettings
 from flexmanip_estimator.sim.sensors import backward_difference_twist, measure, tracked_mask
 from flexmanip_estimator.sim.simulate import Truth

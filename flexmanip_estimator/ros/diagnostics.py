@@ -93,6 +93,7 @@ class Settings:
     cond_warn: float
     topics: Mapping[Input, str]  # input -> topic name
     estimate_topic: str
+    optional: frozenset[Input] = frozenset()  # inputs the estimator runs without (state filter: twist, markers)
 
     @classmethod
     def from_values(cls, v: Mapping[str, Any]) -> Settings:
@@ -101,7 +102,9 @@ class Settings:
             hardware_id=str(v["diagnostics.hardware_id"]), max_input_age=float(v["max_input_age"]),
             reject_warn=float(v["diagnostics.reject_warn"]), residual_warn=float(v["diagnostics.residual_warn"]),
             cond_warn=float(v["diagnostics.cond_warn"]),
-            topics={k: str(v[e.param]) for k, e in INPUTS.items()}, estimate_topic=str(v["topics.estimate"]))
+            topics={k: str(v[e.param]) for k, e in INPUTS.items()}, estimate_topic=str(v["topics.estimate"]),
+            optional=frozenset({Input.TWIST, Input.MARKERS}) if v.get("estimator.state", "filter") == "filter"
+            else frozenset())
 
 
 def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Health | None,
@@ -129,11 +132,14 @@ def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Heal
         received[key], rejected[key], stale[key] = st.received, n_rej, st.stale_wrenches
         age = now - st.last_rx
         topic = s.topics[key]
+        optional = key in s.optional
         if st.received == 0:
-            level, msg = ERROR, f"no message received on {topic}" + ("" if st.publishers else " (no publisher)")
+            level, msg = (OK if optional else ERROR), f"no message received on {topic}" + (
+                "" if st.publishers else " (no publisher)") + (" (optional: the state filter runs without it)"
+                                                              if optional else "")
         elif age > s.max_input_age:
-            level, msg = ERROR, (f"stale: last message {age:.2f} s ago on {topic} "
-                                 f"(max_input_age {s.max_input_age:g} s)")
+            level, msg = (WARN if optional else ERROR), (f"stale: last message {age:.2f} s ago on {topic} "
+                                                         f"(max_input_age {s.max_input_age:g} s)")
         elif key is not Input.WRENCH and stale_period > 0 and wrenches_period > 0 and (
             stale_period > s.reject_warn * wrenches_period
         ):

@@ -30,7 +30,7 @@ import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
 
-from flexmanip_estimator.params import flatten, load_params_file
+from flexmanip_estimator.params import flatten, load_params_file, params_document, params_section
 from flexmanip_estimator.sim.cli import nest
 from flexmanip_estimator.sim.config import SimSettings
 
@@ -150,7 +150,10 @@ def _base_params() -> dict[str, Any]:
     """
     load_params_file(PAPER_RIG)                     # valid as shipped
     doc = yaml.safe_load(PAPER_RIG.read_text(encoding="utf-8"))
-    return flatten(doc["contact_force_estimator"]["ros__parameters"])
+    sec = params_section(doc)
+    if sec is None:
+        raise ValueError("config/paper_rig.yaml has no ros__parameters section")
+    return flatten(sec)
 
 
 def _inertia(rng: np.random.Generator, m: float, size: np.ndarray, com: np.ndarray,
@@ -379,7 +382,7 @@ def paths(d: Draw, cache: str | Path = DEFAULT_CACHE) -> dict[str, Path]:
 
 
 def _params_yaml(flat: dict[str, Any], header: str) -> str:
-    return header + yaml.safe_dump({"contact_force_estimator": {"ros__parameters": nest(flat)}}, sort_keys=False)
+    return header + yaml.safe_dump(params_document(nest(flat)), sort_keys=False)
 
 
 def _write_params(d: Draw, p: dict[str, Path]) -> None:
