@@ -113,6 +113,7 @@ class Rig(Node):
         self._watching = False
         self.publish_pose = True
         self.marker_points: np.ndarray | None = None  # (2, 3) world markers instead of the straight link's
+        self.body_position: np.ndarray | None = None  # body position in world instead of the origin
         self.bias = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -186,6 +187,9 @@ class Rig(Node):
                 if pts is not None:
                     for mp, x in zip(markers.poses, pts.tolist(), strict=True):
                         mp.position.x, mp.position.y, mp.position.z = x
+                bp = self.body_position
+                p = pose.pose.position
+                p.x, p.y, p.z = (0.0, 0.0, 0.0) if bp is None else bp.tolist()
                 if self.publish_pose:
                     pose.header.stamp = st
                     self.pub_pose.publish(pose)
@@ -469,6 +473,23 @@ def test_visualization_at_rest(live) -> None:
     assert worst_marker <= resid + 1e-4
 
 
+def _holding_wrench(ab: np.ndarray) -> np.ndarray:
+    """The handle F/T (sensor frame) that holds the body at rest (R = I) with the link bent to ``ab``."""
+    from scipy.spatial.transform import Rotation
+
+    from flexmanip_estimator.model import ContactModel
+
+    cm = ContactModel(RIG)
+    z = np.zeros(3)
+    _, N, F, _, _ = cm.matrices(np.eye(3), z, z, ab, np.zeros(2))
+    lam = np.linalg.solve(np.vstack((F[6:8], [0.0, 0.0, 1.0])),
+                          np.concatenate((-N[6:8], [-(RIG.body_mass + RIG.link_mass) * 9.81])))
+    tau = N[:6] + F[:6] @ lam
+    Rs = Rotation.from_quat(RIG.input_ft_quat).as_matrix()
+    r = np.asarray(RIG.input_ft_position, dtype=float)
+    return np.concatenate((Rs.T @ tau[:3], Rs.T @ (tau[3:] - np.cross(r, tau[:3]))))
+
+
 def test_visualization_follows_a_bent_link(live) -> None:
     """Markers of a bent link (the model's own shape): the centreline bends with them and passes them within the
     fit residual (plus the 32-point polyline's chord error, ~15 µm)."""
@@ -477,7 +498,12 @@ def test_visualization_follows_a_bent_link(live) -> None:
     rig, _, _ = live
     link = LinkModel(RIG)
     ab = np.array([0.03, -0.02])
-    rig.marker_points = link.marker_positions(link.coeffs(link.hanging_tension), ab)  # body = world at rest
+    co = link.coeffs(link.hanging_tension)
+    # the tip stays pinned at P_C: the body moves so that R_o + R_e(a, b) = P_C (R = I)
+    body = np.asarray(RIG.contact_point) - link.tip_position(co, ab)
+    rig.body_position = body
+    rig.marker_points = body + link.marker_positions(co, ab)
+    rig.bias = tuple(_holding_wrench(ab))  # the hand holds the bent link at rest (inverse dynamics, eq. 19)
     try:
         time.sleep(0.5)  # the modal filter settles on the new (a, b)
         t0 = time.time_ns()
@@ -494,12 +520,14 @@ def test_visualization_follows_a_bent_link(live) -> None:
             line = np.array([[p.x, p.y, p.z] for p in by[1].points])
             measured = np.array([[p.x, p.y, p.z] for p in by[2].points])
             worst = max(worst, *(distance_to_polyline(m, line) for m in measured))
-            assert np.linalg.norm(line[-1, :2] - ab) < 1e-4  # the tip follows the bending
+            assert np.linalg.norm(line[-1, :2] - line[0, :2] - ab) < 1e-4  # the tip follows the bending
         print(f"\nbent link (q = {np.hypot(*ab) * 1e3:.0f} mm): markers off the centreline at most "
               f"{worst * 1e6:.1f} µm; fit residuals up to {max(resid) * 1e6:.1f} µm")
         assert worst <= max(resid) + 3e-5
     finally:
         rig.marker_points = None
+        rig.body_position = None
+        rig.bias = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def test_sigint_exits_zero(live) -> None:

@@ -522,7 +522,8 @@ class Estimator:
         pos = st.pc - st.R @ tip_b
         self._last_solution = (cond, q, self._alpha_last, defined, t, st.R, pos, ab)
         self.counters["estimates"] += 1
-        return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, st.abd.copy(), tau, used)
+        return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, st.abd.copy(), tau, used,
+                        body_rotation=st.R, body_position=pos)
 
     def reset(self) -> None:
         """Drop every buffered sample and filter state (e.g. on a clock jump seen by the node); keeps the tare."""

@@ -105,6 +105,8 @@ class Estimate:
     ab_dot: FloatArray
     tau: FloatArray
     markers_used: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, bool))
+    body_rotation: FloatArray | None = None  # body -> world (3, 3) the estimate used (state filter)
+    body_position: FloatArray | None = None  # and its position R_o (3,) world, m
 
 
 class ForceEstimate(Protocol):

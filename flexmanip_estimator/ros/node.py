@@ -48,6 +48,7 @@ from visualization_msgs.msg import MarkerArray
 from flexmanip_estimator import convert
 from flexmanip_estimator.estimation.interface import ContactEstimator, Input, Reason, Rejection
 from flexmanip_estimator.feed import feed
+from flexmanip_estimator.model.rotations import matrix_to_quat
 from flexmanip_estimator.params import NODE_NAME, ParamError
 from flexmanip_estimator.rig import RigParams
 from flexmanip_estimator.ros import diagnostics
@@ -215,7 +216,11 @@ class ContactForceEstimatorNode(Node):
         if self._pose_msg is None:
             return
         try:
-            _, p, q = convert.pose_from_msg(self._pose_msg)
+            R_est, p_est = getattr(est, "body_rotation", None), getattr(est, "body_position", None)
+            if R_est is not None and p_est is not None:  # what the estimator believes (state filter)
+                p, q = p_est, matrix_to_quat(R_est)
+            else:
+                _, p, q = convert.pose_from_msg(self._pose_msg)
             pts = None if self._markers_msg is None else convert.markers_from_msg(self._markers_msg)[1]
             tau = getattr(est, "tau", None)
             arr = self._view.update(
