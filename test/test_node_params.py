@@ -121,8 +121,10 @@ def test_diagnostics_without_inputs_are_errors(ros) -> None:
         names = {s.name: s for s in arr.status}
         for human in ("body pose", "body twist", "arm markers", "input wrench"):
             st = names[f"contact_force_estimator: {human}"]
-            assert st.level == DiagnosticStatus.ERROR
-            assert "no message received" in st.message
+            # the default state filter runs without a twist and without markers
+            optional = human in ("body twist", "arm markers")
+            assert st.level == (DiagnosticStatus.OK if optional else DiagnosticStatus.ERROR)
+            assert "no message received" in st.message and (not optional or "optional" in st.message)
             assert st.hardware_id == "flexmanip"
         est = names["contact_force_estimator: estimator"]
         assert est.level == DiagnosticStatus.ERROR

@@ -13,7 +13,8 @@ from flexmanip_estimator.estimation.interface import Health, Input, InputHealth
 from flexmanip_estimator.params import defaults
 from flexmanip_estimator.ros import diagnostics as diag
 
-SETTINGS = diag.Settings.from_values(defaults())
+SETTINGS = diag.Settings.from_values({**defaults(), "estimator.state": "fit"})  # every input required
+FILTER = diag.Settings.from_values(defaults())  # the default state filter: twist and markers optional
 
 
 def _by_name(arr) -> dict[str, tuple[int, str, dict[str, str]]]:
@@ -31,6 +32,24 @@ def test_nothing_received_is_an_error_per_input() -> None:
         assert values["age_s"] == "never"
     assert st["estimator"][:2] == (DiagnosticStatus.ERROR, "no input wrench: no estimates")
     assert mark.t == 10.0 and mark.published == 0
+
+
+def test_state_filter_inputs_twist_and_markers_are_optional() -> None:
+    """The state filter runs from pose + P_C: no twist or markers is OK, a stalled one a WARN, not an ERROR."""
+    arr, _ = diag.build(10.0, Time(), diag.NodeCounters(), diag.Mark(9.0), health=None, counters={}, s=FILTER)
+    st = _by_name(arr)
+    for human in ("body pose", "input wrench"):
+        assert st[human][0] == DiagnosticStatus.ERROR
+    for human in ("body twist", "arm markers"):
+        level, msg, _ = st[human]
+        assert level == DiagnosticStatus.OK and "optional" in msg
+    c = diag.NodeCounters()
+    for st_in in c.inputs.values():
+        st_in.received, st_in.last_rx, st_in.publishers = 100, 9.0, 1
+    arr, _ = diag.build(10.0, Time(), c, diag.Mark(9.0), health=None, counters={}, s=FILTER)
+    st = _by_name(arr)
+    assert st["arm markers"][0] == DiagnosticStatus.WARN and st["arm markers"][1].startswith("stale")
+    assert st["body pose"][0] == DiagnosticStatus.ERROR
 
 
 def test_rates_and_drops_are_per_period() -> None:
