@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -109,23 +110,25 @@ class NoiseTracker:
     y'''Δt³ from smooth motion, so an exponential average of |d|²/(20 k) estimates σ² whatever the
     rate or the noise level. It starts at a conservative prior, follows with time constant
     ``1/alpha`` samples, clips single values above 16 × the estimate (outliers, occlusion edges)
-    and skips windows whose spacing is not uniform (a dropped sample).
+    and skips windows whose spacing is not uniform (a dropped sample). ``var0`` an array (k,): one
+    variance per channel instead of their mean.
     """
 
-    def __init__(self, k: int, var0: float, alpha: float = 0.02) -> None:
+    def __init__(self, k: int, var0: float | np.ndarray, alpha: float = 0.02) -> None:
         self.k = int(k)
-        self.var0 = float(var0)
+        self.per_channel = np.ndim(var0) > 0
+        self.var0: Any = np.array(var0, dtype=float) if self.per_channel else float(var0)
         self.alpha = float(alpha)
         self.reset()
 
     def reset(self) -> None:
         """Back to the prior."""
-        self.var = self.var0
+        self.var: Any = self.var0.copy() if self.per_channel else self.var0
         self.n = 0
         self._h: list[tuple[int, np.ndarray]] = []
 
-    def update(self, t_ns: int, y: np.ndarray) -> float:
-        """Add sample ``y`` (k,) at ``t_ns``; returns the variance estimate."""
+    def update(self, t_ns: int, y: np.ndarray) -> Any:
+        """Add sample ``y`` (k,) at ``t_ns``; returns the variance estimate (per channel: an array)."""
         h = self._h
         h.append((t_ns, np.array(y, dtype=float)))
         if len(h) > 4:
@@ -134,10 +137,13 @@ class NoiseTracker:
             d1, d2, d3 = h[1][0] - h[0][0], h[2][0] - h[1][0], h[3][0] - h[2][0]
             if d1 > 0 and abs(d2 - d1) <= 0.1 * d1 and abs(d3 - d1) <= 0.1 * d1:
                 d = h[3][1] - 3.0 * h[2][1] + 3.0 * h[1][1] - h[0][1]
-                e = float(d @ d) / (20.0 * self.k)
                 # first samples: a faster average so the prior is left quickly
                 a = max(self.alpha, 1.0 / (self.n + 2))
-                self.var += a * (min(e, 16.0 * self.var) - self.var)
+                if self.per_channel:
+                    self.var += a * (np.minimum(d * d / 20.0, 16.0 * self.var) - self.var)
+                else:
+                    e = float(d @ d) / (20.0 * self.k)
+                    self.var += a * (min(e, 16.0 * self.var) - self.var)
                 self.n += 1
         return self.var
 

@@ -19,6 +19,8 @@ import math
 
 import numpy as np
 
+from flexmanip_estimator.estimation.state_filter import NoiseTracker
+
 _Q0 = np.array([1e4, 1e4, 1e4, 1e2, 1e2, 1e2])  # N²/s³, (N m)²/s³: wide open
 _VAR0 = np.array([0.05**2] * 3 + [2e-3**2] * 3)  # conservative prior noise (N², (N m)²)
 
@@ -33,9 +35,7 @@ class WrenchSmoother:
 
     def reset(self) -> None:
         """Back to the priors (after a gap or a time reset)."""
-        self.var = _VAR0.copy()
-        self._n = 0
-        self._hist: list[tuple[int, np.ndarray]] = []
+        self._noise = NoiseTracker(6, _VAR0, alpha=0.002)
         self.x = np.zeros(6)
         self.v = np.zeros(6)
         self.p00 = np.zeros(6)
@@ -50,27 +50,12 @@ class WrenchSmoother:
     @property
     def noise_sigma(self) -> np.ndarray:
         """Measured white-noise σ of each channel (N, N m)."""
-        return np.sqrt(self.var)
-
-    def _noise(self, t_ns: int, z: np.ndarray) -> np.ndarray:
-        """Per-channel white-noise variance from third differences (as :class:`NoiseTracker`)."""
-        h = self._hist
-        h.append((t_ns, z))
-        if len(h) > 4:
-            h.pop(0)
-        if len(h) == 4:
-            d1, d2, d3 = h[1][0] - h[0][0], h[2][0] - h[1][0], h[3][0] - h[2][0]
-            if d1 > 0 and abs(d2 - d1) <= 0.1 * d1 and abs(d3 - d1) <= 0.1 * d1:
-                d = h[3][1] - 3.0 * h[2][1] + 3.0 * h[1][1] - h[0][1]
-                a = max(0.002, 1.0 / (self._n + 2))
-                self.var += a * (np.minimum(d * d / 20.0, 16.0 * self.var) - self.var)
-                self._n += 1
-        return self.var
+        return np.sqrt(self._noise.var)
 
     def update(self, t_ns: int, z: np.ndarray) -> np.ndarray:
         """Add the raw sample ``z`` (6,) at ``t_ns``; returns the filtered wrench (6,)."""
         z = np.asarray(z, dtype=float)
-        r = self._noise(t_ns, z)
+        r = self._noise.update(t_ns, z)
         if self.t_ns is None or t_ns <= self.t_ns or (t_ns - self.t_ns) > 50_000_000:
             self.x = z.copy()
             self.v = np.zeros(6)
@@ -108,4 +93,4 @@ class WrenchSmoother:
 
     def bandwidth_hz(self, dt: float = 1e-3) -> np.ndarray:
         """Steady-state bandwidth per channel (Hz), ≈ (q / (σ² Δt))^(1/4) / 2π, for diagnostics."""
-        return (self.q / np.maximum(self.var * dt, 1e-30)) ** 0.25 / (2.0 * math.pi)
+        return (self.q / np.maximum(self._noise.var * dt, 1e-30)) ** 0.25 / (2.0 * math.pi)
