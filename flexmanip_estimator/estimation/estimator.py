@@ -187,12 +187,7 @@ class Estimator:
         self._filter_mode = config.state == "filter"
         self._reach = rig.link_length - np.asarray(rig.marker_arclengths, dtype=float)
         if self._filter_mode:
-            fcfg = FusionConfig(
-                max_input_age_ns=self._age_ns, mocap_lag=config.mocap_lag, lag_max=config.mocap_lag_max,
-                warmup_rate_sigma=config.warmup_rate_sigma, warmup_angular_sigma=config.warmup_angular_sigma,
-                warmup_contact_sigma=config.warmup_contact_sigma, contact_point_sigma=config.contact_point_sigma,
-                contact_point_auto=bool(rig.contact_point_auto))
-            self._fusion = StateFusion(model, rig, fcfg, self._model_errors)
+            self._fusion = StateFusion(model, rig, self._fusion_config(config), self._model_errors)
             self._smoother = WrenchSmoother() if config.input_smoothing else None
         self._clear_state()
         self._contact_point: np.ndarray | None = None if rig.contact_point_auto else np.array(rig.contact_point)
@@ -481,6 +476,14 @@ class Estimator:
         self.counters["estimates"] += 1
         return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, ab_dot, tau, used)
 
+    def _fusion_config(self, config: EstimatorConfig) -> FusionConfig:
+        """The state filter's settings from the estimator's (one place for start-up and reconfigure)."""
+        return FusionConfig(
+            max_input_age_ns=round(config.max_input_age * 1e9), mocap_lag=config.mocap_lag,
+            lag_max=config.mocap_lag_max, warmup_rate_sigma=config.warmup_rate_sigma,
+            warmup_angular_sigma=config.warmup_angular_sigma, warmup_contact_sigma=config.warmup_contact_sigma,
+            contact_point_sigma=config.contact_point_sigma, contact_point_auto=bool(self.rig.contact_point_auto))
+
     def _wrench_filtered(self, t: int, f: np.ndarray, m: np.ndarray) -> Estimate | Rejection:
         """``estimator.state: filter``: the constrained-state filter at the F/T stamp (estimation/fusion.py)."""
         wm = self.wrench_map
@@ -707,11 +710,7 @@ class Estimator:
         self._future_ns = round(config.future_tolerance * 1e9)
         self._reset_ns = round(config.time_reset_threshold * 1e9)
         if self._filter_mode:
-            fc = self._fusion.cfg
-            fc.max_input_age_ns = self._age_ns
-            fc.mocap_lag, fc.lag_max = config.mocap_lag, config.mocap_lag_max
-            fc.warmup_rate_sigma, fc.warmup_angular_sigma = config.warmup_rate_sigma, config.warmup_angular_sigma
-            fc.warmup_contact_sigma = config.warmup_contact_sigma
+            self._fusion.cfg = self._fusion_config(config)
             if config.mocap_lag >= 0:
                 self._fusion.lag_ns = round(config.mocap_lag * 1e9)
         return True

@@ -20,7 +20,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -69,15 +69,12 @@ class FusionConfig:
 
 @dataclass
 class FusionCounters:
-    """Counts for /diagnostics."""
+    """Counts for /diagnostics (the outlier counts are the state filter's own)."""
 
-    pose_outliers: int = 0
-    marker_outliers: int = 0
     late_samples: int = 0
     reinitialisations: int = 0
     infeasible_poses: int = 0
     gap_restarts: int = 0
-    extra: dict[str, int] = field(default_factory=dict)
 
 
 class StateFusion:
@@ -359,13 +356,11 @@ class StateFusion:
                 f.state = None
                 self._initialise(t, pos, R)
                 return
-            self.counters.pose_outliers = f.pose_outliers
         else:
             if not f.pc_free:
                 f.free_contact_point(self._pc_sigma())
             res, used = f.update_markers(payload, self.tension, sm)
             self.last_residual, self.last_used = res, used
-            self.counters.marker_outliers = f.marker_outliers
         self._set_anchor(t, f.state)
 
     # ---------------------------------------------------------------- the F/T step
@@ -429,8 +424,8 @@ class StateFusion:
             "noise.pose_rotation_rad": sr,
             "noise.markers_m": sm,
             "process_noise_scale": f.q_scale,
-            "pose_outliers": self.counters.pose_outliers,
-            "marker_outliers": self.counters.marker_outliers,
+            "pose_outliers": f.pose_outliers,
+            "marker_outliers": f.marker_outliers,
             "late_samples": self.counters.late_samples,
             "reinitialisations": self.counters.reinitialisations,
             "gap_restarts": self.counters.gap_restarts,

@@ -280,8 +280,7 @@ class ConstrainedStateFilter:
         P = F @ self.P @ F.T
         qa, qw = self.q_ab0 * self.q_scale, self.q_w0 * self.q_scale
         d3, d2 = dt**3 / 3.0, dt * dt / 2.0
-        for i, (pos, vel, q) in enumerate(((TH, W, qw), (AB, ABD, qa))):
-            del i
+        for pos, vel, q in ((TH, W, qw), (AB, ABD, qa)):
             n = pos.stop - pos.start
             E = np.eye(n)
             P[pos, pos] += q * d3 * E
