@@ -181,6 +181,14 @@ class Player(Node):
                     return d
         return None
 
+    def recent_diag(self, age: float = 0.3, timeout: float = 5.0) -> dict:
+        """The newest /diagnostics array received at most ``age`` s before now, waiting up to ``timeout`` for one
+        (they come every 0.25 s; a loaded machine can delay one past the moment a test looks)."""
+        wall = time.monotonic() - age
+        d = wait_for(lambda: self.diag_after(wall), timeout)
+        assert d, f"no /diagnostics array within {timeout} s"
+        return d
+
     def play(self, events, rate_msgs: float = 4000.0, chunk: int = 50) -> int:
         """Publish (stamp, kind, payload) events in order, paced to ``rate_msgs`` messages/s (``chunk`` at once)."""
         t0 = time.monotonic()
@@ -311,8 +319,7 @@ def test_live_fuzz_mixture(reliable):
     ests = player.estimates_after(wall0)
     _finite_estimates(ests)
     n_wrench_good = sum(1 for ev in good + events + tail if ev[1] == "wrench")
-    d = player.diag_after(time.monotonic() - 0.3)
-    assert d is not None, "no /diagnostics"
+    d = player.recent_diag()
     est_status = d["estimator"][2]
     counters = {k[len("counter."):]: int(v) for k, v in est_status.items() if k.startswith("counter.")}
     rejected = {}
@@ -356,7 +363,7 @@ def test_wrong_frame_rejected_and_warned_once_per_topic(reliable):
     time.sleep(0.8)
     assert node.alive(), node.text()
     assert not player.estimates_after(wall0 + 0.2), "estimates from wrong-frame inputs"
-    d = player.diag_after(time.monotonic() - 0.3)
+    d = player.recent_diag()
     for kind in KINDS:
         vals = d[STATUS[kind]][2]
         assert int(vals.get("rejected.bad_frame", 0)) > 0, (kind, vals)
@@ -379,7 +386,7 @@ def test_time_jump_back_resets_and_says_so(reliable):
     t0 = T0 + 40 * NS
     player.play(rig_stream(t0, t0 + round(0.5 * NS)))
     time.sleep(0.6)
-    d = player.diag_after(time.monotonic() - 0.3)
+    d = player.recent_diag()
     resets0 = int(d["estimator"][2]["time_resets"])
     n_out = len(node.output)
     wall = time.monotonic()
@@ -388,7 +395,7 @@ def test_time_jump_back_resets_and_says_so(reliable):
     got = wait_for(lambda: [e for e in player.estimates_after(wall) if e[0] < t0], 5.0)
     assert got, "no estimate after the time jump back"
     time.sleep(0.6)
-    d = player.diag_after(time.monotonic() - 0.3)
+    d = player.recent_diag()
     assert int(d["estimator"][2]["time_resets"]) == resets0 + 1
     assert "jumped back" in d["estimator"][2]["last_reset"]
     said = [ln for ln in node.output[n_out:] if "reset" in ln and ("WARN" in ln or "INFO" in ln)]
@@ -465,7 +472,7 @@ def test_publisher_killed_and_back(reliable):
         time.sleep(0.5)
         later = [e for e in player.estimates_after(t_back) if e[0] >= first_ns]
         _finite_estimates(later)
-        d = player.diag_after(time.monotonic() - 0.3)
+        d = player.recent_diag()
         resets = d["estimator"][2].get("time_resets")
         future = d["estimator"][2].get("counter.future_stamp")
         dropped = {k: v for k, v in d["estimator"][2].items() if k.startswith("dropped.")}
@@ -515,7 +522,7 @@ def test_burst_10x_sensor_rate(sensor):
         seen = d is not None and int(d["input wrench"][2]["received"]) > 0
         assert seen or time.monotonic() < deadline, "the node received no input wrench in 30 s:\n" + node.text()
     time.sleep(0.6)  # the baseline: what the node had received (and counted lost) before the burst
-    d0 = player.diag_after(time.monotonic() - 0.3)
+    d0 = player.recent_diag()
     received0, lost0 = int(d0["input wrench"][2]["received"]), int(d0["input wrench"][2]["lost_in_transport"])
     burst = rig_stream(t1, t1 + NS, mocap_hz=2400.0, ft_hz=10000.0)
     wall_b = time.monotonic()
@@ -538,7 +545,7 @@ def test_burst_10x_sensor_rate(sensor):
         if ev[1] == "wrench" and hasattr(r, "lam"):
             ref_lam[ev[0]] = r.lam
     err = max((abs(np.array(e[2]) - ref_lam[e[0]]).max() for e in ests_b + ests_a if e[0] in ref_lam), default=0)
-    d = player.diag_after(time.monotonic() - 0.3)
+    d = player.recent_diag()
     w = d["input wrench"][2]
     est = d["estimator"][2]
     received = int(w["received"])
