@@ -430,7 +430,7 @@ class Estimator:
         if wm.tare_state in ("armed", "running"):
             wm.accumulate(t, f, m)
         if self._filter_mode:
-            return self._wrench_filtered(t, f, m)
+            return self._wrench_filtered(t, [fx, fy, fz, mx, my, mz])
         tau = wm.tau((fx, fy, fz), (mx, my, mz))
         if self._pending:
             self._process_pending(t, extrapolate=True)
@@ -484,19 +484,23 @@ class Estimator:
             warmup_angular_sigma=config.warmup_angular_sigma, warmup_contact_sigma=config.warmup_contact_sigma,
             contact_point_sigma=config.contact_point_sigma, contact_point_auto=bool(self.rig.contact_point_auto))
 
-    def _wrench_filtered(self, t: int, f: np.ndarray, m: np.ndarray) -> Estimate | Rejection:
-        """``estimator.state: filter``: the constrained-state filter at the F/T stamp (estimation/fusion.py)."""
+    def _wrench_filtered(self, t: int, raw: list[float]) -> Estimate | Rejection:
+        """``estimator.state: filter``: the constrained-state filter at the F/T stamp (estimation/fusion.py).
+
+        ``raw``: the sensor's (force, torque), 6 floats.
+        """
         wm = self.wrench_map
         # A tare means the handle is released: the true input wrench is zero while it runs. The model is then
         # driven by the sensor's deviation from the mean so far, not by the bias being measured (else it
         # accelerates the body with the bias and the mocap has to pull it back); the smoother sees the
         # bias-corrected signal throughout, so the end of the tare is no step for it.
         mean = wm.running_mean()
-        bias = wm.bias
-        z = np.concatenate((f, m)) - (bias if mean is None else mean)
+        bias = wm.bias_list
+        ref = bias if mean is None else mean.tolist()
+        z = [raw[i] - ref[i] for i in range(6)]
         if self._smoother is not None:
-            z = self._smoother.update(t, z)
-        z = z + bias  # WrenchMap.tau subtracts the bias again
+            z = self._smoother.update_floats(t, z)
+        z = [z[i] + bias[i] for i in range(6)]  # WrenchMap.tau subtracts the bias again
         tau = wm.tau(z[:3], z[3:])
         try:
             reason, node = self._fusion.at_wrench(t, tau)
@@ -521,8 +525,8 @@ class Estimator:
             self._alpha_last = math.atan2(ab[1], ab[0])
         fu = self._fusion
         res, used = fu.last_residual.copy(), fu.last_used.copy()
-        tip_b = self.model.link.tip_position(self.fitter.co, ab)
-        pos = st.pc - st.R @ tip_b
+        # the tip in body axes (eq. 8) at the tension the solve used; the constraint gives R_o
+        pos = st.pc - st.R @ np.array((ab[0], ab[1], node.tip_z))
         self._last_solution = (cond, q, self._alpha_last, defined, t, st.R, pos, ab)
         self.counters["estimates"] += 1
         return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, st.abd.copy(), tau, used,

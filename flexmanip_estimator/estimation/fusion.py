@@ -27,7 +27,19 @@ import numpy as np
 
 from flexmanip_estimator.estimation.markers import MarkerFitter
 from flexmanip_estimator.estimation.so3 import quat_to_matrix
-from flexmanip_estimator.estimation.state_filter import AB, ABD, PC, ConstrainedStateFilter, NoiseTracker, State, W
+from flexmanip_estimator.estimation.state_filter import (
+    AB,
+    ABD,
+    PC,
+    ConstrainedStateFilter,
+    Floats,
+    NoiseTracker,
+    State,
+    W,
+    from_floats,
+    step_floats,
+    to_floats,
+)
 
 _SIG_P0 = 0.5e-3  # m: conservative priors of the measurement noise (left within a few samples)
 _SIG_R0 = math.radians(0.3)
@@ -45,12 +57,13 @@ _TWIST_SIG_W = 0.1  # consecutive poses refused by the gate: re-initialise from 
 
 @dataclass
 class Node:
-    """The mean at one stamp and the model's solution there (λ, μ̇, tension)."""
+    """The mean at one stamp, the model's solution there (λ, μ̇, tension) and the tip's body z (eq. 8)."""
 
     t: int
     state: State
     tau: np.ndarray
     sol: Any
+    tip_z: float = math.nan
 
 
 @dataclass
@@ -86,6 +99,8 @@ class StateFusion:
         self.cfg = cfg
         self.errors = model_errors
         self.filter = ConstrainedStateFilter(model)
+        # the model's float hot path, or its plain solve (an injected test model may only have that)
+        self._solve_floats = getattr(model, "solve_floats", None) or self._solve_via_arrays
         self.n_markers = int(np.asarray(rig.marker_arclengths).size)
         self.pc_given = None if cfg.contact_point_auto else np.array(rig.contact_point, dtype=float)
         self.fitter = MarkerFitter(model.link, rig.marker_arclengths, rig.link_root)
@@ -101,12 +116,12 @@ class StateFusion:
         self.noise_m = [NoiseTracker(3, _SIG_M0**2) for _ in range(self.n_markers)]
         self.pending: list[tuple[int, int, int, str, Any]] = []  # (stamp, rank, seq, kind, payload), sorted
         self._seq = 0
-        self.acc: list[tuple[int, np.ndarray]] = []  # (F/T stamp, μ̇ solved there), since the anchor
+        self.acc: list[tuple[int, Any]] = []  # (F/T stamp, μ̇ (8 floats) solved there), since the anchor
         self._acc_t: list[int] = []
-        self._acc0 = np.zeros(8)
+        self._acc0 = (0.0,) * 8
         self.t_anchor: int | None = None
         self.anchor: State | None = None
-        self.head: tuple[int, State] | None = None
+        self.head: tuple[int, Floats] | None = None  # the mean at the newest F/T stamp, float form
         self.last_node: Node | None = None
         self.newest_ft: int | None = None
         self.newest_pose: int | None = None
@@ -188,22 +203,35 @@ class StateFusion:
         return sp, sr, sm
 
     # ---------------------------------------------------------------- the model along the chain
-    def _solve(self, s: State, tau: np.ndarray) -> Any:
-        f = self.filter
-        try:
-            V = f.velocity(s, self.tension)
-            sol = self.model.solve(s.R, V, s.w, s.ab, s.abd, tau, tension=self.tension)
-        except self.errors:
-            s.ab = f.clamp_ab(s.ab * 0.98, self.tension)
-            V = f.velocity(s, self.tension)
-            sol = self.model.solve(s.R, V, s.w, s.ab, s.abd, tau, tension=self.tension)
-        if not np.isfinite(sol.mu_dot).all():  # a non-finite λ alone is the caller's to refuse
+    def _solve_via_arrays(self, R: list[float], V: list[float], w: list[float], ab: list[float],  # noqa: PLR0917
+                          abd: list[float], tau: list[float], tension: float) -> tuple[Any, list[float]]:
+        sol = self.model.solve(np.reshape(R, (3, 3)), V, w, ab, abd, tau, tension=tension)
+        md = np.asarray(sol.mu_dot, dtype=float)
+        if not np.isfinite(md).all():  # a non-finite λ alone is the caller's to refuse
             raise ArithmeticError("non-finite accelerations")
-        self.tension = float(sol.tension)
-        return sol
+        return sol, md.tolist()
 
-    def _integrate(self, t0: int, s: State, T: int) -> State:
-        """Mean at ``T`` from ``s`` at ``t0`` with the accelerations solved at the F/T stamps between.
+    def _solve(self, m: Floats, tau: list[float]) -> tuple[Floats, Any, Any, float]:
+        """The model (eqs. 19-20) at the mean ``m``: (m, solution, μ̇ floats, R_e,z).
+
+        A mean outside the link's reach (the model refuses it) is pulled 2 % inward and solved again;
+        the returned ``m`` is then that one.
+        """
+        f = self.filter
+        R, ab, w, abd = m
+        try:
+            V, ez = f.velocity_floats(ab, w, abd, self.tension)
+            sol, md = self._solve_floats(R, V, w, ab, abd, tau, self.tension)
+        except self.errors:
+            ab = f.clamp_ab(np.array(ab) * 0.98, self.tension).tolist()
+            m = (R, ab, w, abd)
+            V, ez = f.velocity_floats(ab, w, abd, self.tension)
+            sol, md = self._solve_floats(R, V, w, ab, abd, tau, self.tension)
+        self.tension = float(sol.tension)
+        return m, sol, md, ez
+
+    def _integrate_floats(self, t0: int, m: Floats, T: int) -> Floats:
+        """Mean at ``T`` from ``m`` at ``t0`` with the accelerations solved at the F/T stamps between.
 
         The accelerations of the previous chain are reused after a correction: they depend on the state
         smoothly, and a correction moves it by the mocap noise, so re-solving them would change the
@@ -212,16 +240,22 @@ class StateFusion:
         acc = self.acc
         j = bisect.bisect_right(self._acc_t, t0) - 1
         t = t0
-        step = self.filter.step_mean
+        n = len(acc)
         while t < T:
             mu = acc[j][1] if j >= 0 else self._acc0
-            t_next = acc[j + 1][0] if j + 1 < len(acc) else T
+            t_next = acc[j + 1][0] if j + 1 < n else T
             t_next = min(t_next, T)
             if t_next > t:
-                s = step(s, mu, (t_next - t) * 1e-9)
+                m = step_floats(m, mu, (t_next - t) * 1e-9)
                 t = t_next
             j += 1
-        return s if T > t0 else s.copy()
+        return m
+
+    def _integrate(self, t0: int, s: State, T: int) -> State:
+        """:meth:`_integrate_floats` on a :class:`State` (a copy when ``T <= t0``)."""
+        if T <= t0:
+            return s.copy()
+        return from_floats(self._integrate_floats(t0, to_floats(s), T), s.pc)
 
     def _move_anchor(self, t: int) -> None:
         """Predict the filter (mean and covariance) from the anchor to ``t``."""
@@ -383,18 +417,19 @@ class StateFusion:
             return "too_old", None
         head = self.head
         if head is None:
-            s = self._integrate(self.t_anchor, self.anchor, t)
+            m = self._integrate_floats(self.t_anchor, to_floats(self.anchor), t)
         else:
-            s = self._integrate(head[0], head[1], t)
-        sol = self._solve(s, tau)
-        self.acc.append((t, np.asarray(sol.mu_dot, dtype=float)))
+            m = self._integrate_floats(head[0], head[1], t)
+        m, sol, md, ez = self._solve(m, tau.tolist())
+        self.acc.append((t, md))
         self._acc_t.append(t)
-        self.head = (t, s)
+        self.head = (t, m)
+        s = from_floats(m, self.anchor.pc)
         self._trim()
         if len(self.acc) > 8192:  # no correction for seconds (then stale anyway): bound the memory
             self._set_anchor(t, s)
             self._trim()
-        node = Node(t, s, tau, sol)
+        node = Node(t, s, tau, sol, ez)
         self.last_node = node
         if t - self.newest_pose > self.cfg.max_input_age_ns:
             return "stale_pose", node

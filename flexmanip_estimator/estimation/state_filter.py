@@ -62,6 +62,56 @@ def so3_exp(v: np.ndarray) -> np.ndarray:
     ])
 
 
+def so3_exp_floats(x: float, y: float, z: float) -> list[float]:
+    """:func:`so3_exp` of the rotation vector (x, y, z) as a row-major list of 9 floats (hot path)."""
+    th2 = x * x + y * y + z * z
+    if th2 < 1e-8:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    return [1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y,
+            b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x,
+            b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy)]
+
+
+def mul33(A: list[float], B: list[float]) -> list[float]:
+    """Product of two 3 x 3 matrices given as row-major lists of 9 floats."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = A
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = B
+    return [a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+            a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8]
+
+
+#: The mean in Python floats, for the per-F/T-sample chain: (R row-major (9,), ab (2,), ω (3,), (ȧ, ḃ) (2,)).
+Floats = tuple[list[float], list[float], list[float], list[float]]
+
+
+def step_floats(m: Floats, mu: Any, dt: float) -> Floats:
+    """:meth:`ConstrainedStateFilter.step_mean` on the float form (P_C is not part of it: constant)."""
+    R, ab, w, abd = m
+    wdx, wdy, wdz, add, bdd = mu[3], mu[4], mu[5], mu[6], mu[7]
+    wx, wy, wz = w
+    nx, ny, nz = wx + dt * wdx, wy + dt * wdy, wz + dt * wdz
+    h = 0.5 * dt
+    R = mul33(R, so3_exp_floats((wx + nx) * h, (wy + ny) * h, (wz + nz) * h))
+    h2 = 0.5 * dt * dt
+    return (R, [ab[0] + dt * abd[0] + h2 * add, ab[1] + dt * abd[1] + h2 * bdd], [nx, ny, nz],
+            [abd[0] + dt * add, abd[1] + dt * bdd])
+
+
+def to_floats(s: State) -> Floats:
+    """The float form of a mean."""
+    return s.R.ravel().tolist(), s.ab.tolist(), s.w.tolist(), s.abd.tolist()
+
+
+def from_floats(m: Floats, pc: np.ndarray) -> State:
+    """A :class:`State` from the float form and P_C (shared, not copied: it is never changed in place)."""
+    return State(np.array(m[0]).reshape(3, 3), np.array(m[1]), np.array(m[2]), np.array(m[3]), pc)
+
+
 def so3_log(R: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) of the rotation matrix ``R`` (|angle| < π)."""
     c = max(-1.0, min(1.0, 0.5 * (float(R[0, 0] + R[1, 1] + R[2, 2]) - 1.0)))
@@ -88,6 +138,18 @@ def orthonormalise(R: np.ndarray) -> np.ndarray:
     return out
 
 
+def _mahalanobis3(S: list[list[float]], v: list[float]) -> float:
+    """vᵀ S⁻¹ v of a symmetric positive 3 x 3 ``S`` (adjugate; a marker's gate, cheaper than a LAPACK call)."""
+    (a, b, c), (_, d, e), (_, _, f) = S
+    x, y, z = v
+    A, B, C = d * f - e * e, c * e - b * f, b * e - c * d
+    det = a * A + b * B + c * C
+    if not det > 0.0:
+        return math.inf
+    D, E, F = a * f - c * c, b * c - a * e, a * d - b * b
+    return (A * x * x + D * y * y + F * z * z + 2.0 * (B * x * y + C * x * z + E * y * z)) / det
+
+
 @dataclass
 class State:
     """Mean of the filter: R (3, 3) body -> world, ab (2,), w (3,) body axes, abd (2,), pc (3,) world."""
@@ -111,38 +173,49 @@ class NoiseTracker:
     rate or the noise level. It starts at a conservative prior, follows with time constant
     ``1/alpha`` samples, clips single values above 16 × the estimate (outliers, occlusion edges)
     and skips windows whose spacing is not uniform (a dropped sample). ``var0`` an array (k,): one
-    variance per channel instead of their mean.
+    variance per channel instead of their mean (``var`` is then a list of k floats).
+
+    Python floats throughout: it runs per sample on 3-6 channels, where numpy's per-call cost would
+    be most of the work.
     """
 
     def __init__(self, k: int, var0: float | np.ndarray, alpha: float = 0.02) -> None:
         self.k = int(k)
         self.per_channel = np.ndim(var0) > 0
-        self.var0: Any = np.array(var0, dtype=float) if self.per_channel else float(var0)
+        self.var0: Any = np.asarray(var0, dtype=float).tolist() if self.per_channel else float(var0)
         self.alpha = float(alpha)
         self.reset()
 
     def reset(self) -> None:
         """Back to the prior."""
-        self.var: Any = self.var0.copy() if self.per_channel else self.var0
+        self.var: Any = list(self.var0) if self.per_channel else self.var0
         self.n = 0
-        self._h: list[tuple[int, np.ndarray]] = []
+        self._h: list[tuple[int, list[float]]] = []
 
-    def update(self, t_ns: int, y: np.ndarray) -> Any:
-        """Add sample ``y`` (k,) at ``t_ns``; returns the variance estimate (per channel: an array)."""
+    def update(self, t_ns: int, y: Any) -> Any:
+        """Add sample ``y`` (k,) at ``t_ns``; returns the variance estimate (per channel: a list)."""
         h = self._h
-        h.append((t_ns, np.array(y, dtype=float)))
+        h.append((t_ns, y.tolist() if isinstance(y, np.ndarray) else [float(v) for v in y]))
         if len(h) > 4:
-            h.pop(0)
+            del h[0]
         if len(h) == 4:
-            d1, d2, d3 = h[1][0] - h[0][0], h[2][0] - h[1][0], h[3][0] - h[2][0]
+            (t0, y0), (t1, y1), (t2, y2), (t3, y3) = h
+            d1, d2, d3 = t1 - t0, t2 - t1, t3 - t2
             if d1 > 0 and abs(d2 - d1) <= 0.1 * d1 and abs(d3 - d1) <= 0.1 * d1:
-                d = h[3][1] - 3.0 * h[2][1] + 3.0 * h[1][1] - h[0][1]
                 # first samples: a faster average so the prior is left quickly
                 a = max(self.alpha, 1.0 / (self.n + 2))
                 if self.per_channel:
-                    self.var += a * (np.minimum(d * d / 20.0, 16.0 * self.var) - self.var)
+                    var = self.var
+                    for i in range(self.k):
+                        d = y3[i] - 3.0 * y2[i] + 3.0 * y1[i] - y0[i]
+                        v = var[i]
+                        var[i] = v + a * (min(d * d / 20.0, 16.0 * v) - v)
                 else:
-                    e = float(d @ d) / (20.0 * self.k)
+                    e = 0.0
+                    for i in range(self.k):
+                        d = y3[i] - 3.0 * y2[i] + 3.0 * y1[i] - y0[i]
+                        e += d * d
+                    e /= 20.0 * self.k
                     self.var += a * (min(e, 16.0 * self.var) - self.var)
                 self.n += 1
         return self.var
@@ -182,11 +255,40 @@ class ConstrainedStateFilter:
         self._pose_reject_run = 0
         self.updates = 0
         self.last_marker_residual: np.ndarray | None = None
+        self._co_last: tuple[float, LinkCoeffs] | None = None
+        self._eye = np.eye(NX)
+        self._eye3 = np.eye(3)
+        self._eye3_15 = 1.5 * np.eye(3)
+        # the pose Jacobian's constant entries (eq. 11: ∂R_o/∂P_C = I, the rotation rows δθ)
+        self._h_pose = np.zeros((6, NX))
+        self._h_pose[0:3, PC] = np.eye(3)
+        self._h_pose[3:6, TH] = np.eye(3)
+        # flat indices of the white-acceleration terms in P (diagonal blocks): position, cross, velocity
+        n = NX
+
+        def flat(rows: range, cols: range) -> list[int]:
+            return [r * n + c for r, c in zip(rows, cols, strict=True)]
+
+        th, w, ab, abd = range(0, 3), range(5, 8), range(3, 5), range(8, 10)
+        self._q_idx = np.array(flat(th, th) + flat(th, w) + flat(w, th) + flat(w, w)
+                               + flat(ab, ab) + flat(ab, abd) + flat(abd, ab) + flat(abd, abd))
+        self._pc_idx = np.array(flat(range(10, 13), range(10, 13)))
 
     # ---------------------------------------------------------------- kinematics
     def coeffs(self, tension: float) -> LinkCoeffs:
-        """Link coefficients at ``tension`` (N; only the ``tensioned`` shape depends on it)."""
-        return self.link.coeffs(tension) if self.link.tension_dependent else self.link.coeffs()
+        """Link coefficients at ``tension`` (N; only the ``tensioned`` shape depends on it); the last is memoised."""
+        last = self._co_last
+        if last is not None and last[0] == tension:
+            return last[1]
+        co = self.link.coeffs(tension) if self.link.tension_dependent else self.link.coeffs()
+        self._co_last = (tension, co)
+        return co
+
+    def tip(self, tension: float, ab: Any) -> tuple[np.ndarray, np.ndarray]:
+        """R_e (3,) (eq. 8) and H = ∂R_e/∂(a, b) (3, 2) (eq. 43a) at (a, b), from :meth:`tip_z_c`."""
+        ez, c = self.tip_z_c(tension, ab)
+        a, b = float(ab[0]), float(ab[1])
+        return np.array((a, b, ez)), np.array(((1.0, 0.0), (0.0, 1.0), (-c * a, -c * b)))
 
     def tip_z_c(self, tension: float, ab: np.ndarray) -> tuple[float, float]:
         """(R_e,z, c): the tip's body z (eq. 8) and H's third-row factor at (a, b)."""
@@ -200,11 +302,16 @@ class ConstrainedStateFilter:
 
     def velocity(self, s: State, tension: float) -> np.ndarray:
         """V_o (3,) body axes implied by the velocity constraint: R_e × ω − H (ȧ, ḃ)."""
-        ez, c = self.tip_z_c(tension, s.ab)
-        a, b = float(s.ab[0]), float(s.ab[1])
-        wx, wy, wz = (float(v) for v in s.w)
-        ad, bd = float(s.abd[0]), float(s.abd[1])
-        return np.array([b * wz - ez * wy - ad, ez * wx - a * wz - bd, a * wy - b * wx + c * (a * ad + b * bd)])
+        return np.array(self.velocity_floats(s.ab.tolist(), s.w.tolist(), s.abd.tolist(), tension)[0])
+
+    def velocity_floats(self, ab: list[float], w: list[float], abd: list[float],
+                        tension: float) -> tuple[list[float], float]:
+        """:meth:`velocity` on floats; returns (V_o, R_e,z): the tip's body z comes with it (eq. 8)."""
+        ez, c = self.tip_z_c(tension, ab)
+        a, b = ab
+        wx, wy, wz = w
+        ad, bd = abd
+        return [b * wz - ez * wy - ad, ez * wx - a * wz - bd, a * wy - b * wx + c * (a * ad + b * bd)], ez
 
     def clamp_ab(self, ab: np.ndarray, tension: float) -> np.ndarray:
         """(a, b) brought inside the inextensible link's reach (exact shortening: ρ max φ'² < 1)."""
@@ -217,7 +324,7 @@ class ConstrainedStateFilter:
         return ab
 
     def _dphi2_max(self, tension: float) -> float:
-        return float(self.coeffs(tension).dphi2_max)
+        return self.link.dphi2_max(tension)
 
     # ---------------------------------------------------------------- initialisation
     def ab_from_pose(self, R: np.ndarray, pos: np.ndarray, pc: np.ndarray, tension: float) -> tuple[np.ndarray, float]:
@@ -262,33 +369,29 @@ class ConstrainedStateFilter:
     # ---------------------------------------------------------------- propagation
     @staticmethod
     def step_mean(s: State, mu_dot: np.ndarray, dt: float) -> State:
-        """Mean after ``dt`` (s) with constant accelerations μ̇ = (V̇_o, ω̇, ä, b̈) (eq. 19's solution)."""
-        wd = mu_dot[3:6]
-        abdd = mu_dot[6:8]
-        w_new = s.w + dt * wd
-        return State(s.R @ so3_exp((s.w + w_new) * (0.5 * dt)), s.ab + dt * s.abd + (0.5 * dt * dt) * abdd,
-                     w_new, s.abd + dt * abdd, s.pc)
+        """Mean after ``dt`` (s) with constant accelerations μ̇ = (V̇_o, ω̇, ä, b̈) (eq. 19's solution).
+
+        ω and (ȧ, ḃ) change linearly, (a, b) quadratically, R by the midpoint rotation (exact for ω̇ ∥ ω);
+        computed by :func:`step_floats`.
+        """
+        return from_floats(step_floats(to_floats(s), np.asarray(mu_dot, dtype=float).tolist(), dt), s.pc)
 
     def propagate_cov(self, dt: float, w: np.ndarray) -> None:
         """Covariance over ``dt`` (s): constant-velocity transition, white accelerations."""
         if dt <= 0.0:
             return
-        F = np.eye(NX)
+        F = self._eye.copy()
         F[TH, TH] = so3_exp(-w * dt)
-        F[TH, W] = np.eye(3) * dt
-        F[AB, ABD] = np.eye(2) * dt
+        F[0, 5] = F[1, 6] = F[2, 7] = dt  # δθ += δω dt
+        F[3, 8] = F[4, 9] = dt  # δ(a, b) += δ(ȧ, ḃ) dt
         P = F @ self.P @ F.T
         qa, qw = self.q_ab0 * self.q_scale, self.q_w0 * self.q_scale
         d3, d2 = dt**3 / 3.0, dt * dt / 2.0
-        for pos, vel, q in ((TH, W, qw), (AB, ABD, qa)):
-            n = pos.stop - pos.start
-            E = np.eye(n)
-            P[pos, pos] += q * d3 * E
-            P[pos, vel] += q * d2 * E
-            P[vel, pos] += q * d2 * E
-            P[vel, vel] += q * dt * E
+        # white accelerations: q (dt³/3, dt²/2, dt) on the (position, cross, velocity) diagonals
+        P.flat[self._q_idx] += np.array([qw * d3] * 3 + [qw * d2] * 6 + [qw * dt] * 3
+                                        + [qa * d3] * 2 + [qa * d2] * 4 + [qa * dt] * 2)
         if self.pc_free:
-            P[PC, PC] += self.q_pc * dt * np.eye(3)
+            P.flat[self._pc_idx] += self.q_pc * dt
         self.P = 0.5 * (P + P.T)
 
     # ---------------------------------------------------------------- corrections
@@ -297,21 +400,40 @@ class ConstrainedStateFilter:
         return self._apply(s, dx, tension)
 
     def _apply(self, s: State, dx: np.ndarray, tension: float) -> State:
-        R = orthonormalise(s.R @ so3_exp(dx[TH])) if float(dx[TH] @ dx[TH]) > 0 else s.R
+        th = dx[TH]
+        if float(th @ th) > 0:
+            # one Newton step of the polar decomposition keeps R orthonormal to rounding (R Exp(δθ) is already
+            # orthonormal to ~1e-16 each time: only the accumulated drift has to go; an SVD costs 5x more)
+            R = s.R @ so3_exp(th)
+            R = R @ (self._eye3_15 - 0.5 * (R.T @ R))
+        else:
+            R = s.R
         ab = self.clamp_ab(s.ab + dx[AB], tension)
         pc = s.pc + dx[PC] if self.pc_free else s.pc
         return State(R, ab, s.w + dx[W], s.abd + dx[ABD], pc)
 
-    def _kalman(self, s: State, nu: np.ndarray, Hm: np.ndarray, Rn: np.ndarray, tension: float) -> State:
+    def _kalman(self, s: State, nu: np.ndarray, Hm: np.ndarray, rn: np.ndarray, tension: float, *,
+                PHt: np.ndarray | None = None, S: np.ndarray | None = None,
+                S_inv: np.ndarray | None = None) -> State:
+        """Correct ``s`` with innovation ``nu``, Jacobian ``Hm`` and measurement variances ``rn`` (diagonal R).
+
+        ``PHt`` = P Hmᵀ and ``S`` = Hm P Hmᵀ + R (or its inverse ``S_inv``) when the caller has them already
+        (its gate needed them).
+        """
+        rn = np.asarray(rn, dtype=float)
+        if rn.ndim == 2:
+            rn = np.diag(rn).copy()
         P = self.P
-        PHt = P @ Hm.T
-        S = Hm @ PHt + Rn
-        K = np.linalg.solve(S, PHt.T).T
+        if PHt is None or (S is None and S_inv is None):
+            PHt = P @ Hm.T
+            S = Hm @ PHt
+            S.flat[:: S.shape[0] + 1] += rn
+        K = PHt @ S_inv if S_inv is not None else np.linalg.solve(S, PHt.T).T
         if not self.pc_free:
             K[PC, :] = 0.0
         dx = K @ nu
-        IKH = np.eye(NX) - K @ Hm
-        P = IKH @ P @ IKH.T + K @ Rn @ K.T  # Joseph form: stays symmetric positive
+        IKH = self._eye - K @ Hm
+        P = IKH @ P @ IKH.T + (K * rn) @ K.T  # Joseph form: stays symmetric positive
         self.P = 0.5 * (P + P.T)
         self.updates += 1
         return self._apply(s, dx, tension)
@@ -321,15 +443,11 @@ class ConstrainedStateFilter:
 
         The Jacobian (6, 13) is of (R_o, rotation) with respect to the error state (rotation rows: δθ).
         """
-        co = self.coeffs(tension)
-        Re = self.link.tip_position(co, s.ab)
-        H = self.link.tip_jacobian(co, s.ab)
+        Re, H = self.tip(tension, s.ab)
         R = s.R
-        Hm = np.zeros((6, NX))
+        Hm = self._h_pose.copy()
         Hm[0:3, TH] = R @ skew(Re)
         Hm[0:3, AB] = -R @ H
-        Hm[0:3, PC] = np.eye(3)
-        Hm[3:6, TH] = np.eye(3)
         return s.pc - R @ Re, Hm
 
     def marker_model(self, s: State, tension: float) -> tuple[np.ndarray, np.ndarray]:
@@ -339,8 +457,7 @@ class ConstrainedStateFilter:
         """
         link = self.link
         co = self.coeffs(tension)
-        Re = link.tip_position(co, s.ab)
-        H = link.tip_jacobian(co, s.ab)
+        Re, H = self.tip(tension, s.ab)
         r = link.marker_positions(co, s.ab)
         J = link.marker_jacobian(co, s.ab)
         R = s.R
@@ -350,7 +467,7 @@ class ConstrainedStateFilter:
             d = r[i] - Re
             Hs[i][:, TH] = -R @ skew(d)
             Hs[i][:, AB] = R @ (J[i] - H)
-            Hs[i][:, PC] = np.eye(3)
+            Hs[i][:, PC] = self._eye3
         return s.pc + (r - Re) @ R.T, Hs
 
     def update_pose(self, pos: np.ndarray, R_meas: np.ndarray, tension: float, sig_p: float,
@@ -360,15 +477,18 @@ class ConstrainedStateFilter:
         assert s is not None
         pred, Hm = self.pose_model(s, tension)
         nu = np.concatenate((np.asarray(pos, dtype=float) - pred, so3_log(s.R.T @ R_meas)))
-        Rn = np.diag([sig_p**2] * 3 + [sig_r**2] * 3)
-        S = Hm @ self.P @ Hm.T + Rn
-        nis = float(nu @ np.linalg.solve(S, nu))
+        rn = np.array([sig_p**2] * 3 + [sig_r**2] * 3)
+        PHt = self.P @ Hm.T
+        S = Hm @ PHt
+        S.flat[::7] += rn
+        Si = np.linalg.inv(S)  # one factorisation for the gate and the gain
+        nis = float(nu @ Si @ nu)
         if not nis <= _CHI2_POSE:
             self.pose_outliers += 1
             self._pose_reject_run += 1
             return False, nis
         self._pose_reject_run = 0
-        self.state = self._kalman(s, nu, Hm, Rn, tension)
+        self.state = self._kalman(s, nu, Hm, rn, tension, PHt=PHt, S_inv=Si)
         # Whiteness of the pose innovations tunes the process noise (Mehra 1970): an optimal filter's are
         # white; one that trusts the model too little (q too large) has negatively correlated successive
         # innovations, one that trusts it too much (model error, q too small) positively correlated ones.
@@ -389,20 +509,20 @@ class ConstrainedStateFilter:
         """
         s = self.state
         assert s is not None
-        co = self.coeffs(tension)
-        Re = self.link.tip_position(co, s.ab)
-        H = self.link.tip_jacobian(co, s.ab)
+        Re, H = self.tip(tension, s.ab)
         pred = np.concatenate((np.cross(Re, s.w) - H @ s.abd, s.w))
         nu = np.concatenate((np.asarray(V, dtype=float), np.asarray(w, dtype=float))) - pred
         Hm = np.zeros((6, NX))
         Hm[0:3, W] = skew(Re)
         Hm[0:3, ABD] = -H
         Hm[3:6, W] = np.eye(3)
-        Rn = np.diag([sig_v**2] * 3 + [sig_w**2] * 3)
-        S = Hm @ self.P @ Hm.T + Rn
+        rn = np.array([sig_v**2] * 3 + [sig_w**2] * 3)
+        PHt = self.P @ Hm.T
+        S = Hm @ PHt
+        S.flat[::7] += rn
         if not float(nu @ np.linalg.solve(S, nu)) <= _CHI2_POSE:
             return False
-        self.state = self._kalman(s, nu, Hm, Rn, tension)
+        self.state = self._kalman(s, nu, Hm, rn, tension, PHt=PHt, S=S)
         return True
 
     @property
@@ -424,12 +544,14 @@ class ConstrainedStateFilter:
         h, Hs = self.marker_model(s, tension)
         rows, nus = [], []
         Rn_diag: list[float] = []
-        for i in np.flatnonzero(vis):
+        var = sig_m**2
+        for i in np.flatnonzero(vis).tolist():
             Hi = Hs[i]
             nu = P[i] - h[i]
-            Si = Hi @ self.P @ Hi.T + np.eye(3) * sig_m**2
-            d2 = float(nu @ np.linalg.solve(Si, nu))
-            res[i] = float(np.linalg.norm(nu))
+            Si = Hi @ self.P @ Hi.T
+            Si.flat[::4] += var
+            d2 = _mahalanobis3(Si.tolist(), nu.tolist())
+            res[i] = math.sqrt(float(nu @ nu))
             if not d2 <= _CHI2_MARKER:
                 self.marker_outliers += 1
                 continue
@@ -438,7 +560,7 @@ class ConstrainedStateFilter:
             nus.append(nu)
             Rn_diag += [sig_m**2] * 3
         if rows:
-            self.state = self._kalman(s, np.concatenate(nus), np.vstack(rows), np.diag(Rn_diag), tension)
+            self.state = self._kalman(s, np.concatenate(nus), np.vstack(rows), np.array(Rn_diag), tension)
         self.last_marker_residual = res
         return res, used
 

@@ -91,6 +91,11 @@ class WrenchMap:
         ))
 
     @property
+    def bias_list(self) -> list[float]:
+        """Tare bias as a list of 6 floats (for the hot path; do not modify it)."""
+        return self._bias_list
+
+    @property
     def bias(self) -> np.ndarray:
         """Tare bias (6,) [force, torque] in the sensor frame."""
         return np.array(self._bias_list)

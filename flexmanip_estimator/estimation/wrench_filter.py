@@ -16,6 +16,7 @@ measured from the data, never configured:
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -26,25 +27,25 @@ _VAR0 = np.array([0.05**2] * 3 + [2e-3**2] * 3)  # conservative prior noise (N²
 
 
 class WrenchSmoother:
-    """Six independent adaptive constant-velocity Kalman filters (vectorised)."""
+    """Six independent adaptive constant-velocity Kalman filters.
+
+    In Python floats: six channels are too few for numpy's per-call cost to pay.
+    """
 
     def __init__(self, *, nis_alpha: float = 0.01, gain: float = 0.05) -> None:
         self.nis_alpha = float(nis_alpha)
         self.gain = float(gain)
+        self._qmin = (_Q0 * 1e-8).tolist()
+        self._qmax = (_Q0 * 10.0).tolist()
         self.reset()
 
     def reset(self) -> None:
         """Back to the priors (after a gap or a time reset)."""
         self._noise = NoiseTracker(6, _VAR0, alpha=0.002)
-        self.x = np.zeros(6)
-        self.v = np.zeros(6)
-        self.p00 = np.zeros(6)
-        self.p01 = np.zeros(6)
-        self.p11 = np.zeros(6)
-        self.q = _Q0.copy()
-        self.c0 = np.ones(6)
-        self.c1 = np.zeros(6)
-        self.e_prev = np.zeros(6)
+        self.x, self.v = [0.0] * 6, [0.0] * 6
+        self.p00, self.p01, self.p11 = [0.0] * 6, [0.0] * 6, [0.0] * 6
+        self.q = _Q0.tolist()
+        self.c0, self.c1, self.e_prev = [1.0] * 6, [0.0] * 6, [0.0] * 6
         self.t_ns: int | None = None
 
     @property
@@ -52,45 +53,54 @@ class WrenchSmoother:
         """Measured white-noise σ of each channel (N, N m)."""
         return np.sqrt(self._noise.var)
 
-    def update(self, t_ns: int, z: np.ndarray) -> np.ndarray:
+    def update(self, t_ns: int, z: Any) -> np.ndarray:
         """Add the raw sample ``z`` (6,) at ``t_ns``; returns the filtered wrench (6,)."""
-        z = np.asarray(z, dtype=float)
+        return np.array(self.update_floats(t_ns, np.asarray(z, dtype=float).tolist()))
+
+    def update_floats(self, t_ns: int, z: list[float]) -> list[float]:
+        """:meth:`update` on a list of 6 floats, returning one (the estimator's hot path)."""
         r = self._noise.update(t_ns, z)
         if self.t_ns is None or t_ns <= self.t_ns or (t_ns - self.t_ns) > 50_000_000:
-            self.x = z.copy()
-            self.v = np.zeros(6)
-            self.p00 = r.copy()
-            self.p01 = np.zeros(6)
-            self.p11 = self.q * 0.05  # rate unknown: as if 50 ms of process noise
+            self.x = list(z)
+            self.v = [0.0] * 6
+            self.p00 = list(r)
+            self.p01 = [0.0] * 6
+            self.p11 = [qi * 0.05 for qi in self.q]  # rate unknown: as if 50 ms of process noise
             self.t_ns = t_ns
-            return self.x.copy()
+            return list(self.x)
         dt = (t_ns - self.t_ns) * 1e-9
         self.t_ns = t_ns
-        q = self.q
-        # predict
-        x = self.x + dt * self.v
-        p00 = self.p00 + dt * (2.0 * self.p01 + dt * self.p11) + q * dt**3 / 3.0
-        p01 = self.p01 + dt * self.p11 + q * dt * dt / 2.0
-        p11 = self.p11 + q * dt
-        # update
-        s = p00 + r
-        nu = z - x
-        k0, k1 = p00 / s, p01 / s
-        self.x = x + k0 * nu
-        self.v = self.v + k1 * nu
-        self.p00 = (1.0 - k0) * p00
-        self.p01 = (1.0 - k0) * p01
-        self.p11 = p11 - k1 * p01
-        # whiteness of the innovations tunes q: an optimal filter's are white; one too fast for the signal
-        # (q too large) has negatively correlated innovations, one too slow positively (Mehra 1970)
-        e = nu / np.sqrt(s)
-        self.c0 += self.nis_alpha * (e * e - self.c0)
-        self.c1 += self.nis_alpha * (e * self.e_prev - self.c1)
-        self.e_prev = e
-        rho = self.c1 / np.maximum(self.c0, 1e-12)
-        self.q = np.clip(q * np.exp(self.gain * rho), _Q0 * 1e-8, _Q0 * 10.0)
-        return self.x.copy()
+        dt3 = dt**3
+        al, gain = self.nis_alpha, self.gain
+        X, Vv, P00, P01, P11, Q = self.x, self.v, self.p00, self.p01, self.p11, self.q
+        C0, C1, E, qmin, qmax = self.c0, self.c1, self.e_prev, self._qmin, self._qmax
+        for i in range(6):
+            q = Q[i]
+            # predict
+            x = X[i] + dt * Vv[i]
+            p01_, p11_ = P01[i], P11[i]
+            p00 = P00[i] + dt * (2.0 * p01_ + dt * p11_) + q * dt3 / 3.0
+            p01 = p01_ + dt * p11_ + q * dt * dt / 2.0
+            p11 = p11_ + q * dt
+            # update
+            s = p00 + r[i]
+            nu = z[i] - x
+            k0, k1 = p00 / s, p01 / s
+            X[i] = x + k0 * nu
+            Vv[i] = Vv[i] + k1 * nu
+            P00[i] = (1.0 - k0) * p00
+            P01[i] = (1.0 - k0) * p01
+            P11[i] = p11 - k1 * p01
+            # whiteness of the innovations tunes q: an optimal filter's are white; one too fast for the signal
+            # (q too large) has negatively correlated innovations, one too slow positively (Mehra 1970)
+            e = nu / math.sqrt(s)
+            C0[i] += al * (e * e - C0[i])
+            C1[i] += al * (e * E[i] - C1[i])
+            E[i] = e
+            rho = C1[i] / max(C0[i], 1e-12)
+            Q[i] = min(max(q * math.exp(gain * rho), qmin[i]), qmax[i])
+        return list(X)
 
     def bandwidth_hz(self, dt: float = 1e-3) -> np.ndarray:
         """Steady-state bandwidth per channel (Hz), ≈ (q / (σ² Δt))^(1/4) / 2π, for diagnostics."""
-        return (self.q / np.maximum(self._noise.var * dt, 1e-30)) ** 0.25 / (2.0 * math.pi)
+        return (np.array(self.q) / np.maximum(np.array(self._noise.var) * dt, 1e-30)) ** 0.25 / (2.0 * math.pi)

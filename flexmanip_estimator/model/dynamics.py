@@ -329,6 +329,25 @@ class ContactModel:
             raise ModelError("solve produced a non-finite result (input out of range?)")
         return Solution(np.array(L), np.array(lb), np.array(md), cond, max(0.0, -lb[2]))
 
+    def solve_floats(self, r: list[float], v: list[float], w: list[float], q: list[float],  # noqa: PLR0917
+                     qd: list[float], t: list[float], tension: float | None = None,
+                     ) -> tuple[Solution, list[float]]:
+        """Hot path of :meth:`solve` for a caller that already holds Python floats (the state filter).
+
+        ``r`` is R row-major (9,), the others as in :meth:`solve`; no shape checks (the caller builds
+        the lists), the same finiteness checks and the same arithmetic. Returns the Solution and μ̇ as
+        a list (the caller integrates with it, no array round trip).
+        """
+        if not math.isfinite(sum(r) + sum(v) + sum(w) + sum(q) + sum(qd) + sum(t)):
+            raise ModelError("non-finite input to ContactModel.solve")
+        try:
+            L, lb, md, cond = self._solve_scalar(r, v, w, q, qd, t, tension)
+        except ArithmeticError as exc:
+            raise ModelError(f"solve failed: {type(exc).__name__}: {exc} (input out of range?)") from None
+        if not math.isfinite(sum(L) + sum(md) + cond):
+            raise ModelError("solve produced a non-finite result (input out of range?)")
+        return Solution(np.array(L), np.array(lb), np.array(md), cond, max(0.0, -lb[2])), md
+
     def _solve_scalar(self, r: list, v: list, w: list, q: list, qd: list, t: list,  # noqa: PLR0917
                       tension: float | None) -> tuple:
         link = self.link

@@ -216,6 +216,7 @@ class LinkModel:
         self._ax_w_mean: np.ndarray = self.length * _WA * (1.0 - _XA)  # (1/L) ∫0^L (L - σ) (.) dσ
         self._ax_w2: np.ndarray = np.vstack((self._ax_w_tip, self._ax_w_mean))
         self._ax_m_last: tuple | None = None
+        self._ax_dyn_last: tuple | None = None
         if self.tension_dependent:
             tmax = TENSION_GRID_FACTOR * self.hanging_tension
             grid = np.concatenate(([0.0], np.geomspace(1e-5 * self.hanging_tension, tmax, TENSION_GRID_POINTS - 1)))
@@ -382,6 +383,10 @@ class LinkModel:
 
     def _feasible(self, rho: float | np.ndarray, dmax: float | np.ndarray) -> None:
         """ModelError unless ρ max φ'² < 1 (for one sample or, element-wise, a batch)."""
+        if isinstance(rho, float) and isinstance(dmax, float):  # one sample: no numpy reduction (hot path)
+            if rho * dmax < 1.0:
+                return
+            raise self._infeasible(rho, dmax)
         ok = rho * dmax < 1.0
         if not np.all(ok):
             k = int(np.flatnonzero(~np.atleast_1d(ok))[0])
@@ -395,6 +400,14 @@ class LinkModel:
         g1 = d / sq
         return x / (1.0 + sq), g1, g1 * d / y
 
+    def dphi2_max(self, tension: float) -> float:
+        """Hot path: max φ'² (1/m²) at ``tension`` (N, clamped like :meth:`dyn_coeffs`), as ``coeffs(T).dphi2_max``."""
+        if not self.tension_dependent:
+            return float(self._fixed.dphi2_max)
+        t = min(max(tension, 0.0), self.tension_max)
+        i, w = self._interp_index(t)
+        return self._ax_max_list[i] + w * self._ax_dmax_list[i]
+
     def dyn_axial(self, tension: float, rho: float) -> tuple[float, float, float, float, float]:
         """Hot path of the ``exact`` shortening at one sample (our extension of eq. 5).
 
@@ -407,8 +420,12 @@ class LinkModel:
             -2 f_La'(ρ) (1/m; the ``c`` of H's third row, eq. 43a), c2_tip = -4 f_La''(ρ) (1/m³),
             u_mean = (1/L_a) ∫ f_s(ρ) ds (m; link weight r̄_z) and c_mean = -2 u_mean'(ρ) (1/m).
             As ρ -> 0 they tend to (-½ ρ c_tip, c_tip, ∫φ'⁴, -½ ρ c_mean, c_mean) of eq. (5).
-            Raises ModelError if ρ max φ'² >= 1.
+            Raises ModelError if ρ max φ'² >= 1. The last (T, ρ) is memoised: the state filter asks for the
+            velocity constraint and then the solve at the same point.
         """
+        last = self._ax_dyn_last
+        if last is not None and last[0] == tension and last[1] == rho:
+            return last[2]
         if self.tension_dependent:
             t = min(max(tension, 0.0), self.tension_max)
             i, w = self._interp_index(t)
@@ -419,7 +436,9 @@ class LinkModel:
         self._feasible(rho, dmax)
         G = np.array(self._integrands(rho * d, d))
         (u_tip, c_tip, c2), (u_mean, c_mean, _) = (self._ax_w2 @ G.T).tolist()
-        return -u_tip, c_tip, c2, -u_mean, c_mean
+        out = (-u_tip, c_tip, c2, -u_mean, c_mean)
+        self._ax_dyn_last = (tension, rho, out)  # one tuple store: safe to share between threads
+        return out
 
     def dyn_axial_batch(self, tension: np.ndarray, rho: np.ndarray) -> tuple[np.ndarray, ...]:
         """Vectorised :meth:`dyn_axial` (same arithmetic); tension, rho (n,) -> five (n,) arrays."""
