@@ -290,7 +290,7 @@ class ConstrainedStateFilter:
         a, b = float(ab[0]), float(ab[1])
         return np.array((a, b, ez)), np.array(((1.0, 0.0), (0.0, 1.0), (-c * a, -c * b)))
 
-    def tip_z_c(self, tension: float, ab: np.ndarray) -> tuple[float, float]:
+    def tip_z_c(self, tension: float, ab: Any) -> tuple[float, float]:
         """(R_e,z, c): the tip's body z (eq. 8) and H's third-row factor at (a, b)."""
         rho = float(ab[0] * ab[0] + ab[1] * ab[1])
         link = self.link
@@ -428,7 +428,11 @@ class ConstrainedStateFilter:
             PHt = P @ Hm.T
             S = Hm @ PHt
             S.flat[:: S.shape[0] + 1] += rn
-        K = PHt @ S_inv if S_inv is not None else np.linalg.solve(S, PHt.T).T
+        if S_inv is not None:
+            K = PHt @ S_inv
+        else:
+            assert S is not None
+            K = np.linalg.solve(S, PHt.T).T
         if not self.pc_free:
             K[PC, :] = 0.0
         dx = K @ nu

@@ -118,26 +118,38 @@ def _cubic_g(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return 0.5 * (3.0 * x * x - x**3), 0.5 * (6.0 * x - 3.0 * x * x), 3.0 - 3.0 * x
 
 
+_SERIES_TERMS = 15
+_SERIES_CACHE: dict[tuple[tuple[int, ...], bytes], np.ndarray] = {}
+
+
+def _series_powers(x: np.ndarray) -> np.ndarray:
+    """E[..., n] = xⁿ / n! for n = 0 .. 2 J + 1 (J = series terms), memoised per x (a few fixed node sets)."""
+    key = (x.shape, x.tobytes())
+    E = _SERIES_CACHE.get(key)
+    if E is None:
+        E = np.empty((*x.shape, 2 * _SERIES_TERMS + 2))
+        E[..., 0] = 1.0
+        for n in range(1, E.shape[-1]):
+            E[..., n] = E[..., n - 1] * x / n
+        E.setflags(write=False)
+        if len(_SERIES_CACHE) < 64:
+            _SERIES_CACHE[key] = E
+    return E
+
+
 def _tensioned_g(x: np.ndarray, kappa: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Tensioned shape for one κ = kL >= 0 (any overall scale; x may be an array)."""
     x = np.asarray(x, dtype=float)
     if kappa <= SERIES_KAPPA:
-        # g / κ² as a power series; every term carries κ^(2j-2), no cancellation for κ <= 1
+        # g / κ² as a power series; every term carries κ^(2j-2), no cancellation for κ <= 1:
+        # g = Σ_j κ^(2j-2) (t x^2j/(2j)! - x^(2j+1)/(2j+1)!), j = 1..J, and its x-derivatives
         t = math.tanh(kappa) / kappa if kappa > 0.0 else 1.0
-        k2 = kappa * kappa
-        g = np.zeros_like(x)
-        g1 = np.zeros_like(x)
-        g2 = np.zeros_like(x)
-        kp = 1.0
-        for j in range(1, 16):
-            f2j_2 = math.factorial(2 * j - 2)
-            f2j_1 = math.factorial(2 * j - 1)
-            f2j = math.factorial(2 * j)
-            f2j1 = math.factorial(2 * j + 1)
-            g += kp * (t * x ** (2 * j) / f2j - x ** (2 * j + 1) / f2j1)
-            g1 += kp * (t * x ** (2 * j - 1) / f2j_1 - x ** (2 * j) / f2j)
-            g2 += kp * (t * x ** (2 * j - 2) / f2j_2 - x ** (2 * j - 1) / f2j_1)
-            kp *= k2
+        kp = (kappa * kappa) ** np.arange(_SERIES_TERMS)
+        E = _series_powers(x)
+        top = 2 * _SERIES_TERMS + 2
+        g = t * (E[..., 2:top:2] @ kp) - E[..., 3:top:2] @ kp
+        g1 = t * (E[..., 1:top - 1:2] @ kp) - E[..., 2:top:2] @ kp
+        g2 = t * (E[..., 0:top - 2:2] @ kp) - E[..., 1:top - 1:2] @ kp
         return g, g1, g2
     den = 1.0 + math.exp(-2.0 * kappa)
     e1 = np.exp(-kappa * x)

@@ -1,7 +1,9 @@
 """Offline replay run: a bag -> the node's Estimator (and the naive baseline) -> :class:`ReplayData`.
 
-The messages are fed in log-time order through the same function as in the node,
-:func:`flexmanip_estimator.feed.feed` (convert + dispatch); ``tare`` as the node's ``~/tare``.
+The messages are fed in log-time order through the same functions as in the node: the bag's CDR
+bytes are read by :func:`flexmanip_estimator.feed.convert_any` (the node's ``raw=True`` path;
+rosbags' deserializer is the fallback for anything that is not plain CDR) and handed over by
+:func:`flexmanip_estimator.feed.dispatch`; ``tare`` as the node's ``~/tare``.
 The measured and true contact wrenches are only collected; they never reach an estimator. No ROS import here.
 
 Tare: the bundled bags start hands-off with a constant bias on the input F/T.
@@ -21,15 +23,18 @@ from typing import Any
 
 import numpy as np
 
-from flexmanip_estimator import convert
-from flexmanip_estimator.estimation.interface import ContactEstimator, Input, Rejection
-from flexmanip_estimator.feed import feed
+from flexmanip_estimator.convert import MessageError
+from flexmanip_estimator.estimation.interface import ContactEstimator, Input, Reason, Rejection
+from flexmanip_estimator.feed import convert_any, dispatch
 from flexmanip_estimator.replay.bag import REQUIRED_ROLES, BagReader, role_topics
 from flexmanip_estimator.replay.progress import Progress
 from flexmanip_estimator.replay.types import ReplayData, ReplayError, Series, Track
 from flexmanip_estimator.rig import RigParams
 
 EstimatorFactory = Callable[[RigParams, Mapping[str, Any]], ContactEstimator]
+_INPUT_OF = {"pose": Input.POSE, "twist": Input.TWIST, "markers": Input.MARKERS, "input_wrench": Input.WRENCH,
+             "measured": Input.WRENCH, "truth": Input.WRENCH}
+_ROLE_OF = {Input.POSE: "pose", Input.TWIST: "twist", Input.MARKERS: "markers", Input.WRENCH: "input_wrench"}
 
 
 def make_estimator(rig: RigParams, params: Mapping[str, Any]) -> ContactEstimator:
@@ -91,10 +96,23 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
         raw_n = 0
         model_name = next(iter(estimators))
         n_msg = 0
-        for role, log_ns, msg in reader.messages(roles, stop_ns=stop_ns):
+
+        def fallback(inp: Input, data: bytes) -> Any:
+            return reader.deserialize(data, _ROLE_OF[inp])
+
+        for role, log_ns, data in reader.raw_messages(roles, stop_ns=stop_ns):
             n_msg += 1
+            inp = _INPUT_OF[role]
+            try:
+                c = convert_any(inp, data, fallback)
+            except MessageError as exc:  # reaches no estimator (as in the node): a bad_message of each
+                if role == "input_wrench":
+                    inputs += 1
+                    for name, _ in ests:
+                        tracks[name].add(Rejection(0, Reason.BAD_MESSAGE, str(exc), inp))
+                continue
             if role == "input_wrench":
-                st, _, force, torque = convert.wrench_from_msg(msg)  # for the tare window and Fig. 5
+                st, force, torque = c[0], c[2], c[3]  # for the tare window and Fig. 5
                 if first_ns is None:
                     first_ns = st
                     if tare_window_s > 0:
@@ -106,7 +124,7 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
                     raw_n += 1
                 inputs += 1
                 for name, est in ests:
-                    res = feed(est, Input.WRENCH, msg)
+                    res = dispatch(est, Input.WRENCH, c)
                     if res is None:  # not for a wrench (the protocol)
                         continue
                     tracks[name].add(res)
@@ -116,25 +134,19 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
                         fin.values.append(R @ tau[:3])
                         tin.stamps.append(st)
                         tin.values.append(R @ tau[3:])
-            elif role == "pose":
+            elif role in ("pose", "twist", "markers"):
                 for _, est in ests:
-                    feed(est, Input.POSE, msg)
-                quat = convert.pose_from_msg(msg)[2]
-                n = float(np.linalg.norm(quat))
-                if 0.5 < n < 1.5:  # a bad quaternion is the estimator's business; keep the last R
-                    R = quat_to_matrix(quat / n)
-            elif role == "twist":
-                for _, est in ests:
-                    feed(est, Input.TWIST, msg)
-            elif role == "markers":
-                for _, est in ests:
-                    feed(est, Input.MARKERS, msg)
+                    dispatch(est, inp, c)
+                if role == "pose":
+                    quat = np.asarray(c[3], dtype=float)
+                    n = float(np.linalg.norm(quat))
+                    if 0.5 < n < 1.5:  # a bad quaternion is the estimator's business; keep the last R
+                        R = quat_to_matrix(quat / n)
             else:
-                st, _, force, _ = convert.wrench_from_msg(msg)
                 ser = measured if role == "measured" else truth
                 assert ser is not None
-                ser.stamps.append(st)
-                ser.values.append(force)
+                ser.stamps.append(c[0])
+                ser.values.append(np.asarray(c[2], dtype=float))
             if n_msg % 2000 == 0:
                 bar.update((log_ns - info.start_ns) * 1e-9)
         bar.close()

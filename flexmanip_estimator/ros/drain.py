@@ -19,6 +19,7 @@ import heapq
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.exceptions import InvalidHandle
 from rclpy.subscription import Subscription
 
@@ -45,6 +46,28 @@ def taker(sub: Subscription) -> Callable[[], Taken | None]:
             return take_message(msg_type, raw)
 
     return take
+
+
+class DrainedGroup(CallbackGroup):
+    """A callback group the executor never waits on or runs: the drain takes its subscriptions' messages.
+
+    rclpy's executor leaves entities whose group says they cannot execute out of its wait set
+    (``Executor.can_execute``), so a message on them costs no executor wake-up (a wait-set rebuild
+    over every entity of the node); the next wake-up of another input (the F/T wrench) or of the
+    node's poll timer takes them with :class:`Drain`. The mocap inputs go here: the estimator needs
+    them only at the next F/T stamp.
+    """
+
+    def can_execute(self, entity: Any) -> bool:
+        """Never: the drain takes these messages."""
+        return False
+
+    def beginning_execution(self, entity: Any) -> bool:
+        """Never starts (the executor does not get here, as can_execute is False)."""
+        return False
+
+    def ending_execution(self, entity: Any) -> None:
+        """Nothing to release."""
 
 
 def received_ns(info: Mapping[str, Any] | None) -> int:
@@ -110,13 +133,22 @@ class Drain:
             raise ValueError(f"{len(subs)} subscriptions for {len(self._handlers)} handlers")
         self._takers = [make_taker(sub) for sub in subs]
 
-    def pump(self, kind: int, msg: Any, info: Mapping[str, Any] | None = None) -> None:
-        """Handle ``msg`` of input ``kind`` and everything the subscriptions already hold, merged by receive time."""
+    def poll(self) -> int:
+        """Handle everything the subscriptions hold (the poll timer: inputs that do not wake the executor)."""
+        return self.pump(-1, None)
+
+    def pump(self, kind: int, msg: Any, info: Mapping[str, Any] | None = None) -> int:
+        """Handle ``msg`` of input ``kind`` and everything the subscriptions already hold, merged by receive time.
+
+        ``kind < 0``: no message of its own (the poll). Returns how many messages were handled.
+        """
         seq = self.seq
-        seq[kind].see(info)
         runs: list[list[tuple[int, int, Any]]] = [[] for _ in self._handlers]
-        runs[kind].append((received_ns(info), kind, msg))
-        n = 1
+        n = 0
+        if kind >= 0:
+            seq[kind].see(info)
+            runs[kind].append((received_ns(info), kind, msg))
+            n = 1
         try:
             for k, take in enumerate(self._takers):
                 gap = seq[k]
@@ -131,10 +163,11 @@ class Drain:
         except InvalidHandle:  # a subscription destroyed during shutdown: handle what we have
             self.destroyed += 1
         handlers = self._handlers
-        if n == 1:
+        if n == 1 and kind >= 0:
             handlers[kind](msg)
-            return
+            return 1
         # k-way merge by receive time: never reorders messages of one topic (a sort did: the rmw's
         # receive stamps are not monotonic in take order, and every swap cost a sample as out_of_order)
         for _, k, m in heapq.merge(*runs, key=_order):
             handlers[k](m)
+        return n

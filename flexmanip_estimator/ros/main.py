@@ -68,9 +68,11 @@ def main(args: list[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         stopper.executor = executor
-        # spin_once in a loop, not spin(): the loop is where the stop flag is seen
+        # spin_once in a loop, not spin(): the loop is where the stop flag is seen. No timeout: rclpy builds
+        # a timer for every wait with one (measured, bench/README.md); the node's poll timer wakes the loop
+        # at least every POLL_PERIOD_S, and a signal wakes it at once (executor.wake()).
         while not stopper.stop and rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
+            executor.spin_once()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -25,7 +25,12 @@ limits and thresholds go to :meth:`Estimator.reconfigure` (buffers, filters and 
 filter settings rebuild the Estimator, keeping the tare bias and restarting a tare in progress.
 
 Every subscription callback drains what all four subscriptions already hold and handles it
-in receive order (:mod:`.drain`); :mod:`.main` spins the node.
+in receive order (:mod:`.drain`); :mod:`.main` spins the node. Only the input wrench wakes the
+executor: the three mocap subscriptions are in a :class:`~.drain.DrainedGroup`, taken at the next
+wrench or by a 20 Hz poll timer (which also bounds how long a stop request waits). Every input is
+taken as its serialized bytes (``raw=True``) and read with :mod:`flexmanip_estimator.cdr`
+(rclpy's deserializer is the fallback for anything that is not plain CDR); the estimate is
+published as pre-serialized bytes. bench/README.md has the measurements behind these choices.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, Vector3Stamped, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
@@ -42,29 +48,30 @@ from rclpy.exceptions import NameValidationException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from flexmanip_estimator import convert
+from flexmanip_estimator import cdr, convert
 from flexmanip_estimator.estimation.interface import ContactEstimator, Input, Reason, Rejection
-from flexmanip_estimator.feed import feed
+from flexmanip_estimator.feed import convert_any, dispatch
 from flexmanip_estimator.model.rotations import matrix_to_quat
 from flexmanip_estimator.params import NODE_NAME, ParamError
 from flexmanip_estimator.rig import RigParams
 from flexmanip_estimator.ros import diagnostics
 from flexmanip_estimator.ros.diagnostics import INPUTS, Mark, NodeCounters
-from flexmanip_estimator.ros.drain import Drain
+from flexmanip_estimator.ros.drain import Drain, DrainedGroup
 from flexmanip_estimator.ros.outputs import ContactStateOutput, LinkView
 from flexmanip_estimator.ros.parameters import check_set, declare_from_table
 from flexmanip_estimator.ros.throttle import Gate
 
 
 def _topic_checked(param: str, values: Mapping[str, Any], create: Callable[..., Any], msg_type: Any,
-                   *args: Any) -> Any:
-    """``create(msg_type, values[param], *args)``; an invalid topic name -> ParamError naming ``param``."""
+                   *args: Any, **kwargs: Any) -> Any:
+    """``create(msg_type, values[param], *args, **kwargs)``; an invalid topic name -> ParamError naming ``param``."""
     topic = str(values[param])
     try:
-        return create(msg_type, topic, *args)
+        return create(msg_type, topic, *args, **kwargs)
     except (NameValidationException, ValueError) as exc:  # invalid name; ValueError: a bad {substitution}
         first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise ParamError(f"parameter '{param}' = {topic!r} is not a valid topic name: {first}") from None
@@ -72,6 +79,14 @@ def _topic_checked(param: str, values: Mapping[str, Any], create: Callable[..., 
 
 EstimatorFactory = Callable[[RigParams, Mapping[str, Any]], ContactEstimator]
 _EXCEPTION = "exception"  # the reason under which a sample the estimator raised on is counted
+_MSG_TYPES = {Input.POSE: PoseStamped, Input.TWIST: TwistStamped, Input.MARKERS: PoseArray,
+              Input.WRENCH: WrenchStamped}
+POLL_PERIOD_S = 0.05  # the mocap inputs are taken at least this often (they do not wake the executor)
+
+
+def _deserialize(role: Input, data: bytes) -> Any:
+    """Deserialize with rclpy: the reference for bytes that :mod:`flexmanip_estimator.cdr` does not read."""
+    return deserialize_message(data, _MSG_TYPES[role])
 
 
 def default_estimator_factory(rig: RigParams, values: Mapping[str, Any]) -> ContactEstimator:
@@ -118,32 +133,30 @@ class ContactForceEstimatorNode(Node):
             reliability=ReliabilityPolicy.RELIABLE,
         )
 
-        # --- the estimate, pre-built: only stamp and force change per sample ---------------
-        self._out = WrenchStamped()
-        self._out.header.frame_id = str(values["frames.world"])
-        self._out_force = self._out.wrench.force
+        # --- the estimate, pre-serialized: only stamp and force change per sample ----------
+        self._out = cdr.WrenchWriter(str(values["frames.world"]))
         self._pub = _topic_checked("topics.estimate", values, self.create_publisher, WrenchStamped, out_qos)
-        self._publish = self._pub.publish
+        self._publish = self._pub.publish  # bytes: rclpy publishes them as they are (no serialization)
         # beside the estimate: its contact state (same rate and QoS) and, rate-limited, what to draw
         self._contact = ContactStateOutput(values)
         self._contact_pub = self.create_publisher(Vector3Stamped, "~/contact_state", out_qos)
         self._view = LinkView(self.rig, values)
         self._view_pub = self.create_publisher(MarkerArray, "~/visualization", 5)
-        self._pose_msg: PoseStamped | None = None  # last body pose message, for the view
-        self._markers_msg: PoseArray | None = None  # last marker message, for the view
+        self._pose_last: tuple[Any, Any] | None = None  # last body pose (position, quaternion), for the view
+        self._markers_last: Any = None  # last marker positions (n, 3), for the view
         self._tare_window = float(values["tare.window"])  # window of the last ~/tare (restarted on a rebuild)
 
         # handlers in merge order on equal receive stamps: mocap before the wrench that needs it
         self._drain = Drain((self._on_pose, self._on_twist, self._on_markers, self._one_wrench))
+        drained = DrainedGroup()
         self._subs = [
-            _topic_checked(INPUTS[inp].param, values, self.create_subscription, msg_type, self._drain.callback(kind),
-                           in_qos)
-            for kind, (msg_type, inp) in enumerate((
-                (PoseStamped, Input.POSE), (TwistStamped, Input.TWIST), (PoseArray, Input.MARKERS),
-                (WrenchStamped, Input.WRENCH),
-            ))
+            _topic_checked(INPUTS[inp].param, values, self.create_subscription, _MSG_TYPES[inp],
+                           self._drain.callback(kind), in_qos,
+                           callback_group=None if inp is Input.WRENCH else drained, raw=True)
+            for kind, inp in enumerate((Input.POSE, Input.TWIST, Input.MARKERS, Input.WRENCH))
         ]
         self._drain.attach(self._subs)
+        self._poll_timer = self.create_timer(POLL_PERIOD_S, self._poll)
         self._tare_srv = self.create_service(Trigger, "~/tare", self._on_tare)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self._diag_timer = self.create_timer(float(values["diagnostics.period"]), self._publish_diagnostics)
@@ -158,36 +171,61 @@ class ContactForceEstimatorNode(Node):
         )
 
     # --- inputs -----------------------------------------------------------------------------
-    def _on_pose(self, msg: PoseStamped) -> None:
-        self._pose_msg = msg  # for ~/visualization, converted there (≤ 30 Hz)
-        self._mocap(Input.POSE, msg)
+    # Each handler takes the serialized bytes of the raw=True subscriptions (or a message object: tests, tools).
+    def _poll(self) -> None:
+        """The poll timer: the mocap inputs that arrived while no wrench woke the executor."""
+        self._drain.poll()
 
-    def _on_twist(self, msg: TwistStamped) -> None:
-        self._mocap(Input.TWIST, msg)
+    def _convert(self, inp: Input, data: Any) -> tuple[Any, ...] | None:
+        """The input's tuple (feed.convert_any), or None after counting a message it cannot read."""
+        try:
+            return convert_any(inp, data, _deserialize)
+        except convert.MessageError as exc:
+            self._count_input_rejection(Rejection(0, Reason.BAD_MESSAGE, str(exc), inp))
+            if inp is Input.WRENCH:
+                dropped = self.counters.wrench_rejected
+                dropped[Reason.BAD_MESSAGE.value] = dropped.get(Reason.BAD_MESSAGE.value, 0) + 1
+            return None
 
-    def _on_markers(self, msg: PoseArray) -> None:
-        self._markers_msg = msg
-        self._mocap(Input.MARKERS, msg)
+    def _on_pose(self, data: Any) -> None:
+        c = self._mocap(Input.POSE, data)
+        if c is not None:
+            self._pose_last = (c[2], c[3])  # for ~/visualization (≤ 30 Hz)
 
-    def _mocap(self, inp: Input, msg: Any) -> None:
+    def _on_twist(self, data: Any) -> None:
+        self._mocap(Input.TWIST, data)
+
+    def _on_markers(self, data: Any) -> None:
+        c = self._mocap(Input.MARKERS, data)
+        if c is not None:
+            self._markers_last = c[2]
+
+    def _mocap(self, inp: Input, data: Any) -> tuple[Any, ...] | None:
         st = self._stats[inp]
         st.received += 1
         st.last_rx = time.monotonic()
+        c = self._convert(inp, data)
+        if c is None:
+            return None
         try:
-            rej = feed(self.estimator, inp, msg)
+            rej = dispatch(self.estimator, inp, c)
         except Exception as exc:  # the outermost guard: one bad sample must not take the node down
             self._count_exception(inp, exc)
-            return
+            return None
         if isinstance(rej, Rejection):
             self._count_input_rejection(rej)
+        return c
 
-    def _one_wrench(self, msg: WrenchStamped) -> None:
-        """One input wrench -> at most one estimate (hot path, 1-7 kHz): convert, estimate, fill, publish."""
+    def _one_wrench(self, data: Any) -> None:
+        """One input wrench -> at most one estimate (hot path, 1-7 kHz): read, estimate, write, publish."""
         st = self._stats[Input.WRENCH]
         st.received += 1
         st.last_rx = time.monotonic()
+        c = self._convert(Input.WRENCH, data)
+        if c is None:
+            return
         try:
-            out = feed(self.estimator, Input.WRENCH, msg)
+            out = dispatch(self.estimator, Input.WRENCH, c)
         except Exception as exc:  # the outermost guard: never let one sample kill the node
             self._count_exception(Input.WRENCH, exc)
             return
@@ -196,32 +234,31 @@ class ContactForceEstimatorNode(Node):
             return
         if out is None:  # not for a wrench (the protocol): nothing to publish
             return
-        f = self._out_force  # the pre-built message: only stamp and force change
         lam3 = out.lam.tolist()
-        f.x, f.y, f.z = lam3
-        self._out.header.stamp = msg.header.stamp
-        self._publish(self._out)
+        sec, nsec = divmod(c[0], 1_000_000_000)  # header.stamp = the input wrench's
+        self._publish(self._out.pack(sec, nsec, lam3))
         self.counters.published += 1
         self.counters.last_estimate = out
         # Published only to subscribers (0.7 µs to ask; a publish to none costs ~8 µs, a MarkerArray ~0.3 ms);
         # the contact state is always computed: /diagnostics reports its margin.
-        contact = self._contact.update(lam3, msg.header.stamp)
+        contact = self._contact.update(lam3, None)
         if self._contact_pub.get_subscription_count():
+            contact.header.stamp = Time(sec=sec, nanosec=nsec)
             self._contact_pub.publish(contact)
         if self._view.due(out.stamp_ns) and self._view_pub.get_subscription_count():
-            self._publish_view(out, msg.header.stamp)
+            self._publish_view(out, Time(sec=sec, nanosec=nsec))
 
     def _publish_view(self, est: Any, stamp: Any) -> None:
         """~/visualization for one estimate (≤ visualization.rate per second of stamps, off the hot path's budget)."""
-        if self._pose_msg is None:
+        if self._pose_last is None:
             return
         try:
             R_est, p_est = getattr(est, "body_rotation", None), getattr(est, "body_position", None)
             if R_est is not None and p_est is not None:  # what the estimator believes (state filter)
                 p, q = p_est, matrix_to_quat(R_est)
             else:
-                _, p, q = convert.pose_from_msg(self._pose_msg)
-            pts = None if self._markers_msg is None else convert.markers_from_msg(self._markers_msg)[1]
+                p, q = self._pose_last
+            pts = self._markers_last
             tau = getattr(est, "tau", None)
             arr = self._view.update(
                 stamp, ab=getattr(est, "ab", (0.0, 0.0)), position=p, quat=q, markers_world=pts,

@@ -52,12 +52,13 @@ class ContactStateOutput:
         self.mu = float(values["contact.friction_coefficient"])
         self.margin_warn = float(values["contact.margin_warn"])
 
-    def update(self, lam: Sequence[float], stamp: Time) -> Vector3Stamped:
-        """Fill the message for one estimate (λ world, stamp = the input wrench's); a few flops."""
+    def update(self, lam: Sequence[float], stamp: Time | None) -> Vector3Stamped:
+        """Fill the message for one estimate (λ world, stamp = the input wrench's; None: leave it); a few flops."""
         fn, ft, margin = self.last = contact_state(lam, self.normal, self.mu)
         v = self._v
         v.x, v.y, v.z = fn, ft, margin
-        self.msg.header.stamp = stamp
+        if stamp is not None:
+            self.msg.header.stamp = stamp
         self.margin_min = min(self.margin_min, margin)
         return self.msg
 
