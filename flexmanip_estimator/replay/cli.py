@@ -1,42 +1,74 @@
-"""``flexmanip-replay``: replay a bag through the estimator and compare with the measured contact force.
+"""``flexmanip-replay``: replay bags through the estimator and compare with the measured contact force.
 
 Usage::
 
-    flexmanip-replay BAG --params PARAMS.yaml [--json OUT.json] [--plot OUT.png]
-                     [--csv OUT.csv] [--out-bag DIR] [--tare-window S] [--until S]
+    flexmanip-replay BAG [BAG ...] --params PARAMS.yaml [--params ...] [--jobs N]
+                     [--json OUT.json] [--plot OUT.png] [--csv OUT.csv] [--out-bag DIR]
+                     [--tare-window S] [--until S]
                      [--through-node [--rate R] [--node-exe EXE]]
 
+A ``BAG`` is a rosbag2 folder (holds ``metadata.yaml``) or a single ``.mcap``/``.db3`` file;
+a folder that is neither but holds bags (folders or files, one level down) stands for
+those bags, sorted by name.
+
+One bag: the table of that bag, ``--json`` writes its report (keys ``bag``, ``inputs``,
+``estimates``, ``error.{x,y,z,norm}.{rmse,max_abs,p99_abs}``, ``seconds``, ...).
+
+Several bags: each is replayed on its own (its own Estimator built from its params, as
+alone: the same numbers), ``--jobs N`` of them at a time in N processes. ``--params`` is
+given once (every bag) or once per ``BAG`` argument (a folder's bags share its params).
+One summary table (a row per bag); ``--json`` writes ``{"bags": [<report of each bag, as
+a one-bag run writes it>, ...], "summary": {...}}``, a bag that failed being ``{"bag",
+"params", "failed": "<one line>", "exit_code"}``; ``--plot/--csv/--out-bag`` name a
+directory that gets ``<bagname>.png`` / ``<bagname>.csv`` / ``<bagname>/`` per bag;
+``--through-node`` takes one bag only.
+
 Exit codes: 0 ok; 2 bag unreadable / truncated / empty / corrupt / missing an
-input topic, or a bad params file (one line on stderr, never a traceback);
-1 any other failure (one line; ``--traceback`` shows it).
+input topic, or a bad params file (one line on stderr, never a traceback; with several
+bags the others still run, the bad one's row says why, exit 2 at the end);
+1 any other failure (one line; ``--traceback`` shows it); 130 interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import signal
 import sys
+import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from flexmanip_estimator.params import ParamError, load_params_file
 from flexmanip_estimator.replay.bag import DEFAULT_MEASURED_TOPIC, DEFAULT_TRUTH_TOPIC, BagError, one_line
 
 PROG = "flexmanip-replay"
-EXIT_OK, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAIL, EXIT_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+BAG_SUFFIXES = (".mcap", ".db3")
+OUTPUTS = ("plot", "csv", "out_bag")
+_OUT_SUFFIX = {"plot": ".png", "csv": ".csv", "out_bag": ""}
+Task = tuple[argparse.Namespace, Path, str, dict[str, str]]  # args, bag, params file, output paths
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The command line."""
     p = argparse.ArgumentParser(
         prog=PROG,
-        description="Replay a rosbag2 bag (mcap or sqlite3) through the contact-force Estimator the node runs, "
+        description="Replay rosbag2 bags (mcap or sqlite3) through the contact-force Estimator the node runs, "
                     "and the naive rigid-body baseline, and compare with the measured contact wrench.",
         epilog="Tare: the bundled bags start hands-off with a constant input F/T bias; by default the replay "
                "calls Estimator.tare(0.5 s) at the first input wrench (as calling the node's ~/tare service "
-               "at the start of a run) and scores the estimates after that window. Exit 2: bad bag or params.")
-    p.add_argument("bag", help="rosbag2 folder (or a single .mcap/.db3 file)")
-    p.add_argument("--params", required=True, help="ROS 2 params file (/**: ros__parameters:)")
+               "at the start of a run) and scores the estimates after that window. Several bags: one summary "
+               "table, --json {bags: [report, ...], summary}, --plot/--csv/--out-bag name a directory "
+               "(one <bagname>.png etc. per bag). Exit 2: bad bag or params.")
+    p.add_argument("bag", nargs="+", metavar="BAG",
+                   help="rosbag2 folder or a single .mcap/.db3 file; a folder holding bags stands for them")
+    p.add_argument("--params", required=True, action="append", metavar="PARAMS.yaml",
+                   help="ROS 2 params file (/**: ros__parameters:); once for every bag or once per BAG argument")
+    p.add_argument("--jobs", type=int, default=1, metavar="N",
+                   help="several bags: replay N at a time in N processes (default 1)")
     p.add_argument("--json", metavar="OUT.json", help="write the report as JSON")
     p.add_argument("--plot", metavar="OUT.png", help="write Figs. 5-7 style plots (plus q and alpha)")
     p.add_argument("--csv", metavar="OUT.csv", help="write the estimates as CSV")
@@ -57,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     prog.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--quiet", action="store_true", help="do not print the table")
     p.add_argument("--traceback", action="store_true", help="show tracebacks of unexpected errors")
-    n = p.add_argument_group("through the live node")
+    n = p.add_argument_group("through the live node (one bag)")
     n.add_argument("--through-node", action="store_true",
                    help="also play the input topics over DDS to the real node, record its estimates and compare")
     n.add_argument("--rate", type=float, default=1.0, help="play R times faster than recorded (default 1)")
@@ -68,54 +100,109 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def is_bag(path: Path) -> bool:
+    """A rosbag2 folder (``metadata.yaml`` in it) or a single ``.mcap``/``.db3`` file."""
+    if path.is_dir():
+        return (path / "metadata.yaml").is_file()
+    return path.is_file() and path.suffix in BAG_SUFFIXES
+
+
+def expand_bags(arg: str | Path) -> list[Path]:
+    """The bags one ``BAG`` argument stands for.
+
+    A bag stands for itself; a folder that is not a bag but holds bags (one level down)
+    for those, sorted by name; anything else for itself (the replay then says what is wrong).
+    """
+    path = Path(arg)
+    if path.is_dir() and not is_bag(path):
+        inner = sorted(c for c in path.iterdir() if is_bag(c))
+        if inner:
+            return inner
+    return [path]
+
+
+def bag_name(path: Path) -> str:
+    """The name of a bag's output files: the folder's name, or the file's name without suffix."""
+    return path.stem if path.is_file() else path.name
+
+
+def error_of(exc: BaseException, params_path: str) -> tuple[int, str]:
+    """(exit code, one-line message) for an exception of a bag's replay."""
+    if isinstance(exc, BagError):
+        return EXIT_INPUT, str(exc)
+    if isinstance(exc, ParamError):
+        return EXIT_INPUT, f"bad params file {params_path}: {' '.join(str(exc).split())}"
+    return EXIT_FAIL, one_line(exc)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     args = build_parser().parse_args(argv)
     try:
         return _run(args)
-    except BagError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return EXIT_INPUT
-    except ParamError as exc:
-        print(f"{PROG}: error: bad params file {args.params}: {' '.join(str(exc).split())}", file=sys.stderr)
-        return EXIT_INPUT
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as exc:
-        if args.traceback:
+        code, msg = error_of(exc, args.params[0])
+        if code == EXIT_FAIL and args.traceback:
             traceback.print_exc()
-        print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
-        return EXIT_FAIL
+        print(f"{PROG}: error: {msg}", file=sys.stderr)
+        return code
+
+
+def _usage_error(msg: str) -> int:
+    print(f"{PROG}: error: {msg}", file=sys.stderr)
+    return EXIT_INPUT
 
 
 def _run(args: argparse.Namespace) -> int:
+    if len(args.params) not in (1, len(args.bag)):
+        return _usage_error(f"--params given {len(args.params)} times for {len(args.bag)} BAG arguments: "
+                            "give it once (every bag) or once per BAG argument")
+    bags: list[tuple[Path, str]] = []  # (bag, its params file)
+    for k, arg in enumerate(args.bag):
+        pfile = args.params[k if len(args.params) > 1 else 0]
+        bags.extend((b, pfile) for b in expand_bags(arg))
+    if len(bags) == 1:
+        bag, pfile = bags[0]
+        if args.tare_window < 0:
+            raise ParamError("--tare-window must be >= 0")
+        if not args.rate > 0:
+            return _usage_error("--rate must be > 0")
+        outs = {k: getattr(args, k) for k in OUTPUTS}
+        replay_bag(args, bag, pfile, outs, json_path=args.json, show=not args.quiet, progress=args.progress)
+        return EXIT_OK
+    return _run_many(args, bags)
+
+
+def replay_bag(args: argparse.Namespace, bag: Path, params_path: str, outs: Mapping[str, str | None], *,
+               json_path: str | None, show: bool, progress: bool | None) -> dict[str, Any]:
+    """Replay one bag with its params file, write its outputs, return its report (the one-bag JSON).
+
+    The one function behind a one-bag run and each bag of a several-bag run. Raises
+    :class:`BagError` / :class:`ParamError` for a bad bag or params, other exceptions otherwise.
+    ``progress`` is the ``--progress`` flag (``None``: a bar on a TTY for a long bag).
+    """
     from flexmanip_estimator.replay import core
     from flexmanip_estimator.replay.progress import want_progress
 
-    if args.tare_window < 0:
-        raise ParamError("--tare-window must be >= 0")
-    if not args.rate > 0:
-        print(f"{PROG}: error: --rate must be > 0", file=sys.stderr)
-        return EXIT_INPUT
-    if not Path(args.params).is_file():
-        raise ParamError(f"no such file {args.params}")
-    params = load_params_file(args.params)
+    if not Path(params_path).is_file():
+        raise ParamError(f"no such file {params_path}")
+    params = load_params_file(params_path)
     from flexmanip_estimator.rig import RigParams
 
     RigParams.from_params(params)  # RigError (a ParamError) for an inadmissible rig
-    bag = Path(args.bag)
     # duration for the progress decision: cheap look at the bag first
     with core.BagReader(bag, core.role_topics(params, args.measured_topic, args.truth_topic)) as r:
         info = r.info()
-    progress = want_progress(args.progress, info.duration_s if args.until is None else min(args.until,
-                                                                                            info.duration_s))
+    bar = want_progress(progress, info.duration_s if args.until is None else min(args.until, info.duration_s))
     try:
         data = core.run_replay(
-            bag, params, params_path=str(args.params), tare_window_s=args.tare_window, until_s=args.until,
+            bag, params, params_path=str(params_path), tare_window_s=args.tare_window, until_s=args.until,
             baseline=not args.no_baseline,
             baseline_kw={"source": args.baseline_source, "window_s": args.baseline_window},
-            measured_topic=args.measured_topic, truth_topic=args.truth_topic, progress=progress)
+            measured_topic=args.measured_topic, truth_topic=args.truth_topic, progress=bar)
     except core.ReplayError as exc:
         msg = str(exc)
         if msg.startswith("bad params"):
@@ -126,10 +213,10 @@ def _run(args: argparse.Namespace) -> int:
         from flexmanip_estimator.replay.through_node import run_through_node
 
         report["through_node"] = run_through_node(
-            bag, args.params, params, data, rate=args.rate, node_exe=args.node_exe,
+            bag, params_path, params, data, rate=args.rate, node_exe=args.node_exe,
             tare_window_s=args.tare_window, until_s=args.until, measured_topic=args.measured_topic,
-            truth_topic=args.truth_topic, timeout_s=args.node_timeout, progress=progress)
-    if not args.quiet:
+            truth_topic=args.truth_topic, timeout_s=args.node_timeout, progress=bar)
+    if show:
         print(core.format_table(report))
         if args.through_node:
             from flexmanip_estimator.replay.through_node import format_through_node
@@ -137,17 +224,168 @@ def _run(args: argparse.Namespace) -> int:
             print(format_through_node(report["through_node"]))
     from flexmanip_estimator.replay import outputs
 
-    if args.json:
-        outputs.write_json(args.json, report)
-    if args.csv:
-        outputs.write_csv(args.csv, data)
-    if args.out_bag:
-        outputs.write_estimate_bag(args.out_bag, data, str(params["topics.estimate"]), str(params["frames.world"]))
-    if args.plot:
+    if json_path:
+        outputs.write_json(json_path, report)
+    if outs.get("csv"):
+        outputs.write_csv(str(outs["csv"]), data)
+    if outs.get("out_bag"):
+        outputs.write_estimate_bag(str(outs["out_bag"]), data, str(params["topics.estimate"]),
+                                   str(params["frames.world"]))
+    if outs.get("plot"):
         from flexmanip_estimator.replay.plot import plot_replay
 
-        plot_replay(args.plot, data)
-    return EXIT_OK
+        plot_replay(str(outs["plot"]), data)
+    return report
+
+
+# ---------------------------------------------------------------- several bags
+
+
+def _bag_task(args: argparse.Namespace, bag: Path, params_path: str, outs: Mapping[str, str | None],
+              progress: bool | None) -> dict[str, Any]:
+    """One bag of a several-bag run (in this process or a worker): never raises but for Ctrl-C."""
+    t0 = time.monotonic()
+    try:
+        report = replay_bag(args, bag, params_path, outs, json_path=None, show=False, progress=progress)
+        code, msg = EXIT_OK, ""
+    except Exception as exc:
+        code, msg = error_of(exc, params_path)
+        if code == EXIT_FAIL and args.traceback:
+            traceback.print_exc()
+        report = {"bag": str(bag), "params": str(params_path), "failed": msg, "exit_code": code}
+    return {"report": report, "exit_code": code, "message": msg, "task_seconds": time.monotonic() - t0}
+
+
+def _worker_init() -> None:
+    # Ctrl-C reaches the whole process group: the parent alone handles it (and ends the workers)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_many(args: argparse.Namespace, bags: list[tuple[Path, str]]) -> int:
+    if args.through_node:
+        return _usage_error(f"--through-node replays one bag at a time ({len(bags)} bags given)")
+    if args.jobs < 1:
+        return _usage_error("--jobs must be >= 1")
+    if args.tare_window < 0:
+        return _usage_error("--tare-window must be >= 0")
+    dirs = {k: Path(getattr(args, k)) for k in OUTPUTS if getattr(args, k)}
+    for k, d in dirs.items():
+        if d.exists() and not d.is_dir():
+            return _usage_error(f"--{k.replace('_', '-')} {d}: with several bags it names a directory")
+    names = _unique_names([bag_name(b) for b, _ in bags])
+    for d in dirs.values():
+        d.mkdir(parents=True, exist_ok=True)
+    tasks: list[Task] = [(args, bag, pfile, {k: str(d / f"{name}{_OUT_SUFFIX[k]}") for k, d in dirs.items()})
+                         for (bag, pfile), name in zip(bags, names, strict=True)]
+    n_proc = min(args.jobs, len(tasks))
+    from flexmanip_estimator.replay.progress import want_progress
+
+    tell = want_progress(args.progress, math.inf)  # a line per finished bag on stderr
+    t0 = time.monotonic()
+    results: list[dict[str, Any] | None] = [None] * len(tasks)
+
+    def done(i: int, res: dict[str, Any]) -> None:
+        results[i] = res
+        if res["exit_code"]:
+            print(f"{PROG}: error: {res['message']}", file=sys.stderr, flush=True)
+        elif tell:
+            n = sum(r is not None for r in results)
+            print(f"{PROG}: [{n}/{len(tasks)}] {res['report']['bag']} ({res['task_seconds']:.1f} s)",
+                  file=sys.stderr, flush=True)
+
+    if n_proc == 1:
+        for i, t in enumerate(tasks):
+            done(i, _bag_task(*t, args.progress))
+    else:
+        _run_pool(tasks, n_proc, done)
+    wall = time.monotonic() - t0
+    res = [r for r in results if r is not None]
+    rc = max(r["exit_code"] for r in res)
+    summary = _summary(res, n_proc, wall, rc)
+    if not args.quiet:
+        print(format_summary(summary))
+    if args.json:
+        from flexmanip_estimator.replay import outputs
+
+        outputs.write_json(args.json, {"bags": [r["report"] for r in res], "summary": summary})
+    return rc
+
+
+def _run_pool(tasks: list[Task], n_proc: int, done: Callable[[int, dict[str, Any]], None]) -> None:
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    ex = ProcessPoolExecutor(max_workers=n_proc, initializer=_worker_init)
+    try:
+        futs = {ex.submit(_bag_task, *t, False): i for i, t in enumerate(tasks)}
+        for f in as_completed(futs):
+            done(futs[f], f.result())
+    except BaseException:
+        # Ctrl-C (or a broken pool): drop what has not started, end the workers, no traceback from them
+        for p in list(getattr(ex, "_processes", {}).values()):
+            if p.is_alive():
+                p.terminate()
+        ex.shutdown(wait=True, cancel_futures=True)
+        raise
+    ex.shutdown(wait=True)
+
+
+def _unique_names(names: list[str]) -> list[str]:
+    """Output-file names: ``_2``, ``_3``, ... appended to a name already taken."""
+    out: list[str] = []
+    taken: set[str] = set()
+    for n in names:
+        name, k = n, 1
+        while name in taken:
+            k += 1
+            name = f"{n}_{k}"
+        taken.add(name)
+        out.append(name)
+    return out
+
+
+def _rmse(err: Mapping[str, Any] | None) -> dict[str, float] | None:
+    return None if not err else {ax: err[ax]["rmse"] for ax in ("x", "y", "z")}
+
+
+def _summary(results: list[dict[str, Any]], jobs: int, wall: float, rc: int) -> dict[str, Any]:
+    rows = []
+    for r in results:
+        rep = r["report"]
+        ok = not r["exit_code"]
+        rows.append({
+            "bag": rep["bag"], "params": rep["params"],
+            "inputs": rep.get("inputs"), "estimates": rep.get("estimates"),
+            "rmse": _rmse(rep.get("error")) if ok else None,
+            "rmse_truth": _rmse(rep.get("error_truth")) if ok else None,
+            "seconds": rep.get("seconds"), "wall_seconds": r["task_seconds"],
+            "status": "ok" if ok else f"error: {r['message']}",
+        })
+    n_ok = sum(not r["exit_code"] for r in results)
+    return {"bags": len(results), "ok": n_ok, "failed": len(results) - n_ok, "jobs": jobs,
+            "inputs": sum(r["inputs"] or 0 for r in rows), "estimates": sum(r["estimates"] or 0 for r in rows),
+            "wall_seconds": wall, "exit_code": rc, "rows": rows}
+
+
+def format_summary(summary: Mapping[str, Any]) -> str:
+    """The several-bag table: a row per bag (RMSE in N, per axis, against measured and truth)."""
+    rows = summary["rows"]
+    w = max([3] + [len(r["bag"]) for r in rows])
+
+    def xyz(e: Mapping[str, float] | None) -> str:
+        return f"{e['x']:7.4f} {e['y']:7.4f} {e['z']:7.4f}" if e else f"{'-':>7} {'-':>7} {'-':>7}"
+
+    def num(v: Any, fmt: str) -> str:
+        return "-" if v is None else format(v, fmt)
+
+    lines = [f"{'bag':<{w}} {'inputs':>7} {'estim.':>7}  {'RMSE vs measured x y z N':<23}  "
+             f"{'RMSE vs truth x y z N':<23} {'bag s':>6} {'wall s':>6}  status"]
+    for r in rows:
+        lines.append(f"{r['bag']:<{w}} {num(r['inputs'], 'd'):>7} {num(r['estimates'], 'd'):>7}  "
+                     f"{xyz(r['rmse'])}  {xyz(r['rmse_truth'])} {num(r['seconds'], '.2f'):>6} "
+                     f"{r['wall_seconds']:6.1f}  {r['status']}")
+    lines.append(f"{summary['bags']} bags: {summary['ok']} ok, {summary['failed']} failed; "
+                 f"{summary['jobs']} job{'s' if summary['jobs'] > 1 else ''}, {summary['wall_seconds']:.1f} s")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":  # pragma: no cover
