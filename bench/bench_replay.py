@@ -5,19 +5,43 @@
 - ``replay``: ``flexmanip_estimator.replay.core.run_replay`` (the function behind
   ``flexmanip-replay``), model estimator only (``baseline=False``), and with the naive
   baseline as the CLI runs it, for information.
+- ``whole_command``: the whole command as a user runs it, a subprocess
+  ``python -m flexmanip_estimator.replay.cli BAG --params P --no-baseline --quiet --no-progress``
+  (start-up, imports, Estimator construction, replay, report), vs rosbags AnyReader reading and
+  deserializing every message of the same bag (all topics); both as input wrenches per second,
+  ``ratio`` = command rate / read rate (target >= 0.15).
+- ``multi_bag``: the whole command over 4 bags (the bundled three plus a copy of ``gentle`` in a
+  temp dir), ``--jobs 1`` vs ``--jobs 2``, each with ``--json``: wall times, ``speedup`` (target
+  >= 1.7 on 2 free cores) and whether the per-bag results (inputs, estimates, errors) are identical.
 
 Samples = input wrenches. Each path runs twice, alternating, and the faster run counts
-(the first read also warms the page cache). Run alone: ``python bench/bench_replay.py``.
+(the first read also warms the page cache); ``multi_bag`` runs once per job count.
+Run alone: ``python bench/bench_replay.py [--repeats N] [--skip whole_command,multi_bag]`` (prints JSON).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import common
 from bench_core import bag_params, largest_bag
+
+T_WHOLE_COMMAND_RATIO = 0.15
+T_MULTI_SPEEDUP = 1.7
+CLI = (common.PY, "-m", "flexmanip_estimator.replay.cli")
+# the per-bag results compared between --jobs 1 and --jobs 2
+RESULT_KEYS = ("bag", "params", "inputs", "estimates", "matched", "rejections", "error", "error_truth", "failed")
 
 
 def read_only(bag: Path, topics: list[str]) -> tuple[float, int, int]:
@@ -38,8 +62,115 @@ def read_only(bag: Path, topics: list[str]) -> tuple[float, int, int]:
     return time.perf_counter() - t0, n, n_w
 
 
-def run(*, repeats: int = 2, with_baseline: bool = True) -> dict[str, Any]:
-    """Read-only and replay rates of the largest bundled bag."""
+def read_all(bag: Path, wrench_topic: str) -> tuple[float, int, int]:
+    """Seconds to read + deserialize every message of the bag (all topics); (seconds, messages, wrenches)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    t0 = time.perf_counter()
+    n = n_w = 0
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        des = reader.deserialize
+        for conn, _, data in reader.messages():
+            des(data, conn.msgtype)
+            n += 1
+            n_w += conn.topic == wrench_topic
+    return time.perf_counter() - t0, n, n_w
+
+
+def _command(args: Sequence[str | Path]) -> tuple[float, subprocess.CompletedProcess[str]]:
+    """Wall seconds of ``flexmanip-replay ARGS`` as a subprocess of this checkout."""
+    env = {**os.environ, "PYTHONPATH": str(common.ROOT)}
+    t0 = time.perf_counter()
+    p = subprocess.run([*CLI, *map(str, args)], cwd=common.ROOT, env=env, capture_output=True, text=True,
+                       check=False)
+    return time.perf_counter() - t0, p
+
+
+def _failed(p: subprocess.CompletedProcess[str]) -> str:
+    return f"exit {p.returncode}: {(p.stderr.strip().splitlines() or [''])[-1]}"
+
+
+def whole_command(bag: Path, pfile: Path, wrench_topic: str, *, repeats: int = 2) -> dict[str, Any]:
+    """The whole command vs reading every message of the bag, best of ``repeats`` each (alternating)."""
+    args: list[str | Path] = [bag, "--params", pfile, "--no-baseline", "--quiet", "--no-progress"]
+    cmd_s: list[float] = []
+    read_s: list[float] = []
+    n_msgs = n_w = 0
+    for _ in range(repeats):
+        s, n_msgs, n_w = read_all(bag, wrench_topic)
+        read_s.append(s)
+        s, p = _command(args)
+        if p.returncode != 0:
+            return {"bag": bag.name, "error": _failed(p)}
+        cmd_s.append(s)
+    out: dict[str, Any] = {
+        "bag": bag.name, "command": " ".join(["python", *CLI[1:], *map(str, args)]),
+        "messages_all_topics": n_msgs, "wrenches": n_w, "command_s": cmd_s, "read_all_s": read_s,
+        "command_wrenches_per_s": n_w / min(cmd_s), "read_all_wrenches_per_s": n_w / min(read_s),
+    }
+    out["ratio"] = out["command_wrenches_per_s"] / out["read_all_wrenches_per_s"]
+    out["target_ratio"] = T_WHOLE_COMMAND_RATIO
+    out["meets_target"] = out["ratio"] >= T_WHOLE_COMMAND_RATIO
+    return out
+
+
+def _floats(x: Any) -> list[float]:
+    if isinstance(x, dict):
+        return [f for v in x.values() for f in _floats(v)]
+    if isinstance(x, list):
+        return [f for v in x for f in _floats(v)]
+    return [float(x)] if isinstance(x, float) else []
+
+
+def compare_rows(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> tuple[bool, float]:
+    """(identical, largest relative difference of the error numbers) of two runs' per-bag reports."""
+    pick = [[{k: r.get(k) for k in RESULT_KEYS} for r in rows] for rows in (a, b)]
+    identical = pick[0] == pick[1]
+    fa, fb = _floats(pick[0]), _floats(pick[1])
+    if len(fa) != len(fb):
+        return identical, math.inf
+    rel = [abs(x - y) / max(abs(x), abs(y)) for x, y in zip(fa, fb, strict=True) if x != y]
+    return identical, max(rel, default=0.0)
+
+
+def multi_bag(bags: list[Path]) -> dict[str, Any]:
+    """The bundled bags plus a copy of the first (4 distinct paths), whole command, --jobs 1 vs --jobs 2."""
+    with tempfile.TemporaryDirectory(prefix="bench_replay_") as tmp:
+        copy = Path(tmp) / bags[0].name
+        shutil.copytree(bags[0], copy)
+        paths = [*bags, copy]
+        args: list[str | Path] = [*paths]
+        for b in paths:
+            args += ["--params", bag_params(bags[0] if b == copy else b)]
+        args += ["--no-baseline", "--quiet", "--no-progress"]
+        out: dict[str, Any] = {"bags": [str(p) for p in paths], "cpu_count": os.cpu_count(),
+                               "loadavg_before": os.getloadavg()}
+        docs: dict[int, Any] = {}
+        for jobs in (1, 2):
+            js = Path(tmp) / f"jobs{jobs}.json"
+            s, p = _command([*args, "--jobs", str(jobs), "--json", js])
+            out[f"jobs{jobs}_s"] = s
+            out[f"jobs{jobs}_exit"] = p.returncode
+            if p.returncode != 0 or not js.exists():
+                out["error"] = f"--jobs {jobs}: {_failed(p)}"
+                return out
+            docs[jobs] = json.loads(js.read_text())
+        out["loadavg_after"] = os.getloadavg()
+    out["inputs"] = docs[1]["summary"]["inputs"]
+    out["speedup"] = out["jobs1_s"] / out["jobs2_s"]
+    out["target_speedup"] = T_MULTI_SPEEDUP
+    out["meets_target"] = out["speedup"] >= T_MULTI_SPEEDUP
+    out["per_bag_wall_s"] = {str(j): [r["wall_seconds"] for r in docs[j]["summary"]["rows"]] for j in (1, 2)}
+    out["identical"], out["max_rel_diff"] = compare_rows(docs[1]["bags"], docs[2]["bags"])
+    return out
+
+
+def run(*, repeats: int = 2, with_baseline: bool = True, skip: Sequence[str] = ()) -> dict[str, Any]:
+    """Read-only and replay rates of the largest bundled bag; the whole command; several bags at once.
+
+    ``skip``: any of ``whole_command``, ``multi_bag``.
+    """
     bag = largest_bag()
     if bag is None:
         return {"error": "no bundled bag in bags/"}
@@ -71,7 +202,7 @@ def run(*, repeats: int = 2, with_baseline: bool = True) -> dict[str, Any]:
         run_replay(bag, flat, params_path=str(pfile), baseline=True)
         rpb.append(time.perf_counter() - t0)
     t_ro, t_rp = min(ro), min(rp)
-    out = {
+    out: dict[str, Any] = {
         "bag": bag.name, "bag_bytes": sum(f.stat().st_size for f in bag.rglob("*") if f.is_file()),
         "messages": n_msgs, "wrenches": n_w, "inputs": inputs, "estimates": estimates,
         "read_only_s": ro, "replay_s": rp, "replay_with_baseline_s": rpb,
@@ -81,8 +212,25 @@ def run(*, repeats: int = 2, with_baseline: bool = True) -> dict[str, Any]:
     }
     out["ratio"] = out["replay_samples_per_s"] / out["read_only_samples_per_s"]
     out["estimator_us_per_sample"] = (t_rp - t_ro) / max(1, inputs) * 1e6
+    if "whole_command" not in skip:
+        out["whole_command"] = whole_command(bag, pfile, roles["input_wrench"], repeats=repeats)
+    if "multi_bag" not in skip:
+        bundled = sorted(p for p in (common.ROOT / "bags").iterdir() if (p / "metadata.yaml").is_file())
+        out["multi_bag"] = multi_bag(bundled)
     return out
 
 
+def main(argv: Sequence[str] | None = None) -> int:
+    """Print the results as JSON."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=2, help="runs of each timed path, the best counts (default 2)")
+    ap.add_argument("--skip", default="", help="comma-separated: whole_command,multi_bag")
+    ap.add_argument("--no-baseline", action="store_true", help="skip the in-process replay with the naive baseline")
+    a = ap.parse_args(argv)
+    skip = tuple(s.strip() for s in a.skip.split(",") if s.strip())
+    print(json.dumps(run(repeats=a.repeats, with_baseline=not a.no_baseline, skip=skip), indent=1))
+    return 0
+
+
 if __name__ == "__main__":
-    print(json.dumps(run(), indent=1))
+    sys.exit(main())
