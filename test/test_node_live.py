@@ -505,25 +505,35 @@ def test_visualization_follows_a_bent_link(live) -> None:
     rig.marker_points = body + link.marker_positions(co, ab)
     rig.bias = tuple(_holding_wrench(ab))  # the hand holds the bent link at rest (inverse dynamics, eq. 19)
     try:
-        time.sleep(2.0)  # the state filter settles on the new shape (a 36 mm step of the pose and markers)
-        t0 = time.time_ns()
-        views = _views_over_one_second(rig)
-        with rig.lock:
-            diags = [d for rx, d in rig.diags if rx >= t0]
-        assert diags
-        resid = [float(x) for d in diags for x in
-                 {kv.key: kv.value for kv in d["contact_force_estimator: arm markers"].values}["marker_residual"]
-                 .strip("[]").split(",")]
-        worst = 0.0
-        for _, arr in views:
-            by = {m.id: m for m in arr.markers}
-            line = np.array([[p.x, p.y, p.z] for p in by[1].points])
-            measured = np.array([[p.x, p.y, p.z] for p in by[2].points])
-            worst = max(worst, *(distance_to_polyline(m, line) for m in measured))
-            assert np.linalg.norm(line[-1, :2] - line[0, :2] - ab) < 1e-4  # the tip follows the bending
+        # The state filter settles on the new shape (a 36 mm step of the pose and markers): how fast depends
+        # on how loaded the machine is (~2 s alone; seen 0.17 mm off after 2 s with a second suite running),
+        # so the one-second windows are taken until one is settled, for at most 8 s.
+        time.sleep(1.0)
+        deadline = time.monotonic() + 8.0
+        while True:
+            t0 = time.time_ns()
+            views = _views_over_one_second(rig)
+            with rig.lock:
+                diags = [d for rx, d in rig.diags if rx >= t0]
+            assert diags
+            resid = [float(x) for d in diags for x in
+                     {kv.key: kv.value for kv in d["contact_force_estimator: arm markers"].values}["marker_residual"]
+                     .strip("[]").split(",")]
+            worst, tip_err = 0.0, 0.0
+            for _, arr in views:
+                by = {m.id: m for m in arr.markers}
+                line = np.array([[p.x, p.y, p.z] for p in by[1].points])
+                measured = np.array([[p.x, p.y, p.z] for p in by[2].points])
+                worst = max(worst, *(distance_to_polyline(m, line) for m in measured))
+                tip_err = max(tip_err, float(np.linalg.norm(line[-1, :2] - line[0, :2] - ab)))
+            settled = tip_err < 1e-4 and worst <= max(resid) + 1e-4
+            if settled or time.monotonic() > deadline:
+                break
         print(f"\nbent link (q = {np.hypot(*ab) * 1e3:.0f} mm): markers off the centreline at most "
-              f"{worst * 1e6:.1f} µm; fit residuals up to {max(resid) * 1e6:.1f} µm")
-        # within the residual plus 0.1 mm: the state filter is still settling from the step (seen: 5-54 µm)
+              f"{worst * 1e6:.1f} µm; fit residuals up to {max(resid) * 1e6:.1f} µm; tip {tip_err * 1e6:.1f} µm")
+        assert views
+        assert tip_err < 1e-4  # the tip follows the bending
+        # within the residual plus 0.1 mm (seen: 5-54 µm once settled)
         assert worst <= max(resid) + 1e-4
     finally:
         rig.marker_points = None

@@ -186,6 +186,7 @@ class Estimator:
         self._tip_is_marker = abs(float(rig.marker_arclengths[self._tip_index]) - rig.link_length) < 1e-6
         self._filter_mode = config.state == "filter"
         self._reach = rig.link_length - np.asarray(rig.marker_arclengths, dtype=float)
+        self._reach_list: list[float] = self._reach.tolist()
         if self._filter_mode:
             self._fusion = StateFusion(model, rig, self._fusion_config(config), self._model_errors)
             self._smoother = WrenchSmoother() if config.input_smoothing else None
@@ -308,15 +309,20 @@ class Estimator:
             return self._reject(t, "bad_frame", f"pose frame_id {frame_id!r}, expected {self.config.frame_world!r}")
         p = np.asarray(position, dtype=float).reshape(3)
         q = np.asarray(quat, dtype=float).reshape(4)
-        if not (np.isfinite(p).all() and np.isfinite(q).all()):
+        # checks on Python floats: a few numpy reductions on 3-4 numbers cost more than the rest of the call
+        x, y, z = pl = p.tolist()
+        ql = q.tolist()
+        if not math.isfinite(x + y + z + ql[0] + ql[1] + ql[2] + ql[3]) and not all(
+                math.isfinite(v) for v in (*pl, *ql)):  # (a finite sum overflowing is no NaN: too_large below)
             return self._reject(t, "non_finite", "pose")
         # element bounds first: the squared norms below then cannot overflow (no RuntimeWarning for 1e300)
         pm = self.config.position_max
-        if float(np.abs(p).max()) > pm or p @ p > pm**2:
+        if max(abs(x), abs(y), abs(z)) > pm or x * x + y * y + z * z > pm**2:
             return self._reject(t, "too_large", f"|position| {float(np.hypot.reduce(p)):.3g} m")
-        if float(np.abs(q).max()) > 2.0:
-            return self._reject(t, "bad_quaternion", f"|q| >= {float(np.abs(q).max()):.6g}")
-        nq = math.sqrt(float(q @ q))
+        qmax = max(abs(v) for v in ql)
+        if qmax > 2.0:
+            return self._reject(t, "bad_quaternion", f"|q| >= {qmax:.6g}")
+        nq = math.sqrt(ql[0] * ql[0] + ql[1] * ql[1] + ql[2] * ql[2] + ql[3] * ql[3])
         if abs(nq - 1.0) > self.config.quat_norm_tol:
             return self._reject(t, "bad_quaternion", f"|q| = {nq:.6g}")
         s = self._stamp("pose", t)
@@ -376,10 +382,16 @@ class Estimator:
         n = self.rig.marker_arclengths.size
         if P.shape != (n, 3):
             return self._reject(t, "bad_markers", f"expected ({n}, 3) marker positions, got {P.shape}")
-        if np.isinf(P).any():
-            return self._reject(t, "non_finite", "marker position is infinite")
-        fin = np.isfinite(P).all(axis=1)
-        if fin.any() and np.abs(P[fin]).max() > self.config.position_max:
+        rows = P.tolist()  # checks on Python floats (a handful of markers: numpy's per-call cost dominates)
+        visible: list[int] = []
+        big = 0.0
+        for i, (a, b, c) in enumerate(rows):
+            if math.isinf(a) or math.isinf(b) or math.isinf(c):
+                return self._reject(t, "non_finite", "marker position is infinite")
+            if not (math.isnan(a) or math.isnan(b) or math.isnan(c)):  # visible (a NaN row is occluded)
+                visible.append(i)
+                big = max(big, abs(a), abs(b), abs(c))
+        if visible and big > self.config.position_max:
             return self._reject(t, "too_large", "marker position")
         s = self._stamp("markers", t)
         if isinstance(s, Rejection):
@@ -387,14 +399,16 @@ class Estimator:
         if self._filter_mode:
             # the tip is pinned at P_C: a marker at arclength s is at most L - s from it (any pose)
             cp = self.contact_point
-            if cp is not None and fin.any():
-                over = np.linalg.norm(P[fin] - cp, axis=1) - self._reach[fin]
-                if over.max() > self.config.marker_residual_max:
-                    i = int(np.flatnonzero(fin)[int(np.argmax(over))])
+            if cp is not None and visible:
+                cx, cy, cz = cp.tolist()
+                reach = self._reach_list
+                over, i = max((math.sqrt((rows[k][0] - cx) ** 2 + (rows[k][1] - cy) ** 2 + (rows[k][2] - cz) ** 2)
+                               - reach[k], k) for k in visible)
+                if over > self.config.marker_residual_max:
                     return self._reject(t, "out_of_reach",
-                                        f"marker {i} is {over.max() * 1e3:.1f} mm beyond the link's reach from P_C")
-            self._fusion.add_markers(t, P)
-            self.counters["markers_accepted" if fin.any() else "markers_occluded"] += 1
+                                        f"marker {i} is {over * 1e3:.1f} mm beyond the link's reach from P_C")
+            self._fusion.add_markers(t, P, visible=bool(visible))
+            self.counters["markers_accepted" if visible else "markers_occluded"] += 1
             return self._reset_rejection(t) if s is True else None
         r = self._defer_or_run(t, "markers", P)
         if s is True:

@@ -182,11 +182,13 @@ class StateFusion:
                 else:
                     tr.restart_window()
 
-    def add_markers(self, t: int, points: np.ndarray) -> None:
-        """Validated marker positions (n, 3), NaN rows occluded."""
+    def add_markers(self, t: int, points: np.ndarray, *, visible: bool | None = None) -> None:
+        """Validated marker positions (n, 3), NaN rows occluded; ``visible``: whether any row is (None: look)."""
         self._arrival(t)
         P = np.asarray(points, dtype=float)
-        if np.isfinite(P).all(axis=1).any():
+        if visible is None:
+            visible = bool(np.isfinite(P).all(axis=1).any())
+        if visible:
             self._queue(t, "markers", P.copy())
 
     def add_twist(self, t: int, world: bool, v: np.ndarray, w: np.ndarray) -> None:

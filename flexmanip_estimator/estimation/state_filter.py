@@ -459,20 +459,18 @@ class ConstrainedStateFilter:
 
         Returns them with their Jacobians (n, 3, 13) with respect to the error state.
         """
-        link = self.link
-        co = self.coeffs(tension)
-        Re, H = self.tip(tension, s.ab)
-        r = link.marker_positions(co, s.ab)
-        J = link.marker_jacobian(co, s.ab)
+        Re, H, r, J = self.link.kinematics(tension, s.ab)
         R = s.R
         n = r.shape[0]
+        d = r - Re
+        Sd = np.zeros((n, 3, 3))  # skew(d_i)
+        Sd[:, 0, 1], Sd[:, 0, 2], Sd[:, 1, 2] = -d[:, 2], d[:, 1], -d[:, 0]
+        Sd[:, 1, 0], Sd[:, 2, 0], Sd[:, 2, 1] = d[:, 2], -d[:, 1], d[:, 0]
         Hs = np.zeros((n, 3, NX))
-        for i in range(n):
-            d = r[i] - Re
-            Hs[i][:, TH] = -R @ skew(d)
-            Hs[i][:, AB] = R @ (J[i] - H)
-            Hs[i][:, PC] = self._eye3
-        return s.pc + (r - Re) @ R.T, Hs
+        Hs[:, :, TH] = -(R @ Sd)
+        Hs[:, :, AB] = R @ (J - H)
+        Hs[:, :, PC] = self._eye3
+        return s.pc + d @ R.T, Hs
 
     def update_pose(self, pos: np.ndarray, R_meas: np.ndarray, tension: float, sig_p: float,
                     sig_r: float) -> tuple[bool, float]:

@@ -259,6 +259,9 @@ class LinkModel:
                 self._ax_tip_dtable = np.ascontiguousarray(self._ax_dtable[:, 1 : 1 + na])
                 self._ax_max_list: list[float] = atab[:, 0].tolist()
                 self._ax_dmax_list: list[float] = self._ax_dtable[:, 0].tolist()
+                n_rows = 1 + self.arclengths.size
+                self._ax_rows_table = np.ascontiguousarray(atab[:, 1:]).reshape(-1, n_rows, na)
+                self._ax_rows_dtable = np.ascontiguousarray(self._ax_dtable[:, 1:]).reshape(-1, n_rows, na)
         else:
             v = self._coeff_vector(0.0)
             self._fixed = self._make_coeffs(v, 0.0, self._axial_vector(0.0) if self.axial_exact else None)
@@ -536,6 +539,56 @@ class LinkModel:
         return -float(w @ g0), float(w @ g1)
 
     # -- kinematics ---------------------------------------------------------------------------
+    def kinematics(self, tension: float, ab: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Hot path: (R_e (3,), H (3, 2), p(s_i) (n, 3), ∂p(s_i)/∂(a, b) (n, 3, 2)) at (T, a, b), body axes.
+
+        The same quantities as :meth:`tip_position`, :meth:`tip_jacobian`, :meth:`marker_positions` and
+        :meth:`marker_jacobian` of ``coeffs(tension)`` (eqs. 5, 8, 43a; the exact shortening's tip and
+        marker integrals in one evaluation of the rule), without building the coefficients.
+        """
+        a, b = (float(v) for v in np.asarray(ab, dtype=float).reshape(2))
+        rho = a * a + b * b
+        n = self.arclengths.size
+        if self.tension_dependent:
+            t = min(max(float(tension), 0.0), self.tension_max)
+            i, w = self._interp_index(t)
+            row = self._table[i] + w * self._dtable[i]
+            c_tip, phi_m, c_m = float(row[0]), row[5 : 5 + n], row[5 + n : 5 + 2 * n]
+        else:
+            f = self._fixed
+            c_tip, phi_m, c_m = f.c_tip, f.phi_m, f.c_m
+        s = self.arclengths
+        z0 = self.root_z + self.length
+        if self.axial_exact:
+            if self.tension_dependent:
+                D = self._ax_rows_table[i] + w * self._ax_rows_dtable[i]
+                dmax = self._ax_max_list[i] + w * self._ax_dmax_list[i]
+            else:
+                D, dmax = self._dphi2(self._fixed), float(self._fixed.dphi2_max)
+            self._feasible(rho, dmax)
+            g0, g1, _ = self._integrands(rho * D, D)
+            F, C = g0 @ _WA, g1 @ _WA  # (1 + n,): ∫ over [0, 1] of each row, times its length below
+            c = float(C[0]) * self.length
+            Re = np.array((a, b, z0 - float(F[0]) * self.length))
+            zm = self.root_z + s - F[1:] * s
+            cm = C[1:] * s
+        else:
+            c = c_tip
+            Re = np.array((a, b, z0 - 0.5 * c_tip * rho))
+            zm = self.root_z + s - 0.5 * c_m * rho
+            cm = c_m
+        H = np.array(((1.0, 0.0), (0.0, 1.0), (-c * a, -c * b)))
+        r = np.empty((n, 3))
+        r[:, 0] = phi_m * a
+        r[:, 1] = phi_m * b
+        r[:, 2] = zm
+        J = np.zeros((n, 3, 2))
+        J[:, 0, 0] = phi_m
+        J[:, 1, 1] = phi_m
+        J[:, 2, 0] = -cm * a
+        J[:, 2, 1] = -cm * b
+        return Re, H, r, J
+
     def tip_position(self, co: LinkCoeffs, ab: ArrayLike) -> np.ndarray:
         """R_e^B (3,) m, eq. (8), body axes, incl. the root [0, 0, Lz/2]; ab (2,) m.
 

@@ -156,6 +156,7 @@ class ContactForceEstimatorNode(Node):
             for kind, inp in enumerate((Input.POSE, Input.TWIST, Input.MARKERS, Input.WRENCH))
         ]
         self._drain.attach(self._subs)
+        self._contact_subscribed = self._view_subscribed = False
         self._poll_timer = self.create_timer(POLL_PERIOD_S, self._poll)
         self._tare_srv = self.create_service(Trigger, "~/tare", self._on_tare)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -173,7 +174,12 @@ class ContactForceEstimatorNode(Node):
     # --- inputs -----------------------------------------------------------------------------
     # Each handler takes the serialized bytes of the raw=True subscriptions (or a message object: tests, tools).
     def _poll(self) -> None:
-        """The poll timer: the mocap inputs that arrived while no wrench woke the executor."""
+        """The poll timer: take the mocap that arrived while no wrench woke the executor.
+
+        It also counts the optional outputs' subscribers (asked here, not per estimate).
+        """
+        self._contact_subscribed = self._contact_pub.get_subscription_count() > 0
+        self._view_subscribed = self._view_pub.get_subscription_count() > 0
         self._drain.poll()
 
     def _convert(self, inp: Input, data: Any) -> tuple[Any, ...] | None:
@@ -239,13 +245,13 @@ class ContactForceEstimatorNode(Node):
         self._publish(self._out.pack(sec, nsec, lam3))
         self.counters.published += 1
         self.counters.last_estimate = out
-        # Published only to subscribers (0.7 µs to ask; a publish to none costs ~8 µs, a MarkerArray ~0.3 ms);
-        # the contact state is always computed: /diagnostics reports its margin.
+        # Published only to subscribers (counted by the poll timer: a publish to none costs ~8 µs, a MarkerArray
+        # ~0.3 ms); the contact state is always computed: /diagnostics reports its margin.
         contact = self._contact.update(lam3, None)
-        if self._contact_pub.get_subscription_count():
+        if self._contact_subscribed:
             contact.header.stamp = Time(sec=sec, nanosec=nsec)
             self._contact_pub.publish(contact)
-        if self._view.due(out.stamp_ns) and self._view_pub.get_subscription_count():
+        if self._view_subscribed and self._view.due(out.stamp_ns):
             self._publish_view(out, Time(sec=sec, nanosec=nsec))
 
     def _publish_view(self, est: Any, stamp: Any) -> None:
