@@ -12,12 +12,10 @@ Run alone: ``python bench/bench_callbacks.py``.
 from __future__ import annotations
 
 import json
-import struct
 import time
 from typing import Any
 
 import common
-import numpy as np
 
 _perf = time.perf_counter_ns
 
@@ -63,34 +61,41 @@ def run(seconds: float = 3.0) -> dict[str, Any]:
         def stamp(msg: Any, t: int) -> None:
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(t, 1_000_000_000)
 
+        # the handlers get what the node's raw=True subscriptions take: the serialized bytes (made untimed)
         for t, kind in events:
             if kind == "m":
                 for msg, cb in ((pose, on_pose), (twist, on_twist), (markers, on_markers)):
                     stamp(msg, t)
+                    data = serialize_message(msg)
                     a = _perf()
-                    cb(msg)
+                    cb(data)
                     tm.append(_perf() - a)
             else:
                 stamp(wrench, t)
+                data = serialize_message(wrench)
                 a = _perf()
-                on_wrench(wrench)
+                on_wrench(data)
                 tw.append(_perf() - a)
         published = node.counters.published
         data = serialize_message(wrench)
-        td, tp, tr = [], [], []
+        td, tp, tr, tq = [], [], [], []
         pub = node._pub
-        unpack = struct.Struct("<iI4x10s2x6d").unpack_from  # stamp, len + "handle_ft\\0", pad, force, torque
+        from flexmanip_estimator import cdr
+
+        writer = cdr.WrenchWriter("world")
         for _ in range(3000):
             a = _perf()
             deserialize_message(data, WrenchStamped)
             td.append(_perf() - a)
             a = _perf()
-            sec, nsec, frame, *ft = unpack(data, 4)
-            _ = (sec * 1_000_000_000 + nsec, frame[:-1].decode(), np.array(ft[:3]), np.array(ft[3:]))
+            cdr.wrench(data)
             tr.append(_perf() - a)
             a = _perf()
             pub.publish(wrench)
             tp.append(_perf() - a)
+            a = _perf()
+            pub.publish(writer.pack(1, 2, (0.0, 0.0, -13.6)))
+            tq.append(_perf() - a)
         deser = {}
         for name, msg in (("pose", pose), ("twist", twist), ("markers", markers)):
             raw, typ, ts = serialize_message(msg), type(msg), []
@@ -105,7 +110,8 @@ def run(seconds: float = 3.0) -> dict[str, Any]:
     return {"wrenches": len(tw), "published": published, "wrench_handler": on_wrench.__name__,
             "on_wrench_us": common.stats_us(tw), "mocap_callback_us": common.stats_us(tm),
             "deserialize_wrench_us": common.stats_us(td), "publish_wrench_us": common.stats_us(tp),
-            "struct_parse_wrench_us": common.stats_us(tr), "deserialize_mocap_us": deser}
+            "struct_parse_wrench_us": common.stats_us(tr), "publish_raw_wrench_us": common.stats_us(tq),
+            "deserialize_mocap_us": deser}
 
 
 if __name__ == "__main__":

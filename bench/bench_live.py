@@ -38,7 +38,11 @@ DEFAULT_TOPICS = {
     "estimate": "/flexmanip/contact_wrench/estimate",
 }
 STANDARD_RATES = (1000.0, 2000.0, 5000.0)
-LADDER = (1000.0, 1500.0, 2000.0, 3000.0, 4000.0, 5000.0, 6500.0, 8000.0, 10000.0)
+# 250 Hz steps (issue 15: fine enough to tell a 0.8x loss-free rate), then coarse above 6 kHz
+LADDER = (*(500.0 + 250.0 * k for k in range(23)), 8000.0, 10000.0)
+# targets that climb the ladder; the others run the standard rates only (the EventsExecutor variants are
+# there to show why the node does not use it, not as a floor)
+SWEEP_TARGETS = ("node", "pt_single", "ptm_single")
 
 
 def _topics(prefix: str | None) -> dict[str, str]:
@@ -142,19 +146,20 @@ def run(*, quick: bool = False, include_node: bool | None = None, log_dir: Path 
                         for n, s in specs.items()},
             "standard_rates": list(STANDARD_RATES),
             "ladder": list(LADDER),
+            "sweep_targets": [n for n in specs if n in SWEEP_TARGETS],
             "segment": seg,
             "mocap_rate": 240.0,
             "stop_after_fails": 2,
             "standard_repeats": 1 if quick else repeats,
             "ready_timeout": 40.0,
-            "budget_s": 45.0 if quick else 85.0,
+            "budget_s": 60.0 if quick else 150.0,
         }
         with tempfile.TemporaryDirectory() as tmp:
             plan_path, out_path = Path(tmp) / "plan.json", Path(tmp) / "out.json"
             plan_path.write_text(json.dumps(plan))
             t0 = time.monotonic()
             rc = subprocess.run([*_nice(nice), common.PY, str(BENCH / "live_publisher.py"), "--plan", str(plan_path),
-                                 "--out", str(out_path)], cwd=common.ROOT, env=env, timeout=170, check=False,
+                                 "--out", str(out_path)], cwd=common.ROOT, env=env, timeout=300, check=False,
                                 )
             if rc.returncode != 0 or not out_path.exists():
                 raise RuntimeError(f"live_publisher.py failed (exit {rc.returncode})")

@@ -239,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     seg = plan["segment"]
     standard = set(plan["standard_rates"])
     fails = dict.fromkeys(active, 0)
-    stopped: set[str] = set()
+    sweep = set(plan.get("sweep_targets", active))
+    stopped: set[str] = {n for n in active if n not in sweep}  # standard rates only
     k = 0
     t_budget = time.monotonic() + plan.get("budget_s", 1e9)
     for rate in plan["ladder"]:

@@ -1,10 +1,11 @@
-"""``make bench``: every benchmark of issue 7 in one run; a table on stdout, out/bench.json.
+"""``make bench``: every benchmark in one run; a table on stdout, out/bench.json (the run before kept in it).
 
 1. core:   Estimator state update + solve per F/T sample (bench_core.py), and the model's
            solve from bench/bench_model.py; baseline numpy's 11x11 solve.
-2. live:   the node vs the pass-through floor at 1/2/5 kHz and a rate sweep (bench_live.py);
-           SingleThreadedExecutor vs EventsExecutor for both.
-3. replay: offline replay of the largest bag vs rosbags read+deserialize (bench_replay.py).
+2. live:   the node vs the pass-through floors at 1/2/5 kHz and a 250 Hz-step rate sweep (bench_live.py);
+           the floor of the targets is the four-input pass-through with the node's executor.
+3. replay: offline replay of the largest bag vs rosbags read+deserialize, the whole command vs
+           rosbags reading every message, 4 bags with --jobs 1 vs --jobs 2 (bench_replay.py).
 
 Every number that is compared is a ratio against a baseline measured in the same run.
 ``--quick`` shortens the live windows (for development). ``--skip core,replay`` skips parts.
@@ -23,11 +24,14 @@ from typing import Any
 
 import common
 
-# Targets of issue 7.
-T_P99_US = 1000.0
-T_P50_RATIO = 1.5
-T_NOMISS_RATIO = 0.7
-T_REPLAY_RATIO = 0.5
+# Targets of issue 15, each against a baseline of the same run: the four-input pass-through with the
+# node's executor (ptm_<executor>) live, rosbags reading the same bag offline, one bag after the other.
+T_CPU_RATIO = 1.15
+T_P50_RATIO, T_P50_SLACK_US = 1.3, 50.0
+T_P99_RATIO = 1.5
+T_NOMISS_RATIO = 0.8
+T_COMMAND_RATIO = 0.15
+T_MULTI_SPEEDUP = 1.7
 PUB_OK = 0.97   # the publisher "achieves" a rate when it publishes >= 97 % of it
 
 
@@ -100,7 +104,6 @@ def table(res: dict[str, Any]) -> str:
     L.append(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, rclpy {m['rclpy']}, {m['rmw']}, "
              f"numpy {m['numpy']}; load average at start {', '.join(f'{x:.2f}' for x in m['loadavg_start'])}; "
              f"ROS_DOMAIN_ID {res['ros_domain_id']}")
-    checks: list[tuple[str, str, str, bool | None]] = []
     # ---------------------------------------------------------------- core
     core = res.get("core")
     if core:
@@ -131,11 +134,12 @@ def table(res: dict[str, Any]) -> str:
         L += ["", f"   the node's own callbacks in-process (no executor); baseline rclpy deserialize of one "
               f"WrenchStamped p50 = {d:.1f} µs", f"{'callback':58s} {'p50':>8s} {'p99':>8s} {'p50/deser':>9s}"]
         wh = cb.get("wrench_handler", "_on_wrench")
-        for key, label in (("on_wrench_us", f"node.{wh} (convert, estimate, publish)"),
+        for key, label in (("on_wrench_us", f"node.{wh} (CDR bytes: read, estimate, publish)"),
                            ("mocap_callback_us", "node._on_pose/_on_twist/_on_markers"),
                            ("publish_wrench_us", "publish one WrenchStamped (the pass-through's work)"),
+                           ("publish_raw_wrench_us", "  vs publish its pre-serialized bytes (the node)"),
                            ("deserialize_wrench_us", "deserialize one WrenchStamped"),
-                           ("struct_parse_wrench_us", "  vs struct.unpack of its CDR + 2 arrays (raw=True)")):
+                           ("struct_parse_wrench_us", "  vs cdr.wrench of its bytes (raw=True, the node)")):
             r = cb.get(key)
             if r is None:
                 continue
@@ -198,20 +202,6 @@ def table(res: dict[str, Any]) -> str:
             if a in hn and b in hn:
                 L.append(f"   {a + ' / ' + b:24s} no-miss ratio {_f(_ratio(hn[a], hn[b]), '.2f')} "
                          f"(<=0.1 %: {_f(_ratio(ht[a], ht[b]), '.2f')})")
-        s1, p1 = _seg(live, "node", 1000.0), _seg(live, floor, 1000.0)
-        if s1:
-            checks.append(("1 kHz: no estimate missing", f"{s1['missing']} missing of {s1['published']}",
-                           "0", s1["missing"] == 0))
-            checks.append(("1 kHz: latency p99", f"{_f(s1['latency_us']['p99'])} µs", f"<= {T_P99_US:.0f} µs",
-                           s1["latency_us"]["p99"] <= T_P99_US))
-            if p1:
-                r = _ratio(s1["latency_us"]["p50"], p1["latency_us"]["p50"])
-                checks.append((f"1 kHz: p50 node / {floor}", f"{_f(r, '.2f')}", f"<= {T_P50_RATIO}",
-                               r <= T_P50_RATIO if math.isfinite(r) else None))
-            r = _ratio(hn.get("node"), hn.get(floor))
-            checks.append((f"highest no-miss rate node / {floor}", f"{_f(r, '.2f')} ({_f(hn.get('node'))} / "
-                           f"{_f(hn.get(floor))} Hz)", f">= {T_NOMISS_RATIO}",
-                           r >= T_NOMISS_RATIO if math.isfinite(r) else None))
         for note in live.get("notes", []):
             L.append(f"   note: {note}")
     # ---------------------------------------------------------------- replay
@@ -226,13 +216,93 @@ def table(res: dict[str, Any]) -> str:
             L.append(f"   run_replay (estimator path):     {rp['replay_samples_per_s']:9.0f} samples/s "
                      f"({rp['estimates']}/{rp['inputs']} estimates); ratio {rp['ratio']:.2f}; "
                      f"estimator adds {rp['estimator_us_per_sample']:.0f} µs/sample")
-            checks.append(("replay / read-only throughput", f"{rp['ratio']:.2f}", f">= {T_REPLAY_RATIO}",
-                           rp["ratio"] >= T_REPLAY_RATIO))
-    L += ["", "targets (issue 7):"]
-    for name, got, want, ok in checks:
-        L.append(f"   {_verdict(ok):4s}  {name:42s} {got:34s} target {want}")
+            wc = rp.get("whole_command")
+            if wc and "error" not in wc:
+                L.append(f"   whole command ({wc['command']}): {wc['command_wrenches_per_s']:.0f} wrenches/s, best of "
+                         f"{', '.join(f'{x:.2f}' for x in wc['command_s'])} s; rosbags reading every message "
+                         f"({wc['messages_all_topics']}) {wc['read_all_wrenches_per_s']:.0f} wrenches/s; "
+                         f"ratio {wc['ratio']:.3f}")
+            elif wc:
+                L.append(f"   whole command: {wc['error']}")
+            mb = rp.get("multi_bag")
+            if mb and "error" not in mb:
+                L.append(f"   {len(mb['bags'])} bags: --jobs 1 {mb['jobs1_s']:.1f} s, --jobs 2 {mb['jobs2_s']:.1f} s, "
+                         f"speed-up {mb['speedup']:.2f}; per-bag results identical: {mb['identical']}")
+            elif mb:
+                L.append(f"   several bags: {mb['error']}")
+    prev = res.get("previous")
+    before = headline(prev) if prev else {}
+    now = headline(res)
+    L += ["", "targets (issue 15), ratios to baselines of the same run; 'run before' = the same ratio in "
+          + (f"{prev.get('path')} ({prev.get('started', '?')})" if prev else "no earlier run (out/bench.json)") + ":"]
+    L.append(f"   {'':4s}  {'measurement':48s} {'this run':>24s} {'target':>16s} {'run before':>12s}")
+    for key, (label, want, ok_fn) in HEADLINE.items():
+        got, text = now.get(key, (None, "-"))
+        ok = None if got is None else ok_fn(got, now)
+        b = before.get(key, (None, "-"))[1]
+        L.append(f"   {_verdict(ok):4s}  {label:48s} {text:>24s} {want:>16s} {b:>12s}")
     L.append(f"total {res['seconds']:.0f} s")
     return "\n".join(L)
+
+
+def _pair(live: dict[str, Any], rate: float) -> tuple[dict[str, Any] | None, dict[str, Any] | None]:
+    ex = live.get("node_executor") or "single"
+    return _seg(live, "node", rate), _seg(live, f"ptm_{ex}", rate)
+
+
+def headline(res: dict[str, Any]) -> dict[str, tuple[float | None, str]]:
+    """The issue-15 figures of one bench result: key -> (value compared with its target, text)."""
+    out: dict[str, tuple[float | None, str]] = {}
+    live = res.get("live") or {}
+    if live.get("segments"):
+        n1, p1 = _pair(live, 1000.0)
+        if n1 and p1:
+            # CPU per input wrench handled: the same as the process CPU ratio when neither misses any, and
+            # not flattered by a saturated node (its CPU stops at a core while it drops samples)
+            a = _ratio(n1["node_cpu_pct"] * 1e4, n1["estimate_rate"])
+            b = _ratio(p1["node_cpu_pct"] * 1e4, p1["estimate_rate"])
+            r = _ratio(a, b)
+            out["cpu"] = (r, f"{r:.2f} ({a:.0f} / {b:.0f} µs)")
+            a, b = n1["latency_us"]["p50"], p1["latency_us"]["p50"]
+            out["p50"] = ((a - T_P50_SLACK_US) / b if b else None, f"{_ratio(a, b):.2f} ({a:.0f} / {b:.0f} µs)")
+            a, b = n1["latency_us"]["p99"], p1["latency_us"]["p99"]
+            out["p99"] = (_ratio(a, b), f"{_ratio(a, b):.2f} ({a:.0f} / {b:.0f} µs)")
+        worst = 0
+        rates = []
+        for rate in STANDARD:
+            n, p = _pair(live, rate)
+            if n and p and p["missing"] == 0:
+                worst = max(worst, n["missing"])
+                rates.append(f"{rate / 1000:g}")
+        if rates:
+            out["missing"] = (float(worst), f"{worst} (at {'/'.join(rates)} kHz)")
+        ex = live.get("node_executor") or "single"
+        hn, hp = highest_no_miss(live, "node"), highest_no_miss(live, f"ptm_{ex}")
+        r = _ratio(hn, hp)
+        out["nomiss"] = (r if math.isfinite(r) else None, f"{r:.2f} ({_f(hn)} / {_f(hp)} Hz)")
+    rp = res.get("replay") or {}
+    wc = rp.get("whole_command") or {}
+    if "ratio" in wc:
+        out["command"] = (wc["ratio"], f"{wc['ratio']:.3f}")
+    mb = rp.get("multi_bag") or {}
+    if "speedup" in mb:
+        out["multi"] = (mb["speedup"] if mb.get("identical") else 0.0,
+                        f"{mb['speedup']:.2f}" + ("" if mb.get("identical") else " (results differ)"))
+    return out
+
+
+STANDARD = (1000.0, 2000.0, 5000.0)
+HEADLINE: dict[str, tuple[str, str, Any]] = {
+    "cpu": ("CPU per wrench node / four-input pass-through, 1 kHz", f"<= {T_CPU_RATIO}",
+            lambda v, _: v <= T_CPU_RATIO),
+    "p50": ("latency p50 node / pass-through, 1 kHz", f"<= {T_P50_RATIO} (+50 µs)", lambda v, _: v <= T_P50_RATIO),
+    "p99": ("latency p99 node / pass-through, 1 kHz", f"<= {T_P99_RATIO}", lambda v, _: v <= T_P99_RATIO),
+    "missing": ("node missing where the pass-through misses none", "0", lambda v, _: v == 0),
+    "nomiss": ("highest loss-free rate node / pass-through", f">= {T_NOMISS_RATIO}", lambda v, _: v >= T_NOMISS_RATIO),
+    "command": ("one bag, whole command / rosbags read all", f">= {T_COMMAND_RATIO}",
+                lambda v, _: v >= T_COMMAND_RATIO),
+    "multi": ("4 bags: --jobs 1 time / --jobs 2 time", f">= {T_MULTI_SPEEDUP}", lambda v, _: v >= T_MULTI_SPEEDUP),
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -247,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     common.ros_env()
     res: dict[str, Any] = {"machine": common.machine_info(), "ros_domain_id": os.environ["ROS_DOMAIN_ID"],
-                           "params_file": str(common.PARAMS_FILE)}
+                           "params_file": str(common.PARAMS_FILE), "started": time.strftime("%Y-%m-%d %H:%M")}
     if "core" not in skip:
         print("core ...", file=sys.stderr, flush=True)
         import bench_core
@@ -273,6 +343,14 @@ def main(argv: list[str] | None = None) -> int:
     res["machine"]["loadavg_end"] = os.getloadavg()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    if out.exists():  # the run before, for the table's last column (its own "previous" dropped)
+        try:
+            prev = json.loads(out.read_text())
+            prev.pop("previous", None)
+            prev["path"] = str(out)
+            res["previous"] = prev
+        except (OSError, ValueError):
+            pass
     out.write_text(json.dumps(res, indent=1))
     print(table(res))
     print(f"wrote {out}")

@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rclpy")
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, WrenchStamped  # noqa: E402
-from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
+from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, WrenchStamped
+from rclpy.serialization import deserialize_message, serialize_message
 
-from flexmanip_estimator import cdr  # noqa: E402
-from flexmanip_estimator.convert import MessageError  # noqa: E402
-from flexmanip_estimator.estimation.interface import Input  # noqa: E402
-from flexmanip_estimator.feed import convert_any, convert_msg  # noqa: E402
+from flexmanip_estimator import cdr
+from flexmanip_estimator.convert import MessageError
+from flexmanip_estimator.estimation.interface import Input
+from flexmanip_estimator.feed import convert_any, convert_msg
 
 FRAMES = ["", "w", "ab", "abc", "body", "world", "handle_ft", "frame_of_eight_", "x" * 31, "é"]
 

@@ -352,3 +352,36 @@ def test_exact_rejects_overstretch_and_bad_names():
 
     with pytest.raises(ParamError):
         RigParams.from_params({"link.axial_shortening": "exactly"})
+
+
+@pytest.mark.parametrize("axial", ["exact", "second_order"])
+@pytest.mark.parametrize("shape", ["clamped_free", "cubic", "tensioned"])
+def test_kinematics_hot_path_equals_the_four_kinematic_functions(shape, axial):
+    """LinkModel.kinematics (the state filter's marker model) = tip_position, tip_jacobian, marker_positions,
+    marker_jacobian of coeffs(T), for any tension and bending (it reads the same tables once)."""
+    lm = LinkModel(RIG, shape, axial_shortening=axial)
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        T = rng.uniform(0.0, 80.0)
+        ab = rng.normal(scale=0.03, size=2)
+        co = lm.coeffs(T)
+        Re, H, r, J = lm.kinematics(T, ab)
+        np.testing.assert_allclose(Re, lm.tip_position(co, ab), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(H, lm.tip_jacobian(co, ab), rtol=0, atol=1e-14)
+        np.testing.assert_allclose(r, lm.marker_positions(co, ab), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(J, lm.marker_jacobian(co, ab), rtol=0, atol=1e-14)
+    if axial == "exact":  # the same feasibility rule: a bending beyond the link's length is refused
+        with pytest.raises(ModelError):
+            lm.kinematics(10.0, np.array([L, 0.0]))
+
+
+def test_tensioned_series_matches_the_closed_form_where_both_hold():
+    """The power series of the tensioned shape (κ <= 1, memoised powers) and its closed form (κ > 1)
+    meet at κ = 1: evaluated on both sides of the switch they agree to rounding."""
+    from flexmanip_estimator.model.link import _tensioned_g
+
+    x = np.linspace(0.0, 1.0, 101)
+    below = _tensioned_g(x, 1.0)
+    above = _tensioned_g(x, 1.0 + 1e-9)
+    for a, b in zip(below, above, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-7, atol=1e-9)

@@ -92,3 +92,38 @@ def test_seq_gap_counts_lost_messages_and_restarts_on_a_new_publisher() -> None:
     for n in (1, 2, 5, 6, 1, 3):
         g.see({"publication_sequence_number": n})
     assert g.lost == 2 + 1
+
+
+def test_poll_handles_everything_held_without_a_message_of_its_own() -> None:
+    handled: list[str] = []
+    queues = {0: [("p1", {"received_timestamp": 5, "publication_sequence_number": 1})],
+              1: [("w1", {"received_timestamp": 3, "publication_sequence_number": 1})]}
+    drain = Drain((handled.append, handled.append))
+    drain.attach([0, 1], lambda k: lambda: queues[k].pop(0) if queues[k] else None)
+    assert drain.poll() == 2
+    assert handled == ["w1", "p1"]
+    assert drain.poll() == 0 and handled == ["w1", "p1"]
+
+
+def test_the_executor_never_runs_or_waits_on_a_drained_subscription(node) -> None:
+    """Messages on a DrainedGroup subscription are not dispatched by the executor; the drain takes them."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    from flexmanip_estimator.ros.drain import DrainedGroup
+
+    called: list[int] = []
+    pub = node.create_publisher(WrenchStamped, "/drain_group_test", 10)
+    sub = node.create_subscription(WrenchStamped, "/drain_group_test", lambda _m: called.append(1), 10,
+                                   callback_group=DrainedGroup())
+    ex = SingleThreadedExecutor(context=node.context)
+    ex.add_node(node)
+    assert _wait(lambda: pub.get_subscription_count() > 0)
+    assert not ex.can_execute(sub)
+    pub.publish(WrenchStamped())
+    t_end = time.monotonic() + 0.5
+    while time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.05)
+    assert called == []
+    taken = _wait(taker(sub))
+    assert taken is not None and isinstance(taken[0], WrenchStamped)
+    ex.shutdown()

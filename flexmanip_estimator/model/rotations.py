@@ -12,7 +12,6 @@ import math
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial.transform import Rotation
 
 from flexmanip_estimator.model.errors import ModelError
 
@@ -32,6 +31,8 @@ def quat_to_matrix(q_xyzw: ArrayLike) -> np.ndarray:
     n = float(np.linalg.norm(q))
     if not (math.isfinite(n) and n > 0.0):
         raise ModelError(f"quaternion must be finite and non-zero, got {q.tolist()}")
+    from scipy.spatial.transform import Rotation  # imported when used: scipy.spatial costs 0.4 s at start-up
+
     return Rotation.from_quat(q / n).as_matrix()
 
 
@@ -40,6 +41,8 @@ def matrix_to_quat(R: ArrayLike) -> np.ndarray:
     M = np.asarray(R, dtype=float).reshape(3, 3)
     if not np.all(np.isfinite(M)):
         raise ModelError("rotation matrix must be finite")
+    from scipy.spatial.transform import Rotation  # imported when used (see quat_to_matrix)
+
     q = Rotation.from_matrix(M).as_quat()
     return -q if q[3] < 0.0 else q
 
