@@ -525,7 +525,8 @@ class Estimator:
         sol = node.sol
         lam = np.asarray(sol.lam, dtype=float)
         cond = float(sol.cond)
-        if not np.isfinite(lam).all():
+        lx, ly, lz = lam.tolist()  # floats: a numpy reduction on 3 numbers costs more than the check
+        if not (math.isfinite(lx) and math.isfinite(ly) and math.isfinite(lz)):
             return self._reject(t, "non_finite", "model returned a non-finite lambda")
         if not cond <= self.config.cond_max:
             return self._reject(t, "ill_conditioned", f"cond {cond:.3g}")
