@@ -134,8 +134,12 @@ def compare_rows(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> tuple[bool
     return identical, max(rel, default=0.0)
 
 
-def multi_bag(bags: list[Path]) -> dict[str, Any]:
-    """The bundled bags plus a copy of the first (4 distinct paths), whole command, --jobs 1 vs --jobs 2."""
+def multi_bag(bags: list[Path], *, repeats: int = 2) -> dict[str, Any]:
+    """The bundled bags plus a copy of the first (4 distinct paths), whole command, --jobs 1 vs --jobs 2.
+
+    Each run ``repeats`` times, alternating, and the faster counts: on a shared 2-core VM one run of
+    either can lose a third of its speed to a neighbour (seen: speed-ups of 1.37 and 1.76 in two runs).
+    """
     with tempfile.TemporaryDirectory(prefix="bench_replay_") as tmp:
         copy = Path(tmp) / bags[0].name
         shutil.copytree(bags[0], copy)
@@ -147,15 +151,24 @@ def multi_bag(bags: list[Path]) -> dict[str, Any]:
         out: dict[str, Any] = {"bags": [str(p) for p in paths], "cpu_count": os.cpu_count(),
                                "loadavg_before": os.getloadavg()}
         docs: dict[int, Any] = {}
+        times: dict[int, list[float]] = {1: [], 2: []}
+        for _ in range(repeats):
+            for jobs in (1, 2):
+                js = Path(tmp) / f"jobs{jobs}.json"
+                s, p = _command([*args, "--jobs", str(jobs), "--json", js])
+                times[jobs].append(s)
+                out[f"jobs{jobs}_exit"] = p.returncode
+                if p.returncode != 0 or not js.exists():
+                    out["error"] = f"--jobs {jobs}: {_failed(p)}"
+                    return out
+                doc = json.loads(js.read_text())
+                if jobs in docs and compare_rows(docs[jobs]["bags"], doc["bags"])[0] is False:
+                    out["error"] = f"--jobs {jobs}: two runs gave different results"
+                    return out
+                docs[jobs] = doc
         for jobs in (1, 2):
-            js = Path(tmp) / f"jobs{jobs}.json"
-            s, p = _command([*args, "--jobs", str(jobs), "--json", js])
-            out[f"jobs{jobs}_s"] = s
-            out[f"jobs{jobs}_exit"] = p.returncode
-            if p.returncode != 0 or not js.exists():
-                out["error"] = f"--jobs {jobs}: {_failed(p)}"
-                return out
-            docs[jobs] = json.loads(js.read_text())
+            out[f"jobs{jobs}_s"] = min(times[jobs])
+            out[f"jobs{jobs}_runs_s"] = times[jobs]
         out["loadavg_after"] = os.getloadavg()
     out["inputs"] = docs[1]["summary"]["inputs"]
     out["speedup"] = out["jobs1_s"] / out["jobs2_s"]
@@ -213,7 +226,7 @@ def run(*, repeats: int = 2, with_baseline: bool = True, skip: Sequence[str] = (
     out["ratio"] = out["replay_samples_per_s"] / out["read_only_samples_per_s"]
     out["estimator_us_per_sample"] = (t_rp - t_ro) / max(1, inputs) * 1e6
     if "whole_command" not in skip:
-        out["whole_command"] = whole_command(bag, pfile, roles["input_wrench"], repeats=repeats)
+        out["whole_command"] = whole_command(bag, pfile, roles["input_wrench"], repeats=repeats + 1)
     if "multi_bag" not in skip:
         bundled = sorted(p for p in (common.ROOT / "bags").iterdir() if (p / "metadata.yaml").is_file())
         out["multi_bag"] = multi_bag(bundled)
