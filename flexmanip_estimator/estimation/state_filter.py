@@ -46,26 +46,15 @@ _CHI2_MARKER = 25.0  # 3 dof, p ≈ 1.5e-5
 
 
 def so3_exp(v: np.ndarray) -> np.ndarray:
-    """Rotation matrix of the rotation vector ``v`` (3,) (Rodrigues)."""
-    x, y, z = v.tolist()
-    th2 = x * x + y * y + z * z
-    if th2 < 1e-8:  # series to the last term that matters in double precision
-        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-    else:
-        th = math.sqrt(th2)
-        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
-    return np.array([
-        [1.0 - b * (yy + zz), b * xy - a * z, b * xz + a * y],
-        [b * xy + a * z, 1.0 - b * (xx + zz), b * yz - a * x],
-        [b * xz - a * y, b * yz + a * x, 1.0 - b * (xx + yy)],
-    ])
+    """Rotation matrix of the rotation vector ``v`` (3,) (Rodrigues; :func:`so3_exp_floats` as an array)."""
+    x, y, z = np.asarray(v, dtype=float).reshape(3).tolist()
+    return np.array(so3_exp_floats(x, y, z)).reshape(3, 3)
 
 
 def so3_exp_floats(x: float, y: float, z: float) -> list[float]:
     """:func:`so3_exp` of the rotation vector (x, y, z) as a row-major list of 9 floats (hot path)."""
     th2 = x * x + y * y + z * z
-    if th2 < 1e-8:
+    if th2 < 1e-8:  # series to the last term that matters in double precision
         a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
     else:
         th = math.sqrt(th2)
@@ -126,16 +115,6 @@ def so3_log(R: np.ndarray) -> np.ndarray:
         v = B[:, i] / math.sqrt(max(B[i, i], 1e-300))
         return th * v
     return (0.5 * th / s) * w
-
-
-def orthonormalise(R: np.ndarray) -> np.ndarray:
-    """Nearest rotation (polar factor) of an almost orthonormal ``R``."""
-    u, _, vt = np.linalg.svd(R)
-    out = u @ vt
-    if np.linalg.det(out) < 0:
-        u[:, -1] = -u[:, -1]
-        out = u @ vt
-    return out
 
 
 def _mahalanobis3(S: list[list[float]], v: list[float]) -> float:

@@ -318,16 +318,7 @@ class ContactModel:
             raise ModelError(f"bad input shape: {exc}") from None
         if np.shape(R) != (3, 3):
             raise ModelError(f"R must have shape (3, 3), got {np.shape(R)}")
-        if not math.isfinite(sum(x)):
-            raise ModelError("non-finite input to ContactModel.solve")
-        r, v, w, q, qd, t = x[0:9], x[9:12], x[12:15], x[15:17], x[17:19], x[19:25]
-        try:
-            L, lb, md, cond = self._solve_scalar(r, v, w, q, qd, t, tension)
-        except ArithmeticError as exc:  # 1/0 of a degenerate (e.g. overflowed) saddle matrix
-            raise ModelError(f"solve failed: {type(exc).__name__}: {exc} (input out of range?)") from None
-        if not math.isfinite(sum(L) + sum(md) + cond):
-            raise ModelError("solve produced a non-finite result (input out of range?)")
-        return Solution(np.array(L), np.array(lb), np.array(md), cond, max(0.0, -lb[2]))
+        return self.solve_floats(x[0:9], x[9:12], x[12:15], x[15:17], x[17:19], x[19:25], tension)[0]
 
     def solve_floats(self, r: list[float], v: list[float], w: list[float], q: list[float],  # noqa: PLR0917
                      qd: list[float], t: list[float], tension: float | None = None,
@@ -342,7 +333,7 @@ class ContactModel:
             raise ModelError("non-finite input to ContactModel.solve")
         try:
             L, lb, md, cond = self._solve_scalar(r, v, w, q, qd, t, tension)
-        except ArithmeticError as exc:
+        except ArithmeticError as exc:  # 1/0 of a degenerate (e.g. overflowed) saddle matrix
             raise ModelError(f"solve failed: {type(exc).__name__}: {exc} (input out of range?)") from None
         if not math.isfinite(sum(L) + sum(md) + cond):
             raise ModelError("solve produced a non-finite result (input out of range?)")

@@ -182,16 +182,13 @@ class ContactForceEstimatorNode(Node):
         self._view_subscribed = self._view_pub.get_subscription_count() > 0
         self._drain.poll()
 
-    def _convert(self, inp: Input, data: Any) -> tuple[Any, ...] | None:
-        """The input's tuple (feed.convert_any), or None after counting a message it cannot read."""
+    @staticmethod
+    def _convert(inp: Input, data: Any) -> tuple[Any, ...] | Rejection:
+        """The input's tuple (feed.convert_any), or a ``bad_message`` Rejection (as feed.feed returns one)."""
         try:
             return convert_any(inp, data, _deserialize)
         except convert.MessageError as exc:
-            self._count_input_rejection(Rejection(0, Reason.BAD_MESSAGE, str(exc), inp))
-            if inp is Input.WRENCH:
-                dropped = self.counters.wrench_rejected
-                dropped[Reason.BAD_MESSAGE.value] = dropped.get(Reason.BAD_MESSAGE.value, 0) + 1
-            return None
+            return Rejection(0, Reason.BAD_MESSAGE, str(exc), inp)
 
     def _on_pose(self, data: Any) -> None:
         c = self._mocap(Input.POSE, data)
@@ -211,7 +208,8 @@ class ContactForceEstimatorNode(Node):
         st.received += 1
         st.last_rx = time.monotonic()
         c = self._convert(inp, data)
-        if c is None:
+        if isinstance(c, Rejection):
+            self._count_input_rejection(c)
             return None
         try:
             rej = dispatch(self.estimator, inp, c)
@@ -228,7 +226,8 @@ class ContactForceEstimatorNode(Node):
         st.received += 1
         st.last_rx = time.monotonic()
         c = self._convert(Input.WRENCH, data)
-        if c is None:
+        if isinstance(c, Rejection):
+            self._count_wrench_rejection(c)
             return
         try:
             out = dispatch(self.estimator, Input.WRENCH, c)
