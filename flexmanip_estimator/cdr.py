@@ -25,10 +25,9 @@ class CdrError(ValueError):
     """Bytes that are not a plain-CDR message of the expected type."""
 
 
-_HDR = {b"\x00\x01": ("<", struct.Struct("<iII"), struct.Struct("<3d"), struct.Struct("<4d"), struct.Struct("<6d"),
-                      struct.Struct("<I"), struct.Struct("<7d")),
-        b"\x00\x00": (">", struct.Struct(">iII"), struct.Struct(">3d"), struct.Struct(">4d"), struct.Struct(">6d"),
-                      struct.Struct(">I"), struct.Struct(">7d"))}
+# per byte order: (header: sec, nanosec, frame_id length), 6 doubles, a sequence length, 7 doubles (a Pose)
+_HDR = {enc: (struct.Struct(o + "iII"), struct.Struct(o + "6d"), struct.Struct(o + "I"), struct.Struct(o + "7d"))
+        for enc, o in ((b"\x00\x01", "<"), (b"\x00\x00", ">"))}
 
 
 def _header(data: bytes) -> tuple[tuple, int, int, str]:
@@ -38,7 +37,7 @@ def _header(data: bytes) -> tuple[tuple, int, int, str]:
         raise CdrError(f"unsupported CDR encapsulation {bytes(data[0:2]).hex()}")
     if len(data) < 16:
         raise CdrError("message shorter than a header")
-    sec, nsec, n = st[1].unpack_from(data, 4)
+    sec, nsec, n = st[0].unpack_from(data, 4)
     end = 16 + n
     if n < 1 or end > len(data) or data[end - 1] != 0:
         raise CdrError("bad frame_id string")
@@ -65,7 +64,7 @@ def _doubles(data: bytes, s: struct.Struct, off: int) -> tuple[float, ...]:
 def wrench(data: bytes) -> tuple[int, str, tuple[float, ...], int, int]:
     """geometry_msgs/WrenchStamped -> (stamp_ns, frame_id, (fx, fy, fz, mx, my, mz), sec, nanosec)."""
     st, t, off, frame = _header(data)
-    v = _doubles(data, st[4], _align(off, 8))
+    v = _doubles(data, st[1], _align(off, 8))
     sec, nsec = divmod(t, _NS)
     return t, frame, v, sec, nsec
 
@@ -74,14 +73,14 @@ def pose(data: bytes) -> tuple[int, str, tuple[float, ...], tuple[float, ...]]:
     """geometry_msgs/PoseStamped -> (stamp_ns, frame_id, position (3), quaternion (x, y, z, w))."""
     st, t, off, frame = _header(data)
     off = _align(off, 8)
-    v = _doubles(data, st[6], off)
+    v = _doubles(data, st[3], off)
     return t, frame, v[:3], v[3:]
 
 
 def twist(data: bytes) -> tuple[int, str, tuple[float, ...], tuple[float, ...]]:
     """geometry_msgs/TwistStamped -> (stamp_ns, frame_id, linear (3), angular (3))."""
     st, t, off, frame = _header(data)
-    v = _doubles(data, st[4], _align(off, 8))
+    v = _doubles(data, st[1], _align(off, 8))
     return t, frame, v[:3], v[3:]
 
 
@@ -91,13 +90,13 @@ def pose_array(data: bytes) -> tuple[int, str, list[tuple[float, float, float]]]
     off = _align(off, 4)
     if off + 4 > len(data):
         raise CdrError("message truncated")
-    (n,) = st[5].unpack_from(data, off)
+    (n,) = st[2].unpack_from(data, off)
     if n == 0:
         return t, frame, []
     off = _align(off + 4, 8)
     if off + 56 * n > len(data):
         raise CdrError(f"message truncated ({n} poses)")
-    s = st[6]
+    s = st[3]
     pts = []
     for i in range(n):
         v = s.unpack_from(data, off + 56 * i)

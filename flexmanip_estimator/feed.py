@@ -1,7 +1,7 @@
 """One path from a message to the estimator: convert, then dispatch; the node and the replay both call it.
 
 ``feed(estimator, role, msg)`` works on rclpy messages and on rosbags messages alike
-(:mod:`flexmanip_estimator.convert` is duck-typed); ``feed_raw(estimator, role, data)`` on the
+(:mod:`flexmanip_estimator.convert` is duck-typed); ``convert_any(role, data)`` + ``dispatch`` on the
 message's serialized CDR bytes (:mod:`flexmanip_estimator.cdr`: the node's ``raw=True``
 subscriptions and a bag's records). Both produce the same tuple per input (:func:`convert_msg`,
 :func:`convert_raw`) and hand it over with :func:`dispatch`, so that live and replay agree by
@@ -93,12 +93,3 @@ def convert_any(role: Input, data: Any, fallback: Callable[[Input, bytes], Any] 
             raise convert.MessageError(f"{role.value}: not a message of this type ({exc}; {exc2})") from None
         return convert_msg(role, msg)
 
-
-def feed_raw(est: ContactEstimator, role: Input, data: Any,
-             fallback: Callable[[Input, bytes], Any] | None = None) -> Result:
-    """:func:`feed` of serialized bytes (or a message object), via :func:`convert_any`."""
-    try:
-        c = convert_any(role, data, fallback)
-    except convert.MessageError as exc:
-        return Rejection(0, Reason.BAD_MESSAGE, str(exc), role)
-    return dispatch(est, role, c)

@@ -16,7 +16,6 @@ measured from the data, never configured:
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
@@ -53,12 +52,8 @@ class WrenchSmoother:
         """Measured white-noise σ of each channel (N, N m)."""
         return np.sqrt(self._noise.var)
 
-    def update(self, t_ns: int, z: Any) -> np.ndarray:
-        """Add the raw sample ``z`` (6,) at ``t_ns``; returns the filtered wrench (6,)."""
-        return np.array(self.update_floats(t_ns, np.asarray(z, dtype=float).tolist()))
-
     def update_floats(self, t_ns: int, z: list[float]) -> list[float]:
-        """:meth:`update` on a list of 6 floats, returning one (the estimator's hot path)."""
+        """Add the raw sample ``z`` (6 floats) at ``t_ns``; returns the filtered wrench (6 floats)."""
         r = self._noise.update(t_ns, z)
         if self.t_ns is None or t_ns <= self.t_ns or (t_ns - self.t_ns) > 50_000_000:
             self.x = list(z)
