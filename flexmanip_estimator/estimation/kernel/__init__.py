@@ -1,0 +1,1 @@
+"""The compiled estimation kernel (numba): the whole per-message numeric chain on preallocated arrays."""
