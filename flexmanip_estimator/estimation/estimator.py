@@ -38,7 +38,6 @@ from typing import Any
 import numpy as np
 
 from flexmanip_estimator.estimation.filters import AccelTrackingFilter, NoiseEstimator, TrackingFilter
-from flexmanip_estimator.estimation.fusion import FusionConfig, StateFusion
 from flexmanip_estimator.estimation.interface import (
     ESTIMATOR_REASONS,
     Estimate,
@@ -49,11 +48,12 @@ from flexmanip_estimator.estimation.interface import (
     Reason,
     Rejection,
 )
+from flexmanip_estimator.estimation.kernel import layout as KL  # noqa: N812
+from flexmanip_estimator.estimation.kernel.api import FilterKernel, reason_name
 from flexmanip_estimator.estimation.markers import MarkerFitter
 from flexmanip_estimator.estimation.so3 import quat_to_matrix
 from flexmanip_estimator.estimation.timeline import Timeline
 from flexmanip_estimator.estimation.wrench import WrenchMap
-from flexmanip_estimator.estimation.wrench_filter import WrenchSmoother
 from flexmanip_estimator.params import flatten, validate
 from flexmanip_estimator.rig import RigParams
 
@@ -188,8 +188,7 @@ class Estimator:
         self._reach = rig.link_length - np.asarray(rig.marker_arclengths, dtype=float)
         self._reach_list: list[float] = self._reach.tolist()
         if self._filter_mode:
-            self._fusion = StateFusion(model, rig, self._fusion_config(config), self._model_errors)
-            self._smoother = WrenchSmoother() if config.input_smoothing else None
+            self._kernel = FilterKernel(model, rig, config)
         self._clear_state()
         self._contact_point: np.ndarray | None = None if rig.contact_point_auto else np.array(rig.contact_point)
         self._cp_sum = np.zeros(3)
@@ -200,9 +199,7 @@ class Estimator:
     # ---------------------------------------------------------------- state
     def _clear_state(self) -> None:
         if self._filter_mode:
-            self._fusion.reset()
-            if self._smoother is not None:
-                self._smoother.reset()
+            self._kernel.reset()
         self.timeline.clear()
         if self._twist_filter is not None:
             self._twist_filter.reset()
@@ -329,7 +326,7 @@ class Estimator:
         if isinstance(s, Rejection):
             return s
         if self._filter_mode:
-            self._fusion.add_pose(t, p, q / nq)
+            self._kernel.pose(t, x, y, z, ql[0], ql[1], ql[2], ql[3], nq)
             self.counters["pose_accepted"] += 1
             return self._reset_rejection(t) if s is True else None
         self.timeline.push_pose(t, p, q / nq)
@@ -360,7 +357,7 @@ class Estimator:
         if isinstance(s, Rejection):
             return s
         if self._filter_mode:
-            self._fusion.add_twist(t, world, v, w)
+            self._kernel.twist(t, world, v, w)
             self.counters["twist_accepted"] += 1
         elif world:
             self._defer_or_run(t, "twist", np.concatenate((v, w)))
@@ -407,7 +404,7 @@ class Estimator:
                 if over > self.config.marker_residual_max:
                     return self._reject(t, "out_of_reach",
                                         f"marker {i} is {over * 1e3:.1f} mm beyond the link's reach from P_C")
-            self._fusion.add_markers(t, P, visible=bool(visible))
+            self._kernel.markers(t, np.ascontiguousarray(P, dtype=np.float64), bool(visible))
             self.counters["markers_accepted" if visible else "markers_occluded"] += 1
             return self._reset_rejection(t) if s is True else None
         r = self._defer_or_run(t, "markers", P)
@@ -490,62 +487,38 @@ class Estimator:
         self.counters["estimates"] += 1
         return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, ab_dot, tau, used)
 
-    def _fusion_config(self, config: EstimatorConfig) -> FusionConfig:
-        """The state filter's settings from the estimator's (one place for start-up and reconfigure)."""
-        return FusionConfig(
-            max_input_age_ns=round(config.max_input_age * 1e9), mocap_lag=config.mocap_lag,
-            lag_max=config.mocap_lag_max, warmup_rate_sigma=config.warmup_rate_sigma,
-            warmup_angular_sigma=config.warmup_angular_sigma, warmup_contact_sigma=config.warmup_contact_sigma,
-            contact_point_sigma=config.contact_point_sigma, contact_point_auto=bool(self.rig.contact_point_auto))
-
     def _wrench_filtered(self, t: int, raw: list[float]) -> Estimate | Rejection:
-        """``estimator.state: filter``: the constrained-state filter at the F/T stamp (estimation/fusion.py).
+        """The state filter at the F/T stamp: one kernel call (estimation/kernel/fusion.py).
 
-        ``raw``: the sensor's (force, torque), 6 floats.
+        ``raw``: the sensor's (force, torque), 6 floats. During a tare the model is driven by the sensor's
+        deviation from the tare's running mean (the handle is released), see ``k_wrench``.
         """
         wm = self.wrench_map
-        # A tare means the handle is released: the true input wrench is zero while it runs. The model is then
-        # driven by the sensor's deviation from the mean so far, not by the bias being measured (else it
-        # accelerates the body with the bias and the mocap has to pull it back); the smoother sees the
-        # bias-corrected signal throughout, so the end of the tare is no step for it.
         mean = wm.running_mean()
         bias = wm.bias_list
-        ref = bias if mean is None else mean.tolist()
-        z = [raw[i] - ref[i] for i in range(6)]
-        if self._smoother is not None:
-            z = self._smoother.update_floats(t, z)
-        z = [z[i] + bias[i] for i in range(6)]  # WrenchMap.tau subtracts the bias again
-        tau = wm.tau(z[:3], z[3:])
-        try:
-            reason, node = self._fusion.at_wrench(t, tau)
-        except self._model_errors as exc:
-            return self._reject(t, "ill_conditioned", f"model: {exc}")
-        if node is None:
-            return self._reject(t, reason or "internal_error", "state filter")
-        sol = node.sol
-        lam = np.asarray(sol.lam, dtype=float)
-        cond = float(sol.cond)
-        lx, ly, lz = lam.tolist()  # floats: a numpy reduction on 3 numbers costs more than the check
-        if not (math.isfinite(lx) and math.isfinite(ly) and math.isfinite(lz)):
-            return self._reject(t, "non_finite", "model returned a non-finite lambda")
-        if not cond <= self.config.cond_max:
-            return self._reject(t, "ill_conditioned", f"cond {cond:.3g}")
-        if reason is not None:
-            return self._reject(t, reason, "state filter")
-        st = node.state
-        ab = st.ab.copy()
+        kn = self._kernel
+        kn.set_tare(bias, bias if mean is None else mean)
+        code = kn.wrench(t, raw[0], raw[1], raw[2], raw[3], raw[4], raw[5])
+        if code != KL.R_OK:
+            detail = "model" if code == KL.R_ILL else "state filter"
+            return self._reject(t, reason_name(code), detail)
+        F = kn.F
+        lam = F[KL.F_OUT_LAM:KL.F_OUT_LAM + 3].copy()
+        cond = float(F[KL.F_OUT_COND])
+        x0 = KL.F_OUT_X
+        ab = F[x0 + KL.M_AB:x0 + KL.M_AB + 2].copy()
         q = math.hypot(ab[0], ab[1])
         defined = q >= self.config.q_eps
         if defined:
             self._alpha_last = math.atan2(ab[1], ab[0])
-        fu = self._fusion
-        res, used = fu.last_residual.copy(), fu.last_used.copy()
-        # the tip in body axes (eq. 8) at the tension the solve used; the constraint gives R_o
-        pos = st.pc - st.R @ np.array((ab[0], ab[1], node.tip_z))
-        self._last_solution = (cond, q, self._alpha_last, defined, t, st.R, pos, ab)
+        res, used = kn.last_markers()
+        R = F[x0 + KL.M_R:x0 + KL.M_R + 9].reshape(3, 3).copy()
+        pos = F[KL.F_OUT_POS:KL.F_OUT_POS + 3].copy()
+        tau = F[KL.F_OUT_TAU:KL.F_OUT_TAU + 6].copy()
+        self._last_solution = (cond, q, self._alpha_last, defined, t, R, pos, ab)
         self.counters["estimates"] += 1
-        return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, st.abd.copy(), tau, used,
-                        body_rotation=st.R, body_position=pos)
+        return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab,
+                        F[x0 + KL.M_ABD:x0 + KL.M_ABD + 2].copy(), tau, used, body_rotation=R, body_position=pos)
 
     def reset(self) -> None:
         """Drop every buffered sample and filter state (e.g. on a clock jump seen by the node); keeps the tare."""
@@ -650,11 +623,7 @@ class Estimator:
     def contact_point(self) -> np.ndarray | None:
         """P_C in world (eq. 7), or None while ``contact_point.auto`` is still averaging."""
         if self._filter_mode:
-            st = self._fusion.filter.state
-            if st is not None:
-                return st.pc.copy()
-            cp = self._fusion.contact_point
-            return None if cp is None else cp.copy()
+            return self._kernel.contact_point
         return None if self._contact_point is None else self._contact_point.copy()
 
     @property
@@ -692,10 +661,11 @@ class Estimator:
         used = None if fit is None else fit.used.tolist()
         extra: dict[str, Any] = {}
         if self._filter_mode:
-            fu = self._fusion
-            extra = fu.health()
-            if fu.last_used.any():
-                residual, used = fu.last_residual.tolist(), fu.last_used.tolist()
+            kn = self._kernel
+            extra = kn.health()
+            res_k, used_k = kn.last_markers()
+            if used_k.any():
+                residual, used = res_k.tolist(), used_k.tolist()
         cp_now = self.contact_point
         return Health(
             newest_stamp_ns=newest, inputs=inputs, last_cond=cond, last_q=q, last_alpha=alpha, alpha_defined=defined,
@@ -729,7 +699,5 @@ class Estimator:
         self._future_ns = round(config.future_tolerance * 1e9)
         self._reset_ns = round(config.time_reset_threshold * 1e9)
         if self._filter_mode:
-            self._fusion.cfg = self._fusion_config(config)
-            if config.mocap_lag >= 0:
-                self._fusion.lag_ns = round(config.mocap_lag * 1e9)
+            self._kernel.configure(config)
         return True

@@ -207,7 +207,7 @@ def tip_z_c(M: ModelArrays, T: float, a: float, b: float) -> tuple[bool, float, 
 
 
 @kernel(types.Tuple((b1, f8))(MODEL_T, f8, f8, f8, f8, f8, f8, f8, f8, f8_1))
-def velocity(M: ModelArrays, T: float, a: float, b: float, wx: float, wy: float, wz: float,  # noqa: PLR0917
+def velocity(M: ModelArrays, T: float, a: float, b: float, wx: float, wy: float, wz: float,
              ad: float, bd: float, V_out: np.ndarray) -> tuple[bool, float]:
     """(ok, R_e,z): V_o = R_e × ω − H (ȧ, ḃ) (body axes, m/s; eq. 11 differentiated) into ``V_out`` (3,).
 
@@ -237,7 +237,7 @@ def clamp_ab(M: ModelArrays, T: float, a: float, b: float) -> tuple[float, float
 
 
 @kernel(b1(MODEL_T, f8, f8, f8, f8_1, f8_2, f8_2, f8_3))
-def kinematics(M: ModelArrays, T: float, a: float, b: float,  # noqa: PLR0917
+def kinematics(M: ModelArrays, T: float, a: float, b: float,
                Re: np.ndarray, H: np.ndarray, r: np.ndarray, J: np.ndarray) -> bool:
     """R_e (3,) (eq. 8), H = ∂R_e/∂(a, b) (3, 2) (eq. 43a), p(s_i) (n, 3), ∂p(s_i)/∂(a, b) (n, 3, 2), body axes.
 
@@ -299,7 +299,7 @@ def kinematics(M: ModelArrays, T: float, a: float, b: float,  # noqa: PLR0917
 
 
 @kernel(types.UniTuple(f8, 6)(f8_1, f8, f8, f8, f8, f8, f8))
-def _minv_times(K: np.ndarray, e0: float, e1: float, e2: float, e3: float, e4: float,  # noqa: PLR0917
+def _minv_times(K: np.ndarray, e0: float, e1: float, e2: float, e3: float, e4: float,
                 e5: float) -> tuple[float, float, float, float, float, float]:
     """The product y = M⁻¹ e (6,) with M⁻¹ = K[K_MI:K_MI + 36] row-major (summed left to right, as the reference)."""
     o = K_MI
@@ -326,7 +326,7 @@ def _y_row(K: np.ndarray, i: int, ex: float, ey: float, ez: float) -> tuple[floa
 
 
 @kernel(types.Tuple((b1, f8))(MODEL_T, f8_1, f8_1, f8_1, f8_1, f8_1, f8_1, _F5, b1, _F5, f8_1, f8_1, f8_1))
-def core(M: ModelArrays, rr: np.ndarray, v: np.ndarray, om: np.ndarray, ab: np.ndarray,  # noqa: PLR0917
+def core(M: ModelArrays, rr: np.ndarray, v: np.ndarray, om: np.ndarray, ab: np.ndarray,
          abd: np.ndarray, tau: np.ndarray, co: tuple, exact: bool, ax: tuple,
          lam: np.ndarray, lamb: np.ndarray, md: np.ndarray) -> tuple[bool, float]:
     """Closed-form solve of eqs. (19)-(20) (Schur complement, module doc of model.dynamics) at given coefficients.
@@ -501,7 +501,7 @@ def _sum(x: np.ndarray) -> float:
 
 
 @kernel(types.Tuple((i8, f8, f8))(MODEL_T, f8_1, f8_1, f8_1, f8_1, f8_1, f8_1, f8, b1, f8_1, f8_1, f8_1))
-def solve(M: ModelArrays, R9: np.ndarray, V: np.ndarray, w: np.ndarray, ab: np.ndarray,  # noqa: PLR0917
+def solve(M: ModelArrays, R9: np.ndarray, V: np.ndarray, w: np.ndarray, ab: np.ndarray,
           abd: np.ndarray, tau: np.ndarray, tension: float, given: bool,
           lam: np.ndarray, lamb: np.ndarray, md: np.ndarray) -> tuple[int, float, float]:
     """Solve eqs. (19)-(20) for μ̇ and λ at one sample: ``ContactModel.solve_floats``.

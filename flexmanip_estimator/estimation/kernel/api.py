@@ -1,0 +1,199 @@
+"""The Python side of the kernel: it owns the preallocated state arrays and makes one call per message.
+
+:class:`FilterKernel` is the only owner of the filter's state and covariance. Python converts messages,
+validates them (``Estimator``), calls one entry point per message and reads the outputs; everything
+numeric happens in the compiled kernels (fusion.py, filter.py, smoother.py, model.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from flexmanip_estimator.estimation.kernel import layout as L  # noqa: N812
+from flexmanip_estimator.estimation.kernel.filter import sigma as _sigma
+from flexmanip_estimator.estimation.kernel.filter import wk_size
+from flexmanip_estimator.estimation.kernel.fusion import k_markers, k_pose, k_reset, k_twist, k_wrench, sigmas
+from flexmanip_estimator.estimation.kernel.model_data import model_arrays
+from flexmanip_estimator.estimation.so3 import quat_to_matrix
+
+REASONS = L.REASON_NAMES
+
+
+@dataclass(frozen=True)
+class KernelSettings:
+    """What the kernel reads of the estimator's settings (``estimator.*``, ``contact_point.*``, the rig)."""
+
+    max_input_age: float = 0.05
+    mocap_lag: float = -1.0
+    mocap_lag_max: float = 0.03
+    warmup_rate_sigma: float = 0.1
+    warmup_angular_sigma: float = 0.15
+    warmup_contact_sigma: float = 1e-3
+    contact_point_sigma: float = 5e-4
+    cond_max: float = 1e10
+    input_smoothing: bool = True
+
+    @classmethod
+    def of(cls, config: Any) -> KernelSettings:
+        """From an EstimatorConfig (any object with these attribute names)."""
+        return cls(**{k: getattr(config, k) for k in cls.__dataclass_fields__})
+
+
+class FilterKernel:
+    """The state filter, its scheduling and the F/T smoother on preallocated arrays (one call per message).
+
+    Args:
+        model: the :class:`~flexmanip_estimator.model.dynamics.ContactModel`.
+        rig: the rig (marker arclengths, contact point, F/T sensor pose, link length).
+        settings: :class:`KernelSettings` (or anything :meth:`KernelSettings.of` reads).
+    """
+
+    def __init__(self, model: Any, rig: Any, settings: Any) -> None:
+        self.M = model_arrays(model)
+        link = model.link
+        n = int(np.asarray(rig.marker_arclengths).size)
+        self.n = n
+        f = np.float64
+        i = np.int64
+        width = max(16, 3 * n, 7)
+        self.S = (
+            np.zeros(L.F_SIZE, f), np.zeros(L.I_SIZE, i), np.zeros((L.NX, L.NX), f),
+            np.zeros((L.NT_MARKER0 + n, L.NTF_WIDTH), f), np.zeros((L.NT_MARKER0 + n, L.NTI_WIDTH), i),
+            np.zeros((L.PQ_CAP, 4), i), np.zeros((L.PQ_CAP, width), f),
+            np.zeros(L.ACC_CAP, i), np.zeros((L.ACC_CAP, 8), f),
+            np.zeros(L.RP_CAP, i), np.zeros((L.RP_CAP, 12), f),
+            np.zeros(n, f), np.zeros(n, i),
+            np.zeros(L.CF_SIZE, f), np.zeros(L.CI_SIZE, i),
+            np.zeros(max(wk_size(n), 64 + 12 * n + 16), f), np.zeros(L.DL_CAP, i),
+        )
+        self.F, self.I, self.P = self.S[L.S_F], self.S[L.S_I], self.S[L.S_P]
+        self.RES, self.USED = self.S[L.S_RES], self.S[L.S_USED]
+        CF, CI = self.S[L.S_CF], self.S[L.S_CI]
+        CF[L.CF_LINK_LENGTH] = float(rig.link_length)
+        CF[L.CF_RS:L.CF_RS + 9] = quat_to_matrix(np.asarray(rig.input_ft_quat, dtype=float)).ravel()
+        CF[L.CF_RPOS:L.CF_RPOS + 3] = np.asarray(rig.input_ft_position, dtype=float)
+        CF[L.CF_PC_GIVEN:L.CF_PC_GIVEN + 3] = np.asarray(rig.contact_point, dtype=float)
+        CF[L.CF_L_INIT] = link.length + link.root_z
+        CF[L.CF_ROOT_Z] = link.root_z
+        CF[L.CF_HANG_T] = float(getattr(link, "hanging_tension", 0.0))
+        CI[L.CI_CP_AUTO] = 1 if rig.contact_point_auto else 0
+        CI[L.CI_N_MARKERS] = n
+        CI[L.CI_TIP_INDEX] = int(np.argmax(rig.marker_arclengths))
+        self.configure(settings)
+        self.reset()
+
+    # ---------------------------------------------------------------- settings and state
+    def configure(self, settings: Any) -> None:
+        """Apply settings; a fixed ``mocap_lag`` (>= 0) takes effect at once (as a run-time change)."""
+        s = settings if isinstance(settings, KernelSettings) else KernelSettings.of(settings)
+        CF, CI = self.S[L.S_CF], self.S[L.S_CI]
+        CF[L.CF_WARM_RATE] = s.warmup_rate_sigma
+        CF[L.CF_WARM_ANG] = s.warmup_angular_sigma
+        CF[L.CF_WARM_CP] = s.warmup_contact_sigma
+        CF[L.CF_CP_SIGMA] = s.contact_point_sigma
+        CF[L.CF_MOCAP_LAG] = s.mocap_lag
+        CF[L.CF_COND_MAX] = s.cond_max
+        CI[L.CI_MAX_AGE] = round(s.max_input_age * 1e9)
+        CI[L.CI_LAG_CAP] = round(s.mocap_lag_max * 1e9)
+        CI[L.CI_SMOOTHING] = 1 if s.input_smoothing else 0
+        CI[L.CI_LAG_FIXED] = 1 if s.mocap_lag >= 0 else 0
+        CI[L.CI_LAG0] = round(s.mocap_lag * 1e9) if s.mocap_lag >= 0 else 0
+        if s.mocap_lag >= 0:
+            self.I[L.I_LAG] = CI[L.CI_LAG0]
+        self.settings = s
+
+    def reset(self) -> None:
+        """Forget everything but the settings and the /diagnostics counters (start, time reset)."""
+        k_reset(self.M, self.S)
+
+    def set_tare(self, bias: Any, ref: Any) -> None:
+        """The tare bias (6, sensor frame) and the model's reference (the bias, or a running tare's mean)."""
+        CF = self.S[L.S_CF]
+        CF[L.CF_BIAS:L.CF_BIAS + 6] = bias
+        CF[L.CF_REF:L.CF_REF + 6] = ref
+
+    # ---------------------------------------------------------------- one call per message
+    def pose(self, t: int, x: float, y: float, z: float, qx: float, qy: float, qz: float, qw: float,
+             nq: float) -> None:
+        """A validated pose; the quaternion is divided by its norm ``nq`` in the kernel."""
+        k_pose(self.M, self.S, t, x, y, z, qx, qy, qz, qw, nq)
+
+    def markers(self, t: int, points: np.ndarray, visible: bool) -> None:
+        """Validated markers (n, 3) float64 C-contiguous, NaN rows occluded."""
+        k_markers(self.M, self.S, t, points, visible)
+
+    def twist(self, t: int, world: bool, v: Any, w: Any) -> None:
+        """A validated twist (body or world axes)."""
+        k_twist(self.M, self.S, t, world, float(v[0]), float(v[1]), float(v[2]), float(w[0]), float(w[1]),
+                float(w[2]))
+
+    def wrench(self, t: int, fx: float, fy: float, fz: float, mx: float, my: float, mz: float) -> int:
+        """One raw F/T sample -> reason code (0: an estimate; :data:`REASONS` names them)."""
+        return int(k_wrench(self.M, self.S, t, fx, fy, fz, mx, my, mz))
+
+    # ---------------------------------------------------------------- outputs
+    def out(self, off: int, size: int) -> np.ndarray:
+        """A copy of ``F[off:off + size]`` (the F_OUT_* outputs of the last wrench)."""
+        return self.F[off:off + size].copy()
+
+    @property
+    def has_state(self) -> bool:
+        """The filter has a mean."""
+        return bool(self.I[L.I_HAS_X])
+
+    @property
+    def contact_point(self) -> np.ndarray | None:
+        """P_C (world): the filter's when it has a state, else the given or auto one (None while unknown)."""
+        if self.I[L.I_HAS_X]:
+            return self.F[L.F_X + L.M_PC:L.F_X + L.M_PC + 3].copy()
+        if self.I[L.I_HAS_CP]:
+            return self.F[L.F_CP:L.F_CP + 3].copy()
+        return None
+
+    def sigma(self, lo: int, hi: int) -> float:
+        """Largest σ of the error-state block ``lo:hi``."""
+        return float(_sigma(self.S, lo, hi))
+
+    def covariance(self) -> np.ndarray:
+        """The error-state covariance (13, 13), a copy."""
+        return self.P.copy()
+
+    def health(self) -> dict[str, Any]:
+        """Flat diagnostics of the filter (the keys of /diagnostics' ``filter.*``)."""
+        I, F = self.I, self.F
+        sp, sr, sm = sigmas(self.S)
+        has_x = bool(I[L.I_HAS_X])
+        out: dict[str, Any] = {
+            "warming_up": not bool(I[L.I_WARM]),
+            "mocap_lag_s": int(I[L.I_LAG]) * 1e-9,
+            "noise.pose_position_m": sp,
+            "noise.pose_rotation_rad": sr,
+            "noise.markers_m": sm,
+            "process_noise_scale": float(F[L.F_QSCALE]),
+            "pose_outliers": int(I[L.I_POSE_OUTLIERS]),
+            "marker_outliers": int(I[L.I_MARKER_OUTLIERS]),
+            "late_samples": int(I[L.I_LATE]),
+            "reinitialisations": int(I[L.I_REINIT]),
+            "gap_restarts": int(I[L.I_GAP_RESTARTS]),
+            "infeasible_poses": int(I[L.I_INFEASIBLE]),
+            "contact_point_sigma_m": self.sigma(L.PC, L.PC + 3) if (has_x and I[L.I_PC_FREE]) else 0.0,
+        }
+        if has_x:
+            out["sigma.ab_m"] = self.sigma(L.AB, L.AB + 2)
+            out["sigma.ab_rate_mps"] = self.sigma(L.ABD, L.ABD + 2)
+            out["sigma.omega_radps"] = self.sigma(L.W, L.W + 3)
+        return out
+
+    def last_markers(self) -> tuple[np.ndarray, np.ndarray]:
+        """(residual (n,) m, used (n,) bool) of the last marker correction."""
+        return self.RES.copy(), self.USED.astype(bool)
+
+
+def reason_name(code: int) -> str:
+    """The Reason string of a kernel code ('' for an estimate)."""
+    return REASONS[code] if 0 <= code < len(REASONS) else "internal_error"
+
+
