@@ -43,3 +43,21 @@ validate-dev:
 	@scripts/setup.sh test
 	$(PY) -m flexmanip_estimator.validation dev static --jobs $(JOBS) --variants model,naive,paper \
 		--json out/validate_dev.json --markdown out/validate_dev.md
+
+# Reference outputs (flexmanip_estimator/validation/reference.py, test/data/reference/): every input message's
+# outcome and every estimate's λ, (a, b), (ȧ, ḃ), cond of the bundled bags and the 12 dev recordings.
+# `reference-check`: the current code against them (λ to 1e-9 N, (a, b) to 1e-9 m, outcomes and counters exact;
+# REF_ALLOWED=FILE excuses named outcome flips, a YAML list of {recording, stamp_ns, role, reason}).
+# `reference-record`: ONLY in the commit of a change that moves λ, with the measured reason (how much, why) in
+# that commit's message; never to make a failing check pass.
+REF_DIR ?= test/data/reference
+REF_ALLOWED ?=
+.PHONY: reference-check reference-record
+reference-check:
+	@scripts/setup.sh test
+	$(PY) -m flexmanip_estimator.validation.reference check --ref $(REF_DIR) bundled dev \
+		$(if $(REF_ALLOWED),--allowed $(REF_ALLOWED))
+
+reference-record:
+	@scripts/setup.sh test
+	$(PY) -m flexmanip_estimator.validation.reference record --out $(REF_DIR) bundled dev

@@ -414,11 +414,15 @@ def code_commit() -> str:
     return head + ("+dirty" if dirty else "")
 
 
-def _meta(command: str, r: Recording, seconds: float) -> dict[str, Any]:
+def _rel(path: Path) -> str:
     try:
-        bag = str(r.bag.relative_to(REPO))
+        return str(path.resolve().relative_to(REPO))
     except ValueError:
-        bag = str(r.bag)
+        return str(path)
+
+
+def _meta(command: str, r: Recording, seconds: float) -> dict[str, Any]:
+    bag = _rel(r.bag)
     return {"commit": code_commit(), "command": command,
             "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "numpy": np.__version__, "python": platform.python_version(), "platform": platform.platform(),
@@ -492,9 +496,13 @@ def _cmd_check(a: argparse.Namespace) -> int:
             bad += 1
             continue
         t0 = time.perf_counter()
-        rep = compare(load(path), record_one(r), allowed=allowed)
+        ref = load(path)
+        rep = compare(ref, record_one(r), allowed=allowed)
         dt = time.perf_counter() - t0
         print((str(rep) if (not rep.ok or a.verbose) else rep.summary()) + f" [{dt:.1f} s]", flush=True)
+        was = ref["meta"].get("bag")
+        if was and was != _rel(r.bag):
+            print(f"  note: the reference was recorded from {was}, this is {_rel(r.bag)} (regenerated recording)")
         bad += not rep.ok
     if n == 0:
         print("reference: nothing selected", file=sys.stderr)
