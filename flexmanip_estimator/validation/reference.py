@@ -501,8 +501,9 @@ def _cmd_check(a: argparse.Namespace) -> int:
         dt = time.perf_counter() - t0
         print((str(rep) if (not rep.ok or a.verbose) else rep.summary()) + f" [{dt:.1f} s]", flush=True)
         was = ref["meta"].get("bag")
-        if was and was != _rel(r.bag):
-            print(f"  note: the reference was recorded from {was}, this is {_rel(r.bag)} (regenerated recording)")
+        if was and Path(was).name != r.bag.name:
+            print(f"  note: the reference was recorded from {was}, this is {_rel(r.bag)}: another recording key "
+                  "(the simulator's source or the draw changed)")
         bad += not rep.ok
     if n == 0:
         print("reference: nothing selected", file=sys.stderr)
