@@ -221,8 +221,6 @@ def test_exact_hot_path_equals_kinematics_and_table():
         f, f1, f2 = lm.shortening(co, rho)
         u, c, c2, um, cm = lm.dyn_axial(T, rho)
         assert np.allclose([u, c, c2, um, cm], [f[0], -2 * f1[0], -4 * f2[0], f[-1], -2 * f1[-1]], rtol=1e-13, atol=0)
-        ub = lm.dyn_axial_batch(np.array([T, T]), np.array([rho, rho]))
-        assert np.allclose([x[1] for x in ub], [u, c, c2, um, cm], rtol=1e-13, atol=0)
         # table (linear in T) against exact nodes at T: as accurate as the other tension coefficients
         ce = lm.coeffs_exact(T)
         fe = lm.shortening(ce, rho)[0]
@@ -336,8 +334,8 @@ def test_exact_rejects_overstretch_and_bad_names():
             fn(co, bad)
     with pytest.raises(ModelError):
         lm.dyn_axial(0.0, qmax**2)
-    with pytest.raises(ModelError):
-        lm.dyn_axial_batch(np.zeros(2), np.array([0.0, 1.5 * qmax**2]))
+    with pytest.raises(ModelError, match="stretch"):
+        lm.kinematics(0.0, [1.5 * qmax, 0.0])
     with pytest.raises(ModelError):  # coefficients of a second-order model carry no exact nodes
         lm.tip_position(LinkModel(RIG, "clamped_free").coeffs(), [0.01, 0.0])
     with pytest.raises(ModelError):

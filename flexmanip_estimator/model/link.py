@@ -46,12 +46,13 @@ Integrals are computed by composite Gauss-Legendre quadrature on a geometrically
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
+from flexmanip_estimator.estimation.kernel import model as kernel
+from flexmanip_estimator.estimation.kernel.model_data import model_arrays
 from flexmanip_estimator.model.errors import ModelError
 from flexmanip_estimator.rig import RigParams
 
@@ -228,7 +229,6 @@ class LinkModel:
         self._ax_w_mean: np.ndarray = self.length * _WA * (1.0 - _XA)  # (1/L) ∫0^L (L - σ) (.) dσ
         self._ax_w2: np.ndarray = np.vstack((self._ax_w_tip, self._ax_w_mean))
         self._ax_m_last: tuple | None = None
-        self._ax_dyn_last: tuple | None = None
         if self.tension_dependent:
             tmax = TENSION_GRID_FACTOR * self.hanging_tension
             grid = np.concatenate(([0.0], np.geomspace(1e-5 * self.hanging_tension, tmax, TENSION_GRID_POINTS - 1)))
@@ -239,11 +239,8 @@ class LinkModel:
                 table.setflags(write=False)
                 _TABLE_CACHE[key] = table
             self._tgrid = grid
-            self._tgrid_list: list[float] = grid.tolist()
             self._table = table
             self._dtable = np.diff(self._table, axis=0)
-            self._table_list: list[list[float]] = self._table.tolist()
-            self._dtable_list: list[list[float]] = self._dtable.tolist()
             self.tension_max: float = float(grid[-1])
             if self.axial_exact:
                 akey = (*key, "axial", _XA.size)
@@ -252,23 +249,14 @@ class LinkModel:
                     atab = np.array([self._axial_vector(float(t)) for t in grid])
                     atab.setflags(write=False)
                     _TABLE_CACHE[akey] = atab
-                na = _XA.size
                 self._ax_table = atab  # (nT, 1 + (1 + n) N): [dphi2_max, dphi2 rows...]
                 self._ax_dtable = np.diff(atab, axis=0)
-                self._ax_tip_table = np.ascontiguousarray(atab[:, 1 : 1 + na])
-                self._ax_tip_dtable = np.ascontiguousarray(self._ax_dtable[:, 1 : 1 + na])
-                self._ax_max_list: list[float] = atab[:, 0].tolist()
-                self._ax_dmax_list: list[float] = self._ax_dtable[:, 0].tolist()
-                n_rows = 1 + self.arclengths.size
-                self._ax_rows_table = np.ascontiguousarray(atab[:, 1:]).reshape(-1, n_rows, na)
-                self._ax_rows_dtable = np.ascontiguousarray(self._ax_dtable[:, 1:]).reshape(-1, n_rows, na)
         else:
             v = self._coeff_vector(0.0)
             self._fixed = self._make_coeffs(v, 0.0, self._axial_vector(0.0) if self.axial_exact else None)
             self.tension_max = math.inf
-            if self.axial_exact:
-                self._ax_tip_fixed = np.array(self._dphi2(self._fixed)[0])
-                self._ax_max_fixed = self._fixed.dphi2_max
+        # the hot paths (dyn_coeffs, dphi2_max, dyn_axial, kinematics) run the numba kernels on these tables
+        self._kernel_arrays: tuple = model_arrays(self)
 
     # -- shape --------------------------------------------------------------------------------
     def kappa(self, tension: float) -> float:
@@ -343,7 +331,7 @@ class LinkModel:
         if not self.tension_dependent:
             return self._fixed
         t = self._clamp_tension(tension)
-        i, w = self._interp_index(t)
+        i, w = kernel.interp_index(self._tgrid, t)
         v = self._table[i] + w * self._dtable[i]
         ax = self._ax_table[i] + w * self._ax_dtable[i] if self.axial_exact else None
         return self._make_coeffs(v, t, ax)
@@ -361,32 +349,9 @@ class LinkModel:
             raise ModelError(f"link tension must be finite, got {tension!r}")
         return min(max(t, 0.0), self.tension_max)
 
-    def _interp_index(self, t: float) -> tuple[int, float]:
-        g = self._tgrid_list
-        i = min(max(bisect_right(g, t) - 1, 0), len(g) - 2)
-        return i, (t - g[i]) / (g[i + 1] - g[i])
-
     def dyn_coeffs(self, tension: float) -> tuple[float, float, float, float, float]:
-        """Hot path: (c_tip, h1, h2, phi_mean, c_mean) as floats at ``tension`` (N, clamped)."""
-        if not self.tension_dependent:
-            f = self._fixed
-            return f.c_tip, f.h1, f.h2, f.phi_mean, f.c_mean
-        t = min(max(tension, 0.0), self.tension_max)
-        i, w = self._interp_index(t)
-        r0, d = self._table_list[i], self._dtable_list[i]
-        return (r0[0] + w * d[0], r0[1] + w * d[1], r0[2] + w * d[2], r0[3] + w * d[3], r0[4] + w * d[4])
-
-    def dyn_coeffs_batch(self, tension: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Vectorised :meth:`dyn_coeffs` (identical arithmetic); tension (n,) N -> five (n,) arrays."""
-        t = np.minimum(np.maximum(np.asarray(tension, dtype=float), 0.0), self.tension_max)
-        if not self.tension_dependent:
-            f = self._fixed
-            return tuple(np.full(t.shape, v) for v in (f.c_tip, f.h1, f.h2, f.phi_mean, f.c_mean))
-        g = self._tgrid
-        i = np.clip(np.searchsorted(g, t, side="right") - 1, 0, g.size - 2)
-        w = (t - g[i]) / (g[i + 1] - g[i])
-        r0, d = self._table[i], self._dtable[i]
-        return tuple(r0[:, k] + w * d[:, k] for k in range(5))
+        """Hot path: (c_tip, h1, h2, phi_mean, c_mean) as floats at ``tension`` (N, clamped); the kernel."""
+        return kernel.dyn_coeffs(self._kernel_arrays, float(tension))
 
     # -- exact axial shortening (our extension of eq. 5) ---------------------------------------
     # One rule for f_s(ρ) = ∫0^s (sqrt(1 - ρ φ'²) - 1) dσ and its ρ-derivatives: the integrands at
@@ -396,16 +361,10 @@ class LinkModel:
             f"link bent beyond its length: rho = a^2 + b^2 = {rho:.6g} m^2, rho * max phi'^2 = {rho * dmax:.6g} >= 1 "
             "(exact axial shortening; the inextensible link would have to stretch)")
 
-    def _feasible(self, rho: float | np.ndarray, dmax: float | np.ndarray) -> None:
-        """ModelError unless ρ max φ'² < 1 (for one sample or, element-wise, a batch)."""
-        if isinstance(rho, float) and isinstance(dmax, float):  # one sample: no numpy reduction (hot path)
-            if rho * dmax < 1.0:
-                return
+    def _feasible(self, rho: float, dmax: float) -> None:
+        """ModelError unless ρ max φ'² < 1."""
+        if not rho * dmax < 1.0:
             raise self._infeasible(rho, dmax)
-        ok = rho * dmax < 1.0
-        if not np.all(ok):
-            k = int(np.flatnonzero(~np.atleast_1d(ok))[0])
-            raise self._infeasible(float(np.ravel(rho)[k % np.size(rho)]), float(np.ravel(dmax)[k % np.size(dmax)]))
 
     @staticmethod
     def _integrands(x: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -416,15 +375,14 @@ class LinkModel:
         return x / (1.0 + sq), g1, g1 * d / y
 
     def dphi2_max(self, tension: float) -> float:
-        """Hot path: max φ'² (1/m²) at ``tension`` (N, clamped like :meth:`dyn_coeffs`), as ``coeffs(T).dphi2_max``."""
-        if not self.tension_dependent:
-            return float(self._fixed.dphi2_max)
-        t = min(max(tension, 0.0), self.tension_max)
-        i, w = self._interp_index(t)
-        return self._ax_max_list[i] + w * self._ax_dmax_list[i]
+        """Hot path: max φ'² (1/m²) at ``tension`` (N, clamped like :meth:`dyn_coeffs`), as ``coeffs(T).dphi2_max``.
+
+        NaN unless ``axial_shortening == "exact"`` (the only shortening that needs it).
+        """
+        return kernel.dphi2_max(self._kernel_arrays, float(tension))
 
     def dyn_axial(self, tension: float, rho: float) -> tuple[float, float, float, float, float]:
-        """Hot path of the ``exact`` shortening at one sample (our extension of eq. 5).
+        """Hot path of the ``exact`` shortening at one sample (our extension of eq. 5); the kernel.
 
         Args:
             tension: T (N, clamped like :meth:`dyn_coeffs`; ignored unless ``tensioned``).
@@ -435,45 +393,13 @@ class LinkModel:
             -2 f_La'(ρ) (1/m; the ``c`` of H's third row, eq. 43a), c2_tip = -4 f_La''(ρ) (1/m³),
             u_mean = (1/L_a) ∫ f_s(ρ) ds (m; link weight r̄_z) and c_mean = -2 u_mean'(ρ) (1/m).
             As ρ -> 0 they tend to (-½ ρ c_tip, c_tip, ∫φ'⁴, -½ ρ c_mean, c_mean) of eq. (5).
-            Raises ModelError if ρ max φ'² >= 1. The last (T, ρ) is memoised: the state filter asks for the
-            velocity constraint and then the solve at the same point.
+            Raises ModelError if ρ max φ'² >= 1.
         """
-        last = self._ax_dyn_last
-        if last is not None and last[0] == tension and last[1] == rho:
-            return last[2]
-        if self.tension_dependent:
-            t = min(max(tension, 0.0), self.tension_max)
-            i, w = self._interp_index(t)
-            d = self._ax_tip_table[i] + w * self._ax_tip_dtable[i]
-            dmax = self._ax_max_list[i] + w * self._ax_dmax_list[i]
-        else:
-            d, dmax = self._ax_tip_fixed, self._ax_max_fixed
-        self._feasible(rho, dmax)
-        G = np.array(self._integrands(rho * d, d))
-        (u_tip, c_tip, c2), (u_mean, c_mean, _) = (self._ax_w2 @ G.T).tolist()
-        out = (-u_tip, c_tip, c2, -u_mean, c_mean)
-        self._ax_dyn_last = (tension, rho, out)  # one tuple store: safe to share between threads
-        return out
-
-    def dyn_axial_batch(self, tension: np.ndarray, rho: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Vectorised :meth:`dyn_axial` (same arithmetic); tension, rho (n,) -> five (n,) arrays."""
-        rho = np.asarray(rho, dtype=float)
-        if self.tension_dependent:
-            t = np.minimum(np.maximum(np.asarray(tension, dtype=float), 0.0), self.tension_max)
-            g_ = self._tgrid
-            i = np.clip(np.searchsorted(g_, t, side="right") - 1, 0, g_.size - 2)
-            w = (t - g_[i]) / (g_[i + 1] - g_[i])
-            d = self._ax_tip_table[i] + w[:, None] * self._ax_tip_dtable[i]
-            dmax = self._ax_table[i, 0] + w * self._ax_dtable[i, 0]
-        else:
-            d, dmax = self._ax_tip_fixed[None, :], np.full(rho.shape, self._ax_max_fixed)
-        self._feasible(rho, dmax)
-        g0, g1, g2 = self._integrands(rho[:, None] * d, d)
-        W = self._ax_w2.T
-        u = g0 @ W
-        c = g1 @ W
-        c2 = g2 @ self._ax_w_tip
-        return -u[:, 0], c[:, 0], c2, -u[:, 1], c[:, 1]
+        out = np.empty(5)
+        if not kernel.dyn_axial(self._kernel_arrays, float(tension), float(rho), out):
+            raise self._infeasible(float(rho), self.dphi2_max(tension))
+        u, c, c2, um, cm = out.tolist()
+        return u, c, c2, um, cm
 
     def shortening(self, co: LinkCoeffs, rho: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The axial shortening u = f(ρ) and its ρ-derivatives, at the tip, the markers and on average.
@@ -544,49 +470,13 @@ class LinkModel:
 
         The same quantities as :meth:`tip_position`, :meth:`tip_jacobian`, :meth:`marker_positions` and
         :meth:`marker_jacobian` of ``coeffs(tension)`` (eqs. 5, 8, 43a; the exact shortening's tip and
-        marker integrals in one evaluation of the rule), without building the coefficients.
+        marker integrals in one evaluation of the rule), without building the coefficients; the kernel.
         """
         a, b = (float(v) for v in np.asarray(ab, dtype=float).reshape(2))
-        rho = a * a + b * b
         n = self.arclengths.size
-        if self.tension_dependent:
-            t = min(max(float(tension), 0.0), self.tension_max)
-            i, w = self._interp_index(t)
-            row = self._table[i] + w * self._dtable[i]
-            c_tip, phi_m, c_m = float(row[0]), row[5 : 5 + n], row[5 + n : 5 + 2 * n]
-        else:
-            f = self._fixed
-            c_tip, phi_m, c_m = f.c_tip, f.phi_m, f.c_m
-        s = self.arclengths
-        z0 = self.root_z + self.length
-        if self.axial_exact:
-            if self.tension_dependent:
-                D = self._ax_rows_table[i] + w * self._ax_rows_dtable[i]
-                dmax = self._ax_max_list[i] + w * self._ax_dmax_list[i]
-            else:
-                D, dmax = self._dphi2(self._fixed), float(self._fixed.dphi2_max)
-            self._feasible(rho, dmax)
-            g0, g1, _ = self._integrands(rho * D, D)
-            F, C = g0 @ _WA, g1 @ _WA  # (1 + n,): ∫ over [0, 1] of each row, times its length below
-            c = float(C[0]) * self.length
-            Re = np.array((a, b, z0 - float(F[0]) * self.length))
-            zm = self.root_z + s - F[1:] * s
-            cm = C[1:] * s
-        else:
-            c = c_tip
-            Re = np.array((a, b, z0 - 0.5 * c_tip * rho))
-            zm = self.root_z + s - 0.5 * c_m * rho
-            cm = c_m
-        H = np.array(((1.0, 0.0), (0.0, 1.0), (-c * a, -c * b)))
-        r = np.empty((n, 3))
-        r[:, 0] = phi_m * a
-        r[:, 1] = phi_m * b
-        r[:, 2] = zm
-        J = np.zeros((n, 3, 2))
-        J[:, 0, 0] = phi_m
-        J[:, 1, 1] = phi_m
-        J[:, 2, 0] = -cm * a
-        J[:, 2, 1] = -cm * b
+        Re, H, r, J = np.empty(3), np.empty((3, 2)), np.empty((n, 3)), np.empty((n, 3, 2))
+        if not kernel.kinematics(self._kernel_arrays, float(tension), a, b, Re, H, r, J):
+            raise self._infeasible(a * a + b * b, self.dphi2_max(tension))
         return Re, H, r, J
 
     def tip_position(self, co: LinkCoeffs, ab: ArrayLike) -> np.ndarray:

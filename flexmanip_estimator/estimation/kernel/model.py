@@ -48,7 +48,7 @@ import math
 import numpy as np
 from numba import types
 
-from flexmanip_estimator.estimation.kernel.jit import b1, f8, f8_1, f8_2, f8_3, i8, kernel
+from flexmanip_estimator.estimation.kernel.jit import b1, f8, f8_1, f8_2, f8_3, i8, i8_1, kernel
 
 # -- lk: link scalars -------------------------------------------------------------------------
 LK_LENGTH = 0  # L_a (m)
@@ -558,3 +558,22 @@ def solve(M: ModelArrays, R9: np.ndarray, V: np.ndarray, w: np.ndarray, ab: np.n
     if not math.isfinite(_sum(lam) + _sum(md) + cond):
         return NONFINITE_RESULT, cond, nan
     return OK, cond, pmax(0.0, -lamb[2])
+
+
+@kernel(types.Tuple((i8, f8, f8))(MODEL_T, f8_1, f8, b1, f8_1))
+def solve_flat(M: ModelArrays, x: np.ndarray, tension: float, given: bool, out: np.ndarray) -> tuple[int, float, float]:
+    """:func:`solve` on one flat input and output (one array each way for a Python caller).
+
+    ``x`` (25,) = [R row-major (9), V_o (3), ω (3), ab (2), abd (2), τ (6)];
+    ``out`` (14,) = [λ (3), λ_b (3), μ̇ (8)].
+    """
+    return solve(M, x[0:9], x[9:12], x[12:15], x[15:17], x[17:19], x[19:25], tension, given,
+                 out[0:3], out[3:6], out[6:14])
+
+
+@kernel(types.void(MODEL_T, f8_2, f8_1, b1, f8_2, i8_1, f8_1, f8_1))
+def solve_many(M: ModelArrays, X: np.ndarray, tension: np.ndarray, given: bool,  # noqa: PLR0917
+               out: np.ndarray, status: np.ndarray, cond: np.ndarray, tension_out: np.ndarray) -> None:
+    """:func:`solve_flat` per row: X (n, 25), tension (n,) -> out (n, 14), status, cond, tension_out (n,)."""
+    for k in range(X.shape[0]):
+        status[k], cond[k], tension_out[k] = solve_flat(M, X[k], tension[k], given, out[k])

@@ -1,9 +1,10 @@
 """The model tuple M of :mod:`flexmanip_estimator.estimation.kernel.model`, built from a ContactModel or LinkModel.
 
 Plain numpy: the arrays are the tables :class:`~flexmanip_estimator.model.link.LinkModel` already
-builds (tension grid, coefficient and exact-shortening tables, the rule's weights), copied into
-C-contiguous, writable float64 arrays (numba types a read-only array differently), and the
-ContactModel's constants ``_K``. The layout of every member is documented at the top of ``model.py``.
+builds (tension grid, coefficient and exact-shortening tables, the rule's weights), as C-contiguous,
+writable float64 arrays (copied where they are not: numba types a read-only array differently, and
+the per-process table cache is read-only), and the ContactModel's constants ``_K``. The layout of
+every member is documented at the top of ``model.py``.
 """
 
 from __future__ import annotations
@@ -45,6 +46,9 @@ _ATTR = "_kernel_arrays"  # the memo on the model object
 
 
 def _c(x: np.ndarray) -> np.ndarray:
+    """``x`` itself if a writable C-contiguous float64 array, else such a copy (the tables are shared)."""
+    if x.dtype == np.float64 and x.flags.c_contiguous and x.flags.writeable:
+        return x
     return np.array(x, dtype=np.float64, order="C", copy=True)
 
 
@@ -98,7 +102,7 @@ def model_arrays(model: ContactModel | LinkModel) -> ModelArrays:
         K = np.full(K_SIZE, math.nan)
         M = (*_link_arrays(model), K)
     else:
-        K = np.array([*model._K[:13], *model._K[13], *model._K[14:]], dtype=np.float64)
+        K = _c(model._K)
         assert K.size == K_SIZE
         M = (*model_arrays(model.link)[:9], K)  # the link's arrays, shared
     setattr(model, _ATTR, M)
