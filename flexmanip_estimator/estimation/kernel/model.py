@@ -510,7 +510,7 @@ def solve(M: ModelArrays, R9: np.ndarray, V: np.ndarray, w: np.ndarray, ab: np.n
     ``given`` False: the ``tensioned`` shape solves its fixed point T = max(0, -λ_b,z(T)) with
     :data:`TENSION_ITERATIONS` solves from the hanging tension (other shapes use T = 0);
     ``given`` True: solve at ``tension`` (N). Writes λ (world, N) into ``lam`` (3,), λ_b into
-    ``lamb`` (3,), μ̇ into ``md`` (8,).
+    ``lamb`` (3,), μ̇ into ``md`` (8,) (meaningful only with status OK).
 
     Returns:
         (status, cond, tension_out): status :data:`OK`, :data:`BEYOND_REACH`, :data:`NONFINITE_INPUT`
