@@ -36,6 +36,12 @@ n = markers, N = nodes of the exact-shortening rule, nT = tension grid points. T
 clamp T to [0, tension_max] and interpolate linearly between the rows i, i + 1 of the grid
 (``ctab[i] + w * cdtab[i]``); fixed shapes read row 0 with w = 0 (bit-identical to the constants).
 
+Kernels (all take M first): :func:`interp_index`, :func:`tension_index`, :func:`dyn_coeffs`,
+:func:`dphi2_max`, :func:`dyn_axial` (into an array) / :func:`axial_terms` (the same as a tuple, for
+compiled callers), :func:`tip_z_c`, :func:`velocity`, :func:`clamp_ab`, :func:`kinematics`,
+:func:`core` (one solve at given coefficients), :func:`solve`, and for Python callers
+:func:`solve_flat` (one flat input and output array) and :func:`solve_many` (a batch loop).
+
 Status codes of :func:`solve`: :data:`OK`, :data:`BEYOND_REACH` (exact shortening, ρ max φ'² >= 1),
 :data:`NONFINITE_INPUT`, :data:`NONFINITE_RESULT` (incl. a division by zero or an overflow where the
 Python reference raised ZeroDivisionError / OverflowError).
