@@ -36,6 +36,12 @@ n = markers, N = nodes of the exact-shortening rule, nT = tension grid points. T
 clamp T to [0, tension_max] and interpolate linearly between the rows i, i + 1 of the grid
 (``ctab[i] + w * cdtab[i]``); fixed shapes read row 0 with w = 0 (bit-identical to the constants).
 
+Kernels (all take M first): :func:`interp_index`, :func:`tension_index`, :func:`dyn_coeffs`,
+:func:`dphi2_max`, :func:`dyn_axial` (into an array) / :func:`axial_terms` (the same as a tuple, for
+compiled callers), :func:`tip_z_c`, :func:`velocity`, :func:`clamp_ab`, :func:`kinematics`,
+:func:`core` (one solve at given coefficients), :func:`solve`, and for Python callers
+:func:`solve_flat` (one flat input and output array) and :func:`solve_many` (a batch loop).
+
 Status codes of :func:`solve`: :data:`OK`, :data:`BEYOND_REACH` (exact shortening, ρ max φ'² >= 1),
 :data:`NONFINITE_INPUT`, :data:`NONFINITE_RESULT` (incl. a division by zero or an overflow where the
 Python reference raised ZeroDivisionError / OverflowError).
@@ -48,7 +54,7 @@ import math
 import numpy as np
 from numba import types
 
-from flexmanip_estimator.estimation.kernel.jit import b1, f8, f8_1, f8_2, f8_3, i8, kernel
+from flexmanip_estimator.estimation.kernel.jit import b1, f8, f8_1, f8_2, f8_3, i8, i8_1, kernel
 
 # -- lk: link scalars -------------------------------------------------------------------------
 LK_LENGTH = 0  # L_a (m)
@@ -510,7 +516,7 @@ def solve(M: ModelArrays, R9: np.ndarray, V: np.ndarray, w: np.ndarray, ab: np.n
     ``given`` False: the ``tensioned`` shape solves its fixed point T = max(0, -λ_b,z(T)) with
     :data:`TENSION_ITERATIONS` solves from the hanging tension (other shapes use T = 0);
     ``given`` True: solve at ``tension`` (N). Writes λ (world, N) into ``lam`` (3,), λ_b into
-    ``lamb`` (3,), μ̇ into ``md`` (8,).
+    ``lamb`` (3,), μ̇ into ``md`` (8,) (meaningful only with status OK).
 
     Returns:
         (status, cond, tension_out): status :data:`OK`, :data:`BEYOND_REACH`, :data:`NONFINITE_INPUT`
@@ -558,3 +564,22 @@ def solve(M: ModelArrays, R9: np.ndarray, V: np.ndarray, w: np.ndarray, ab: np.n
     if not math.isfinite(_sum(lam) + _sum(md) + cond):
         return NONFINITE_RESULT, cond, nan
     return OK, cond, pmax(0.0, -lamb[2])
+
+
+@kernel(types.Tuple((i8, f8, f8))(MODEL_T, f8_1, f8, b1, f8_1))
+def solve_flat(M: ModelArrays, x: np.ndarray, tension: float, given: bool, out: np.ndarray) -> tuple[int, float, float]:
+    """:func:`solve` on one flat input and output (one array each way for a Python caller).
+
+    ``x`` (25,) = [R row-major (9), V_o (3), ω (3), ab (2), abd (2), τ (6)];
+    ``out`` (14,) = [λ (3), λ_b (3), μ̇ (8)].
+    """
+    return solve(M, x[0:9], x[9:12], x[12:15], x[15:17], x[17:19], x[19:25], tension, given,
+                 out[0:3], out[3:6], out[6:14])
+
+
+@kernel(types.void(MODEL_T, f8_2, f8_1, b1, f8_2, i8_1, f8_1, f8_1))
+def solve_many(M: ModelArrays, X: np.ndarray, tension: np.ndarray, given: bool,
+               out: np.ndarray, status: np.ndarray, cond: np.ndarray, tension_out: np.ndarray) -> None:
+    """:func:`solve_flat` per row: X (n, 25), tension (n,) -> out (n, 14), status, cond, tension_out (n,)."""
+    for k in range(X.shape[0]):
+        status[k], cond[k], tension_out[k] = solve_flat(M, X[k], tension[k], given, out[k])
