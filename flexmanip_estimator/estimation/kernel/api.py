@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from flexmanip_estimator.estimation.kernel import layout as L  # noqa: N812
 from flexmanip_estimator.estimation.kernel.filter import sigma as _sigma
@@ -59,7 +60,7 @@ class FilterKernel:
         f = np.float64
         i = np.int64
         width = max(16, 3 * n, 7)
-        self.S = (
+        self.S: tuple[Any, ...] = (
             np.zeros(L.F_SIZE, f), np.zeros(L.I_SIZE, i), np.zeros((L.NX, L.NX), f),
             np.zeros((L.NT_MARKER0 + n, L.NTF_WIDTH), f), np.zeros((L.NT_MARKER0 + n, L.NTI_WIDTH), i),
             np.zeros((L.PQ_CAP, 4), i), np.zeros((L.PQ_CAP, width), f),
@@ -69,8 +70,11 @@ class FilterKernel:
             np.zeros(L.CF_SIZE, f), np.zeros(L.CI_SIZE, i),
             np.zeros(max(wk_size(n), 64 + 12 * n + 16), f), np.zeros(L.DL_CAP, i),
         )
-        self.F, self.I, self.P = self.S[L.S_F], self.S[L.S_I], self.S[L.S_P]
-        self.RES, self.USED = self.S[L.S_RES], self.S[L.S_USED]
+        self.F: NDArray[np.float64] = self.S[L.S_F]
+        self.I: NDArray[np.int64] = self.S[L.S_I]
+        self.P: NDArray[np.float64] = self.S[L.S_P]
+        self.RES: NDArray[np.float64] = self.S[L.S_RES]
+        self.USED: NDArray[np.int64] = self.S[L.S_USED]
         CF, CI = self.S[L.S_CF], self.S[L.S_CI]
         CF[L.CF_LINK_LENGTH] = float(rig.link_length)
         CF[L.CF_RS:L.CF_RS + 9] = quat_to_matrix(np.asarray(rig.input_ft_quat, dtype=float)).ravel()

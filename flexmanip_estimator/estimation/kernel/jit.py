@@ -81,7 +81,7 @@ def _choose_cache_dir() -> Path | None:
 CACHE_DIR: Path | None = None if DISABLED else _choose_cache_dir()
 if CACHE_DIR is not None:
     # read by numba when a cache=True function is decorated: set before any kernel module is imported
-    numba.config.CACHE_DIR = str(CACHE_DIR)
+    numba.config.CACHE_DIR = str(CACHE_DIR)  # type: ignore[attr-defined]
 
 
 def kernel(signature: Any) -> Callable[[F], F]:
@@ -96,7 +96,7 @@ def kernel(signature: Any) -> Callable[[F], F]:
             return fn
         d = numba.njit(signature, cache=CACHE_DIR is not None, error_model="numpy", nogil=True)(fn)
         d.disable_compile()
-        return d  # type: ignore[return-value]
+        return d
 
     return deco
 
