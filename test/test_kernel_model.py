@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from flexmanip_estimator.estimation.kernel import model as km
+from flexmanip_estimator.estimation.kernel.jit import DISABLED
 from flexmanip_estimator.estimation.kernel.model_data import MODEL_T, model_arrays
 from flexmanip_estimator.model import ContactModel
 from flexmanip_estimator.model.rotations import so3_exp
@@ -192,6 +193,7 @@ def test_status_codes(shape, axial):
         assert _solve(cm, x)[0] == km.NONFINITE_RESULT
 
 
+@pytest.mark.skipif(DISABLED, reason="NUMBA_DISABLE_JIT: nothing is compiled")
 def test_other_types_raise_instead_of_compiling():
     M = model_arrays(_model("tensioned", "exact"))
     with pytest.raises(TypeError):
