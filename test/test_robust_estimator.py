@@ -561,41 +561,40 @@ def test_ill_conditioned_is_skipped_and_counted():
     assert e.counters["ill_conditioned"] == led.by_reason["ill_conditioned"] > 150
 
 
-class _BadModel:
-    """Wraps the real model; its solve fails in the ways a model can."""
+def _broken_model(mode: str) -> ContactModel:
+    """A model whose compiled solve fails: NaN in the body's inverse mass matrix, or one so large that the
+    Schur complement overflows (every solve non-finite either way)."""
+    from flexmanip_estimator.estimation.kernel.model import K_MI
+    from flexmanip_estimator.estimation.kernel.model_data import model_arrays
 
-    def __init__(self, mode: str) -> None:
-        self.mode = mode
-        self.link = MODEL.link
-        self.rig = MODEL.rig
-
-    def solve(self, *a, **kw):
-        sol = MODEL.solve(*a, **kw)
-        if self.mode == "model_error":
-            raise ModelError("singular")
-        if self.mode == "linalg":
-            raise np.linalg.LinAlgError("singular matrix")
-        if self.mode == "zero_division":
-            raise ZeroDivisionError("float division by zero")
-        if self.mode == "nan":
-            sol.lam = np.array([np.nan, 0.0, 0.0])
-        if self.mode == "cond_inf":
-            sol.cond = math.inf
-        if self.mode == "cond_nan":
-            sol.cond = math.nan
-        return sol
+    cm = ContactModel(RIG)
+    M = model_arrays(cm)
+    if mode == "non_finite":
+        M[-1][K_MI] = math.nan
+    else:
+        M[-1][K_MI:K_MI + 36] *= 1e300  # overflows in the Schur complement
+    return cm
 
 
-@pytest.mark.parametrize("mode,reason", [("model_error", "ill_conditioned"), ("linalg", "ill_conditioned"),
-                                         ("zero_division", "ill_conditioned"), ("nan", "non_finite"),
-                                         ("cond_inf", "ill_conditioned"), ("cond_nan", "ill_conditioned")])
-def test_model_failures_become_counted_rejections(mode, reason):
-    e = Estimator(RIG, {}, model=_BadModel(mode))
+@pytest.mark.parametrize("mode", ["non_finite", "overflow"])
+def test_model_failures_become_counted_rejections(mode):
+    """A solve the model refuses (non-finite or overflowing arithmetic) is an ill_conditioned rejection, counted."""
+    e = Estimator(RIG, {}, model=_broken_model(mode))
     led = Ledger(e)
     for ev in rig_stream(T0, T0 + round(0.05 * NS)):
         led.feed(*ev)
     assert not led.estimates
-    assert led.by_reason.get(reason, 0) > 40, led.by_reason
+    assert led.by_reason.get("ill_conditioned", 0) > 40, led.by_reason
+
+
+def test_cond_above_cond_max_is_refused():
+    """estimator.cond_max below the rig's condition number (~10-100): every estimate is refused, counted."""
+    e = Estimator(RIG, {"estimator.cond_max": 1.0})
+    led = Ledger(e)
+    for ev in rig_stream(T0, T0 + round(0.05 * NS)):
+        led.feed(*ev)
+    assert not led.estimates
+    assert led.by_reason.get("ill_conditioned", 0) > 40, led.by_reason
 
 
 @settings(max_examples=300, deadline=None, derandomize=True, database=None)
