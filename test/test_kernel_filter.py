@@ -159,7 +159,7 @@ def test_no_allocation_per_message():
     before = rtsys.get_allocation_stats()
     _feed(k, 1000, t + 2_000_000, pos, P0)
     after = rtsys.get_allocation_stats()
-    arrays = len(k.M) + len(k.S)  # per call; the markers call passes the points too
+    arrays = 4  # per call (the packed model and state, layout.py); the markers call passes the points too
     per_round = 6 * arrays + 1
     assert after.alloc - before.alloc == 1000 * per_round, (before, after)
     assert after.mi_alloc - before.mi_alloc == 1000 * per_round

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 from flexmanip_estimator.estimation.kernel import layout as L  # noqa: N812
 from flexmanip_estimator.estimation.kernel.filter import sigma as _sigma
 from flexmanip_estimator.estimation.kernel.filter import wk_size
-from flexmanip_estimator.estimation.kernel.fusion import k_markers, k_pose, k_reset, k_twist, k_wrench, sigmas
+from flexmanip_estimator.estimation.kernel.fusion import e_markers, e_pose, e_reset, e_twist, e_wrench, sigmas
 from flexmanip_estimator.estimation.kernel.model_data import model_arrays
 from flexmanip_estimator.estimation.so3 import quat_to_matrix
 
@@ -53,23 +53,27 @@ class FilterKernel:
     """
 
     def __init__(self, model: Any, rig: Any, settings: Any) -> None:
-        self.M = model_arrays(model)
-        link = model.link
         n = int(np.asarray(rig.marker_arclengths).size)
         self.n = n
-        f = np.float64
-        i = np.int64
         width = max(16, 3 * n, 7)
-        self.S: tuple[Any, ...] = (
-            np.zeros(L.F_SIZE, f), np.zeros(L.I_SIZE, i), np.zeros((L.NX, L.NX), f),
-            np.zeros((L.NT_MARKER0 + n, L.NTF_WIDTH), f), np.zeros((L.NT_MARKER0 + n, L.NTI_WIDTH), i),
-            np.zeros((L.PQ_CAP, 4), i), np.zeros((L.PQ_CAP, width), f),
-            np.zeros(L.ACC_CAP, i), np.zeros((L.ACC_CAP, 8), f),
-            np.zeros(L.RP_CAP, i), np.zeros((L.RP_CAP, 12), f),
-            np.zeros(n, f), np.zeros(n, i),
-            np.zeros(L.CF_SIZE, f), np.zeros(L.CI_SIZE, i),
-            np.zeros(max(wk_size(n), 64 + 12 * n + 16), f), np.zeros(L.DL_CAP, i),
-        )
+        f, i = True, False
+        shapes: list[tuple[bool, tuple[int, ...]]] = [
+            (f, (L.F_SIZE,)), (i, (L.I_SIZE,)), (f, (L.NX, L.NX)),
+            (f, (L.NT_MARKER0 + n, L.NTF_WIDTH)), (i, (L.NT_MARKER0 + n, L.NTI_WIDTH)),
+            (i, (L.PQ_CAP, 4)), (f, (L.PQ_CAP, width)),
+            (i, (L.ACC_CAP,)), (f, (L.ACC_CAP, 8)),
+            (i, (L.RP_CAP,)), (f, (L.RP_CAP, 12)),
+            (f, (n,)), (i, (n,)),
+            (f, (L.CF_SIZE,)), (i, (L.CI_SIZE,)),
+            (f, (max(wk_size(n), 64 + 12 * n + 16),)), (i, (L.DL_CAP,)),
+        ]
+        assert tuple(fl for fl, _ in shapes) == L.S_IS_FLOAT
+        self.SF, self.SI, self.S = _pack(shapes, L.S_HEADER)
+        M = model_arrays(model)
+        self.MF, self.MI, self.M = _pack([(True, a.shape) for a in M], 3 * L.M_MEMBERS)
+        for dst, src in zip(self.M, M, strict=True):
+            dst[...] = src
+        link = model.link
         self.F: NDArray[np.float64] = self.S[L.S_F]
         self.I: NDArray[np.int64] = self.S[L.S_I]
         self.P: NDArray[np.float64] = self.S[L.S_P]
@@ -111,7 +115,7 @@ class FilterKernel:
 
     def reset(self) -> None:
         """Forget everything but the settings and the /diagnostics counters (start, time reset)."""
-        k_reset(self.M, self.S)
+        e_reset(self.MF, self.MI, self.SF, self.SI)
 
     def set_tare(self, bias: Any, ref: Any) -> None:
         """The tare bias (6, sensor frame) and the model's reference (the bias, or a running tare's mean)."""
@@ -123,20 +127,20 @@ class FilterKernel:
     def pose(self, t: int, x: float, y: float, z: float, qx: float, qy: float, qz: float, qw: float,
              nq: float) -> None:
         """A validated pose; the quaternion is divided by its norm ``nq`` in the kernel."""
-        k_pose(self.M, self.S, t, x, y, z, qx, qy, qz, qw, nq)
+        e_pose(self.MF, self.MI, self.SF, self.SI, t, x, y, z, qx, qy, qz, qw, nq)
 
     def markers(self, t: int, points: np.ndarray, visible: bool) -> None:
         """Validated markers (n, 3) float64 C-contiguous, NaN rows occluded."""
-        k_markers(self.M, self.S, t, points, visible)
+        e_markers(self.MF, self.MI, self.SF, self.SI, t, points, visible)
 
     def twist(self, t: int, world: bool, v: Any, w: Any) -> None:
         """A validated twist (body or world axes)."""
-        k_twist(self.M, self.S, t, world, float(v[0]), float(v[1]), float(v[2]), float(w[0]), float(w[1]),
-                float(w[2]))
+        e_twist(self.MF, self.MI, self.SF, self.SI, t, world, float(v[0]), float(v[1]), float(v[2]),
+                float(w[0]), float(w[1]), float(w[2]))
 
     def wrench(self, t: int, fx: float, fy: float, fz: float, mx: float, my: float, mz: float) -> int:
         """One raw F/T sample -> reason code (0: an estimate; :data:`REASONS` names them)."""
-        return int(k_wrench(self.M, self.S, t, fx, fy, fz, mx, my, mz))
+        return int(e_wrench(self.MF, self.MI, self.SF, self.SI, t, fx, fy, fz, mx, my, mz))
 
     # ---------------------------------------------------------------- outputs
     def out(self, off: int, size: int) -> np.ndarray:
@@ -194,6 +198,25 @@ class FilterKernel:
     def last_markers(self) -> tuple[np.ndarray, np.ndarray]:
         """(residual (n,) m, used (n,) bool) of the last marker correction."""
         return self.RES.copy(), self.USED.astype(bool)
+
+
+def _pack(shapes: list[tuple[bool, tuple[int, ...]]], header: int) -> tuple[Any, Any, tuple[Any, ...]]:
+    """Two buffers (float64, int64 with a header of (offset, d0, d1) per member) and the members as views."""
+    nf = sum(int(np.prod(s)) for fl, s in shapes if fl)
+    ni = sum(int(np.prod(s)) for fl, s in shapes if not fl)
+    BF, BI = np.zeros(nf, np.float64), np.zeros(header + ni, np.int64)
+    of, oi = 0, header
+    views = []
+    for k, (fl, s) in enumerate(shapes):
+        size = int(np.prod(s))
+        o = of if fl else oi
+        BI[3 * k:3 * k + 3] = (o, s[0], s[1] if len(s) > 1 else 1)
+        views.append((BF if fl else BI)[o:o + size].reshape(s))
+        if fl:
+            of += size
+        else:
+            oi += size
+    return BF, BI, tuple(views)
 
 
 def reason_name(code: int) -> str:

@@ -34,7 +34,7 @@ from flexmanip_estimator.estimation.kernel.filter import (
     update_pose,
     update_twist,
 )
-from flexmanip_estimator.estimation.kernel.jit import b1, f8, f8_1, f8_2, i8, kernel
+from flexmanip_estimator.estimation.kernel.jit import b1, f8, f8_1, f8_2, i8, i8_1, i8_2, kernel
 from flexmanip_estimator.estimation.kernel.layout import (
     AB,
     ABD,
@@ -881,3 +881,69 @@ def k_wrench(M, S, t, fx, fy, fz, mx, my, mz):
     for i in range(3):
         F[F_OUT_POS + i] = X[M_PC + i] - (X[M_R + 3 * i] * a + X[M_R + 3 * i + 1] * b + X[M_R + 3 * i + 2] * ez)
     return R_OK
+
+
+# ---------------------------------------------------------------- packing (layout.py): four arrays per call
+@kernel(f8_1(f8_1, i8_1, i8))
+def _f1(B, H, k):
+    return B[H[3 * k]:H[3 * k] + H[3 * k + 1]]
+
+
+@kernel(f8_2(f8_1, i8_1, i8))
+def _f2(B, H, k):
+    return B[H[3 * k]:H[3 * k] + H[3 * k + 1] * H[3 * k + 2]].reshape((H[3 * k + 1], H[3 * k + 2]))
+
+
+@kernel(i8_1(i8_1, i8))
+def _i1(H, k):
+    return H[H[3 * k]:H[3 * k] + H[3 * k + 1]]
+
+
+@kernel(i8_2(i8_1, i8))
+def _i2(H, k):
+    return H[H[3 * k]:H[3 * k] + H[3 * k + 1] * H[3 * k + 2]].reshape((H[3 * k + 1], H[3 * k + 2]))
+
+
+@kernel(STATE_T(f8_1, i8_1))
+def state_views(SF, SI):
+    """The state tuple as views of its two buffers (no copy)."""
+    return (_f1(SF, SI, 0), _i1(SI, 1), _f2(SF, SI, 2), _f2(SF, SI, 3), _i2(SI, 4), _i2(SI, 5), _f2(SF, SI, 6),
+            _i1(SI, 7), _f2(SF, SI, 8), _i1(SI, 9), _f2(SF, SI, 10), _f1(SF, SI, 11), _i1(SI, 12),
+            _f1(SF, SI, 13), _i1(SI, 14), _f1(SF, SI, 15), _i1(SI, 16))
+
+
+@kernel(MODEL_T(f8_1, i8_1))
+def model_views(MF, MI):
+    """The model tuple (lk, tgrid, ctab, cdtab, atab, adtab, wa, axw2, arcl, K) as views of its buffer."""
+    return (_f1(MF, MI, 0), _f1(MF, MI, 1), _f2(MF, MI, 2), _f2(MF, MI, 3), _f2(MF, MI, 4), _f2(MF, MI, 5),
+            _f1(MF, MI, 6), _f2(MF, MI, 7), _f1(MF, MI, 8), _f1(MF, MI, 9))
+
+
+@kernel(types.void(f8_1, i8_1, f8_1, i8_1))
+def e_reset(MF, MI, SF, SI):
+    """:func:`k_reset` on the packed arrays."""
+    k_reset(model_views(MF, MI), state_views(SF, SI))
+
+
+@kernel(types.void(f8_1, i8_1, f8_1, i8_1, i8, f8, f8, f8, f8, f8, f8, f8, f8))
+def e_pose(MF, MI, SF, SI, t, px, py, pz, qx, qy, qz, qw, nq):
+    """:func:`k_pose` on the packed arrays."""
+    k_pose(model_views(MF, MI), state_views(SF, SI), t, px, py, pz, qx, qy, qz, qw, nq)
+
+
+@kernel(types.void(f8_1, i8_1, f8_1, i8_1, i8, f8_2, b1))
+def e_markers(MF, MI, SF, SI, t, P, visible):
+    """:func:`k_markers` on the packed arrays."""
+    k_markers(model_views(MF, MI), state_views(SF, SI), t, P, visible)
+
+
+@kernel(types.void(f8_1, i8_1, f8_1, i8_1, i8, b1, f8, f8, f8, f8, f8, f8))
+def e_twist(MF, MI, SF, SI, t, world, vx, vy, vz, wx, wy, wz):
+    """:func:`k_twist` on the packed arrays."""
+    k_twist(model_views(MF, MI), state_views(SF, SI), t, world, vx, vy, vz, wx, wy, wz)
+
+
+@kernel(i8(f8_1, i8_1, f8_1, i8_1, i8, f8, f8, f8, f8, f8, f8))
+def e_wrench(MF, MI, SF, SI, t, fx, fy, fz, mx, my, mz):
+    """:func:`k_wrench` on the packed arrays."""
+    return k_wrench(model_views(MF, MI), state_views(SF, SI), t, fx, fy, fz, mx, my, mz)

@@ -171,3 +171,11 @@ STATE_T = types.Tuple((
     f8_1, i8_1,  # WK (scratch), DL (arrival delays)
 ))
 S_F, S_I, S_P, S_NTF, S_NTI, S_PK, S_PF, S_AT, S_AM, S_RPT, S_RPF, S_RES, S_USED, S_CF, S_CI, S_WK, S_DL = range(17)
+
+# ---- packing: one call passes four arrays. The state is two buffers, SF (float64) and SI (int64); SI starts
+# with a header of (offset, d0, d1) per member of STATE_T, in its order (offsets into SF or SI by the
+# member's dtype). The model's tuple (MODEL_T) likewise: MF (float64) and its header MI.
+S_IS_FLOAT = (True, False, True, True, False, False, True, False, True, False, True, True, False, True, False, True,
+              False)
+S_HEADER = 3 * len(S_IS_FLOAT)
+M_MEMBERS = 10
