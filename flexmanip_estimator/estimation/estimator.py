@@ -32,13 +32,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from flexmanip_estimator.estimation.config import EstimatorConfig, fusion_config
 from flexmanip_estimator.estimation.filters import AccelTrackingFilter, NoiseEstimator, TrackingFilter
-from flexmanip_estimator.estimation.fusion import FusionConfig, StateFusion
+from flexmanip_estimator.estimation.fusion import StateFusion
 from flexmanip_estimator.estimation.interface import (
     ESTIMATOR_REASONS,
     Estimate,
@@ -54,7 +54,6 @@ from flexmanip_estimator.estimation.so3 import quat_to_matrix
 from flexmanip_estimator.estimation.timeline import Timeline
 from flexmanip_estimator.estimation.wrench import WrenchMap
 from flexmanip_estimator.estimation.wrench_filter import WrenchSmoother
-from flexmanip_estimator.params import flatten, validate
 from flexmanip_estimator.rig import RigParams
 
 REASONS: tuple[Reason, ...] = ESTIMATOR_REASONS
@@ -65,60 +64,6 @@ _AB_DT_REF = 1.0 / 240.0  # marker interval at which estimator.ab_rate_cutoff ho
 _WARM_START_NS = 20_000_000  # reuse the previous estimate's link tension if it is at most 20 ms old
 _FUTURE_RESET_COUNT = 20  # consecutive future stamps accepted as a forward time jump
 _STREAM_JUMP_COUNT = 3  # consecutive samples of one input far ahead of its last, taken as a gap in it
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """The estimator's run-time settings (the ``estimator.*`` group of params.py plus a few contract ones)."""
-
-    max_input_age: float = 0.05
-    frame_world: str = "world"
-    frame_body: str = "body"
-    input_ft_frame: str = "handle_ft"
-    twist_cutoff: float = 10.0
-    ab_rate_cutoff: float = 15.0
-    ab_rate_model: str = "ca"
-    q_eps: float = 1e-3
-    marker_residual_max: float = 5e-3
-    quat_norm_tol: float = 1e-2
-    future_tolerance: float = 0.5
-    time_reset_threshold: float = 1.0
-    position_max: float = 100.0
-    linear_velocity_max: float = 20.0
-    angular_velocity_max: float = 50.0
-    force_max: float = 2000.0
-    torque_max: float = 200.0
-    cond_max: float = 1e10
-    buffer_size: int = 512
-    ab_noise_ref: float = 4e-4
-    lag_pose: float = 0.0
-    lag_twist: float = 0.0
-    lag_markers: float = 0.0
-    state: str = "filter"
-    mocap_lag: float = -1.0
-    mocap_lag_max: float = 0.03
-    warmup_rate_sigma: float = 0.1
-    warmup_angular_sigma: float = 0.15
-    warmup_contact_sigma: float = 1e-3
-    input_smoothing: bool = True
-    contact_point_sigma: float = 5e-4
-
-    @classmethod
-    def from_params(cls, values: Mapping[str, Any]) -> EstimatorConfig:
-        """From a flat (dotted) or nested parameter mapping; unknown names ignored, known ones validated."""
-        flat = flatten(values) if any(isinstance(v, Mapping) for v in values.values()) else dict(values)
-        p = validate(flat, allow_unknown=True)
-        kw: dict[str, Any] = {
-            "max_input_age": p["max_input_age"],
-            "frame_world": p["frames.world"],
-            "frame_body": p["frames.body"],
-            "contact_point_sigma": p["contact_point.sigma"],
-        }
-        for name in cls.__dataclass_fields__:
-            key = "estimator." + name
-            if key in p:
-                kw[name] = p[key]
-        return cls(**kw)
 
 
 class Estimator:
@@ -188,7 +133,7 @@ class Estimator:
         self._reach = rig.link_length - np.asarray(rig.marker_arclengths, dtype=float)
         self._reach_list: list[float] = self._reach.tolist()
         if self._filter_mode:
-            self._fusion = StateFusion(model, rig, self._fusion_config(config), self._model_errors)
+            self._fusion = StateFusion(model, rig, fusion_config(config, rig.contact_point_auto), self._model_errors)
             self._smoother = WrenchSmoother() if config.input_smoothing else None
         self._clear_state()
         self._contact_point: np.ndarray | None = None if rig.contact_point_auto else np.array(rig.contact_point)
@@ -490,14 +435,6 @@ class Estimator:
         self.counters["estimates"] += 1
         return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, ab_dot, tau, used)
 
-    def _fusion_config(self, config: EstimatorConfig) -> FusionConfig:
-        """The state filter's settings from the estimator's (one place for start-up and reconfigure)."""
-        return FusionConfig(
-            max_input_age_ns=round(config.max_input_age * 1e9), mocap_lag=config.mocap_lag,
-            lag_max=config.mocap_lag_max, warmup_rate_sigma=config.warmup_rate_sigma,
-            warmup_angular_sigma=config.warmup_angular_sigma, warmup_contact_sigma=config.warmup_contact_sigma,
-            contact_point_sigma=config.contact_point_sigma, contact_point_auto=bool(self.rig.contact_point_auto))
-
     def _wrench_filtered(self, t: int, raw: list[float]) -> Estimate | Rejection:
         """``estimator.state: filter``: the constrained-state filter at the F/T stamp (estimation/fusion.py).
 
@@ -729,7 +666,7 @@ class Estimator:
         self._future_ns = round(config.future_tolerance * 1e9)
         self._reset_ns = round(config.time_reset_threshold * 1e9)
         if self._filter_mode:
-            self._fusion.cfg = self._fusion_config(config)
+            self._fusion.cfg = fusion_config(config, self.rig.contact_point_auto)
             if config.mocap_lag >= 0:
                 self._fusion.lag_ns = round(config.mocap_lag * 1e9)
         return True
