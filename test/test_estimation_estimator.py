@@ -102,7 +102,7 @@ def test_noisy_markers_and_cost():
     print(f"per F/T sample incl. 0.24 mocap triples: {dt * 1e6:.0f} us; lam std {lam.std(axis=0)}")
     # per-wrench cost alone
     t0 = time.perf_counter()
-    tn = est._last["wrench"]
+    tn = est.gate.last["wrench"]
     for k in range(1, 2001):
         est.on_wrench(tn + k * 1000, FRAME, np.zeros(3), np.zeros(3))
     print(f"on_wrench alone: {(time.perf_counter() - t0) / 2000 * 1e6:.0f} us")

@@ -289,7 +289,7 @@ def test_markers_wrong_count(n):
 def test_markers_values():
     e = fresh()
     led = warm(e)
-    t = e._newest + 1
+    t = e.gate.newest + 1
     s = rig_state((t - T0) / NS)
     P = s.markers.copy()
     P[0, 1] = np.inf
@@ -323,7 +323,7 @@ def test_markers_values():
 def test_pose_and_markers_frame_checked_when_given():
     e = fresh()
     led = warm(e)
-    t = e._newest + MS
+    t = e.gate.newest + MS
     s = rig_state((t - T0) / NS)
     for frame in ("map", "", "body", "World", "world "):
         assert led.feed(t, "pose", (s.Ro, s.quat, frame)).reason == "bad_frame"
@@ -343,7 +343,7 @@ def test_persistent_out_of_reach_markers(state):
     extra evidence, the estimate goes on from the pose and P_C. Both: back to normal when the markers are."""
     e = fresh(**{"estimator.state": state})
     led = warm(e)
-    t0 = e._newest + 1
+    t0 = e.gate.newest + 1
     t_last_good = max(t for t, k, _ in rig_stream(T0, t0) if k == "markers")
     out = []
     for t, kind, payload in rig_stream(t0, t0 + round(0.2 * NS)):
@@ -371,8 +371,8 @@ def test_persistent_out_of_reach_markers(state):
 def test_stamps_out_of_order_duplicate_future(kind):
     e = fresh()
     led = warm(e)
-    newest = e._newest
-    last = e._last[kind]
+    newest = e.gate.newest
+    last = e.gate.last[kind]
     evs = {k: p for _, k, p in rig_stream(newest - 20 * MS, newest + 1)}
     payload = evs[kind]
     assert led.feed(last, kind, payload).reason == "duplicate"
@@ -408,7 +408,7 @@ def test_lagging_stream_is_not_a_time_jump(lagging):
     """One stream delivered 1.5 s late (a busy executor, a bag with a slow topic): no reset, no lock-out."""
     e = fresh()
     led = warm(e, seconds=0.5)
-    t0 = e._newest + 1
+    t0 = e.gate.newest + 1
     ev = rig_stream(t0, t0 + 3 * NS)
     lag = round(1.5 * NS)
     # arrival order: the lagging stream's messages arrive 1.5 s after their stamps' peers
@@ -428,7 +428,7 @@ def test_all_publishers_silent_then_back(gap_s):
     """Every input stops (publisher died) and comes back gap_s later with live stamps: estimates resume."""
     e = fresh()
     led = warm(e, seconds=0.5)
-    t = e._newest + round(gap_s * NS)
+    t = e.gate.newest + round(gap_s * NS)
     t_first = led.feed_all(rig_stream(t, t + round(0.2 * NS)))
     rec = (t_first - t) / NS
     print(f"recovery after all inputs were silent for {gap_s:g} s: {rec * 1e3:.2f} ms "
@@ -444,7 +444,7 @@ def test_outlier_ahead_of_its_stream_does_not_block_it():
     tolerance of the newest stamp, but not of its own stream: refused, the next wrenches are not."""
     e = fresh()
     led = warm(e, seconds=0.5)
-    t0 = e._newest + 1
+    t0 = e.gate.newest + 1
     ev = rig_stream(t0, t0 + round(0.6 * NS))
     lag = round(0.3 * NS)
     arrival = sorted(ev, key=lambda x: (x[0] + (lag if x[1] == "wrench" else 0), x[1] == "wrench"))
@@ -461,7 +461,7 @@ def test_one_stream_gap_resumes():
     """The markers publisher alone stops for 1 s: after 3 agreeing samples the stream is taken back."""
     e = fresh()
     led = warm(e, seconds=0.5)
-    t0 = e._newest + 1
+    t0 = e.gate.newest + 1
     ev = [x for x in rig_stream(t0, t0 + round(1.5 * NS)) if not (x[1] == "markers" and x[0] < t0 + NS)]
     out = []
     for x in ev:
@@ -476,7 +476,7 @@ def test_single_backward_glitch_recovers():
     """One message stamped seconds in the past (a corrupt stamp, not a loop): reset, back within 4 mocap periods."""
     e = fresh()
     led = warm(e, seconds=0.5)
-    t = e._newest
+    t = e.gate.newest
     s = rig_state((t - T0) / NS)
     assert led.feed(t - 5 * NS, "pose", (s.Ro, s.quat)).reason == "time_reset"
     t_first = led.feed_all(rig_stream(t + 1, t + round(0.2 * NS)))

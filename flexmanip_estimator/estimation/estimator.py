@@ -39,13 +39,12 @@ import numpy as np
 from flexmanip_estimator.estimation.config import EstimatorConfig, fusion_config
 from flexmanip_estimator.estimation.filters import AccelTrackingFilter, NoiseEstimator, TrackingFilter
 from flexmanip_estimator.estimation.fusion import StateFusion
+from flexmanip_estimator.estimation.gate import InputGate
 from flexmanip_estimator.estimation.interface import (
     ESTIMATOR_REASONS,
     Estimate,
     FloatArray,
     Health,
-    Input,
-    InputHealth,
     Reason,
     Rejection,
 )
@@ -59,11 +58,8 @@ from flexmanip_estimator.rig import RigParams
 REASONS: tuple[Reason, ...] = ESTIMATOR_REASONS
 """Every reason a :class:`Rejection` of the Estimator can carry (members of the str enum :class:`Reason`)."""
 
-_INPUTS = ("pose", "twist", "markers", "wrench")
 _AB_DT_REF = 1.0 / 240.0  # marker interval at which estimator.ab_rate_cutoff holds (with ab_noise_ref)
 _WARM_START_NS = 20_000_000  # reuse the previous estimate's link tension if it is at most 20 ms old
-_FUTURE_RESET_COUNT = 20  # consecutive future stamps accepted as a forward time jump
-_STREAM_JUMP_COUNT = 3  # consecutive samples of one input far ahead of its last, taken as a gap in it
 
 
 class Estimator:
@@ -109,20 +105,8 @@ class Estimator:
                 ModelError, np.linalg.LinAlgError, ArithmeticError)
         except ImportError:  # pragma: no cover
             self._model_errors = (ValueError, np.linalg.LinAlgError, ArithmeticError)
-        self.counters: dict[str, int] = {r: 0 for r in REASONS}
-        for k in _INPUTS:
-            self.counters[k + "_accepted"] = 0
-            self.counters[k + "_rejected"] = 0
-        self._kind = "wrench"  # input being handled (for the per-input rejection counters)
-        self.counters["estimates"] = 0
-        self.counters["pending_dropped"] = 0
-        # rejections of queued samples found later (counted by reason, never returned to a caller)
-        self.counters["deferred_rejections"] = 0
-        # marker samples with every marker occluded (NaN): neither used nor refused, the last fit is held
-        self.counters["markers_occluded"] = 0
-        self._age_ns = round(config.max_input_age * 1e9)
-        self._future_ns = round(config.future_tolerance * 1e9)
-        self._reset_ns = round(config.time_reset_threshold * 1e9)
+        self.gate = InputGate(rig, config, self._on_time_reset)
+        self.counters = self.gate.counters
         self._no_residual = np.zeros(rig.marker_arclengths.size)
         self._no_used = np.zeros(rig.marker_arclengths.size, bool)
         self._no_residual.setflags(write=False)
@@ -130,8 +114,6 @@ class Estimator:
         self._tip_index = int(np.argmax(rig.marker_arclengths))
         self._tip_is_marker = abs(float(rig.marker_arclengths[self._tip_index]) - rig.link_length) < 1e-6
         self._filter_mode = config.state == "filter"
-        self._reach = rig.link_length - np.asarray(rig.marker_arclengths, dtype=float)
-        self._reach_list: list[float] = self._reach.tolist()
         if self._filter_mode:
             self._fusion = StateFusion(model, rig, fusion_config(config, rig.contact_point_auto), self._model_errors)
             self._smoother = WrenchSmoother() if config.input_smoothing else None
@@ -139,8 +121,6 @@ class Estimator:
         self._contact_point: np.ndarray | None = None if rig.contact_point_auto else np.array(rig.contact_point)
         self._cp_sum = np.zeros(3)
         self._cp_n = 0
-        self._last_reset: dict[str, Any] | None = None
-        self.time_resets = 0
 
     # ---------------------------------------------------------------- state
     def _clear_state(self) -> None:
@@ -155,11 +135,6 @@ class Estimator:
         if self._ab_noise is not None:
             self._ab_noise.reset()
         self.fitter.reset()
-        self._last: dict[str, int | None] = dict.fromkeys(_INPUTS)
-        self._dt: dict[str, float] = dict.fromkeys(_INPUTS, 0.0)
-        self._newest: int | None = None
-        self._future_run = 0
-        self._jump: dict[str, tuple[int, int]] = {}  # input -> (count, stamp) of its run of stamps far ahead of it
         self._pending: list[tuple[int, str, Any]] = []
         self._alpha_last = 0.0
         self._last_fit: Any = None
@@ -168,78 +143,13 @@ class Estimator:
         # fixed point (one solve instead of four; the tension moves little in one F/T period).
         self._tension: tuple[int, float] | None = None
 
-    def _reset(self, stamp_ns: int, why: str) -> None:
-        self._last_reset = {"stamp_ns": stamp_ns, "from_ns": self._newest, "why": why}
+    def _on_time_reset(self) -> None:
+        """The gate saw a time reset: buffers and filters restart, a running tare is cancelled."""
         self._clear_state()
         self.wrench_map.cancel_tare()
-        self.time_resets += 1
-        self.counters["time_reset"] += 1
 
     def _reject(self, stamp_ns: int, reason: str, detail: str = "") -> Rejection:
-        r = Reason(reason)
-        self.counters[r] += 1
-        self.counters[self._kind + "_rejected"] += 1
-        return Rejection(stamp_ns, r, detail, Input(self._kind))
-
-    def _stamp(self, kind: str, t: int) -> Rejection | bool | None:
-        """Stamp checks; returns a Rejection, True (time reset happened, message accepted) or None."""
-        newest = self._newest
-        reset = False
-        own = self._last[kind]
-        if newest is not None:
-            # A jump back is judged against the stream's *own* last stamp: a stream that merely lags the
-            # others (a node's executor draining one subscription late, a bag whose topics are logged with
-            # different delays) must not reset everything, and then lock the leading streams out as
-            # future_stamp (measured in test_robust_node.py: a 1 s skew killed the estimates for good).
-            if own is not None and t < own - self._reset_ns:
-                self._reset(t, f"{kind} stamp jumped back {(own - t) * 1e-9:.3f} s")
-                reset = True
-            elif t > newest + self._future_ns:
-                # A forward jump is confirmed by _FUTURE_RESET_COUNT future stamps in a row only. (Tried and
-                # dropped: "3 inputs agreeing" recovers a restarted publisher in ~1 mocap period instead of
-                # ~20 messages, but the node's stamp-sorted batches put corrupt future stamps of several
-                # inputs next to each other, and those then reset the filters again and again.)
-                self._future_run += 1
-                if self._future_run < _FUTURE_RESET_COUNT:
-                    return self._reject(t, "future_stamp",
-                                        f"{kind} stamp {(t - newest) * 1e-9:.3f} s ahead of the newest seen")
-                self._reset(t, f"{kind} stamps jumped ahead {(t - newest) * 1e-9:.3f} s")
-                reset = True
-        if not reset and own is not None and t > own + self._future_ns:
-            # Ahead of its *own* stream by more than the tolerance, though not of the newest stamp seen
-            # (the node handled other inputs ahead of this one): one such outlier accepted would refuse
-            # the stream's next future_tolerance of samples as out_of_order (measured in
-            # test_robust_node.py: 400 ms of wrenches lost to one corrupt stamp). Taken as the stream
-            # resuming after a gap only when _STREAM_JUMP_COUNT consecutive samples of it agree.
-            n, t_prev = self._jump.get(kind, (0, 0))
-            n = n + 1 if 0 < t - t_prev <= self._future_ns else 1
-            if n < _STREAM_JUMP_COUNT:
-                self._jump[kind] = (n, t)
-                return self._reject(t, "future_stamp",
-                                    f"{kind} stamp {(t - own) * 1e-9:.3f} s ahead of the stream's last")
-        if self._jump:
-            self._jump.pop(kind, None)
-        if not reset:
-            last = self._last[kind]
-            if last is not None and t <= last:
-                if t == last:
-                    return self._reject(t, "duplicate", f"{kind} stamp repeated")
-                return self._reject(t, "out_of_order", f"{kind} stamp {(last - t) * 1e-6:.3f} ms older than last")
-        self._future_run = 0
-        last = self._last[kind]
-        if last is not None:
-            dt = (t - last) * 1e-9
-            d = self._dt[kind]  # running mean interval; a gap counts at most 4 intervals
-            self._dt[kind] = dt if d == 0.0 else d + 0.05 * (min(dt, 4.0 * d) - d)
-        self._last[kind] = t
-        if self._newest is None or t > self._newest:
-            self._newest = t
-        return True if reset else None
-
-    def _reset_rejection(self, t: int) -> Rejection:
-        d = self._last_reset or {}
-        return Rejection(t, Reason.TIME_RESET, f"buffers and filters reset ({d.get('why', '')}); sample kept",
-                         Input(self._kind))
+        return self.gate.reject(stamp_ns, reason, detail, self._kind)
 
     # ---------------------------------------------------------------- inputs
     def on_pose(self, stamp_ns: int, position: np.ndarray, quat: np.ndarray,
@@ -249,69 +159,34 @@ class Estimator:
         ``frame_id`` (the message's header.frame_id; None: not checked) must be frames.world.
         """
         self._kind = "pose"
-        t = int(stamp_ns)
-        if frame_id is not None and frame_id != self.config.frame_world:
-            return self._reject(t, "bad_frame", f"pose frame_id {frame_id!r}, expected {self.config.frame_world!r}")
-        p = np.asarray(position, dtype=float).reshape(3)
-        q = np.asarray(quat, dtype=float).reshape(4)
-        # checks on Python floats: a few numpy reductions on 3-4 numbers cost more than the rest of the call
-        x, y, z = pl = p.tolist()
-        ql = q.tolist()
-        if not math.isfinite(x + y + z + ql[0] + ql[1] + ql[2] + ql[3]) and not all(
-                math.isfinite(v) for v in (*pl, *ql)):  # (a finite sum overflowing is no NaN: too_large below)
-            return self._reject(t, "non_finite", "pose")
-        # element bounds first: the squared norms below then cannot overflow (no RuntimeWarning for 1e300)
-        pm = self.config.position_max
-        if max(abs(x), abs(y), abs(z)) > pm or x * x + y * y + z * z > pm**2:
-            return self._reject(t, "too_large", f"|position| {float(np.hypot.reduce(p)):.3g} m")
-        qmax = max(abs(v) for v in ql)
-        if qmax > 2.0:
-            return self._reject(t, "bad_quaternion", f"|q| >= {qmax:.6g}")
-        nq = math.sqrt(ql[0] * ql[0] + ql[1] * ql[1] + ql[2] * ql[2] + ql[3] * ql[3])
-        if abs(nq - 1.0) > self.config.quat_norm_tol:
-            return self._reject(t, "bad_quaternion", f"|q| = {nq:.6g}")
-        s = self._stamp("pose", t)
-        if isinstance(s, Rejection):
-            return s
+        g = self.gate.check_pose(stamp_ns, position, quat, frame_id)
+        if isinstance(g, Rejection):
+            return g
+        t = g.t
         if self._filter_mode:
-            self._fusion.add_pose(t, p, q / nq)
+            self._fusion.add_pose(t, g.position, g.quat)
             self.counters["pose_accepted"] += 1
-            return self._reset_rejection(t) if s is True else None
-        self.timeline.push_pose(t, p, q / nq)
+            return self.gate.reset_rejection(t, "pose") if g.reset else None
+        self.timeline.push_pose(t, g.position, g.quat)
         self.counters["pose_accepted"] += 1
         self._process_pending(t, extrapolate=False)
-        return self._reset_rejection(t) if s is True else None
+        return self.gate.reset_rejection(t, "pose") if g.reset else None
 
     def on_twist(self, stamp_ns: int, frame_id: str, linear: np.ndarray, angular: np.ndarray) -> Rejection | None:
         """Body twist; ``frame_id`` body -> (V_o, ω) body axes; world -> (Ṙ_o, ω) world axes (contract)."""
         self._kind = "twist"
-        t = int(stamp_ns)
-        v = np.asarray(linear, dtype=float).reshape(3)
-        w = np.asarray(angular, dtype=float).reshape(3)
-        if frame_id == self.config.frame_body:
-            world = False
-        elif frame_id == self.config.frame_world:
-            world = True
-        else:
-            return self._reject(t, "bad_frame", f"twist frame_id {frame_id!r}")
-        if not (np.isfinite(v).all() and np.isfinite(w).all()):
-            return self._reject(t, "non_finite", "twist")
-        vm, wm = self.config.linear_velocity_max, self.config.angular_velocity_max
-        if (float(np.abs(v).max()) > vm or float(np.abs(w).max()) > wm
-                or v @ v > vm**2 or w @ w > wm**2):
-            return self._reject(t, "too_large",
-                                f"twist |v| {float(np.hypot.reduce(v)):.3g}, |w| {float(np.hypot.reduce(w)):.3g}")
-        s = self._stamp("twist", t)
-        if isinstance(s, Rejection):
-            return s
+        g = self.gate.check_twist(stamp_ns, frame_id, linear, angular)
+        if isinstance(g, Rejection):
+            return g
+        t, v, w = g.t, g.linear, g.angular
         if self._filter_mode:
-            self._fusion.add_twist(t, world, v, w)
+            self._fusion.add_twist(t, g.world, v, w)
             self.counters["twist_accepted"] += 1
-        elif world:
+        elif g.world:
             self._defer_or_run(t, "twist", np.concatenate((v, w)))
         else:
             self._ingest_twist(t, v, w)
-        return self._reset_rejection(t) if s is True else None
+        return self.gate.reset_rejection(t, "twist") if g.reset else None
 
     def on_markers(self, stamp_ns: int, points: np.ndarray, frame_id: str | None = None) -> Rejection | None:
         """Link markers in world, ``points[i]`` at ``markers.arclengths[i]``; NaN rows = occluded.
@@ -319,77 +194,38 @@ class Estimator:
         ``frame_id`` (the message's header.frame_id; None: not checked) must be frames.world.
         """
         self._kind = "markers"
-        t = int(stamp_ns)
-        if frame_id is not None and frame_id != self.config.frame_world:
-            return self._reject(t, "bad_frame",
-                                f"markers frame_id {frame_id!r}, expected {self.config.frame_world!r}")
-        P = np.asarray(points, dtype=float)
-        n = self.rig.marker_arclengths.size
-        if P.shape != (n, 3):
-            return self._reject(t, "bad_markers", f"expected ({n}, 3) marker positions, got {P.shape}")
-        rows = P.tolist()  # checks on Python floats (a handful of markers: numpy's per-call cost dominates)
-        visible: list[int] = []
-        big = 0.0
-        for i, (a, b, c) in enumerate(rows):
-            if math.isinf(a) or math.isinf(b) or math.isinf(c):
-                return self._reject(t, "non_finite", "marker position is infinite")
-            if not (math.isnan(a) or math.isnan(b) or math.isnan(c)):  # visible (a NaN row is occluded)
-                visible.append(i)
-                big = max(big, abs(a), abs(b), abs(c))
-        if visible and big > self.config.position_max:
-            return self._reject(t, "too_large", "marker position")
-        s = self._stamp("markers", t)
-        if isinstance(s, Rejection):
-            return s
         if self._filter_mode:
-            # the tip is pinned at P_C: a marker at arclength s is at most L - s from it (any pose)
-            cp = self.contact_point
-            if cp is not None and visible:
-                cx, cy, cz = cp.tolist()
-                reach = self._reach_list
-                over, i = max((math.sqrt((rows[k][0] - cx) ** 2 + (rows[k][1] - cy) ** 2 + (rows[k][2] - cz) ** 2)
-                               - reach[k], k) for k in visible)
-                if over > self.config.marker_residual_max:
-                    return self._reject(t, "out_of_reach",
-                                        f"marker {i} is {over * 1e3:.1f} mm beyond the link's reach from P_C")
-            self._fusion.add_markers(t, P, visible=bool(visible))
-            self.counters["markers_accepted" if visible else "markers_occluded"] += 1
-            return self._reset_rejection(t) if s is True else None
-        r = self._defer_or_run(t, "markers", P)
-        if s is True:
-            return self._reset_rejection(t)
+            g = self.gate.check_markers(stamp_ns, points, frame_id, lambda: self.contact_point)
+            if isinstance(g, Rejection):
+                return g
+            self._fusion.add_markers(g.t, g.points, visible=g.visible)
+            self.counters["markers_accepted" if g.visible else "markers_occluded"] += 1
+            return self.gate.reset_rejection(g.t, "markers") if g.reset else None
+        g = self.gate.check_markers(stamp_ns, points, frame_id)
+        if isinstance(g, Rejection):
+            return g
+        r = self._defer_or_run(g.t, "markers", g.points)
+        if g.reset:
+            return self.gate.reset_rejection(g.t, "markers")
         return r
 
     def on_wrench(self, stamp_ns: int, frame_id: str, force: np.ndarray, torque: np.ndarray) -> Estimate | Rejection:
         """Handle F/T sample (sensor frame) -> λ at its stamp, or why not."""
         self._kind = "wrench"
-        t = int(stamp_ns)
         cfg = self.config
-        if frame_id != cfg.input_ft_frame:
-            return self._reject(t, "bad_frame", f"wrench frame_id {frame_id!r}, expected {cfg.input_ft_frame!r}")
-        f = np.asarray(force, dtype=float).reshape(3)
-        m = np.asarray(torque, dtype=float).reshape(3)
-        fx, fy, fz = f.tolist()
-        mx, my, mz = m.tolist()
-        ff = fx * fx + fy * fy + fz * fz
-        mm = mx * mx + my * my + mz * mz
-        if not (math.isfinite(fx + fy + fz + mx + my + mz) and math.isfinite(ff + mm)):
-            if not (np.isfinite(f).all() and np.isfinite(m).all()):
-                return self._reject(t, "non_finite", "wrench")
-            return self._reject(t, "too_large", "wrench overflows")
-        if ff > cfg.force_max**2 or mm > cfg.torque_max**2:
-            return self._reject(t, "too_large", f"|F| {math.sqrt(ff):.3g} N, |M| {math.sqrt(mm):.3g} N m")
-        s = self._stamp("wrench", t)
-        if isinstance(s, Rejection):
-            return s
+        g = self.gate.check_wrench(stamp_ns, frame_id, force, torque)
+        if isinstance(g, Rejection):
+            return g
+        t, f, m = g.t, g.force, g.torque
         self.counters["wrench_accepted"] += 1
-        if s is True:
-            return self._reset_rejection(t)
+        if g.reset:
+            return self.gate.reset_rejection(t, "wrench")
         wm = self.wrench_map
         if wm.tare_state in ("armed", "running"):
             wm.accumulate(t, f, m)
         if self._filter_mode:
-            return self._wrench_filtered(t, [fx, fy, fz, mx, my, mz])
+            return self._wrench_filtered(t, g.floats)
+        fx, fy, fz, mx, my, mz = g.floats
         tau = wm.tau((fx, fy, fz), (mx, my, mz))
         if self._pending:
             self._process_pending(t, extrapolate=True)
@@ -486,7 +322,7 @@ class Estimator:
 
     def reset(self) -> None:
         """Drop every buffered sample and filter state (e.g. on a clock jump seen by the node); keeps the tare."""
-        self._reset(self._newest or 0, "reset() called")
+        self.gate.reset(self.gate.newest or 0, "reset() called")
 
     def tare(self, window_s: float) -> None:
         """Average the raw input F/T (sensor frame) over the next ``window_s`` s; subtract it afterwards."""
@@ -607,13 +443,7 @@ class Estimator:
         marker_residual, markers_used; ``constraint_error`` (|Ω| of eq. 11 at the last estimate, m);
         ``contact_point``; the tare; time resets, the last reset, pending samples, counters.
         """
-        newest = self._newest
-        inputs = {}
-        for k in _INPUTS:
-            last = self._last[k]
-            dt = self._dt[k]
-            inputs[Input(k)] = InputHealth(last, None if last is None or newest is None else (newest - last) * 1e-9,
-                                           1.0 / dt if dt > 0.0 else 0.0)
+        gate = self.gate
         fit = self._last_fit
         sol = self._last_solution
         constraint_error = None
@@ -635,11 +465,12 @@ class Estimator:
                 residual, used = fu.last_residual.tolist(), fu.last_used.tolist()
         cp_now = self.contact_point
         return Health(
-            newest_stamp_ns=newest, inputs=inputs, last_cond=cond, last_q=q, last_alpha=alpha, alpha_defined=defined,
+            newest_stamp_ns=gate.newest, inputs=gate.inputs_health(), last_cond=cond, last_q=q, last_alpha=alpha,
+            alpha_defined=defined,
             marker_residual=residual, markers_used=used, constraint_error=constraint_error,
             contact_point=None if cp_now is None else cp_now.tolist(),
             contact_point_samples=self._cp_n, tare_state=wm.tare_state, tare_bias=wm.bias.tolist(),
-            tare_samples=wm.tare_samples, time_resets=self.time_resets, last_reset=self._last_reset,
+            tare_samples=wm.tare_samples, time_resets=gate.time_resets, last_reset=gate.last_reset,
             pending=len(self._pending), counters=dict(self.counters), filter=extra)
 
     def reconfigure(self, config: EstimatorConfig | Mapping[str, Any]) -> bool:
@@ -662,9 +493,7 @@ class Estimator:
         self.fitter.residual_max = float(config.marker_residual_max)
         self.timeline.max_age_ns = round(config.max_input_age * 1e9)
         self.timeline.set_lags(config.lag_pose, config.lag_twist, config.lag_markers)
-        self._age_ns = round(config.max_input_age * 1e9)
-        self._future_ns = round(config.future_tolerance * 1e9)
-        self._reset_ns = round(config.time_reset_threshold * 1e9)
+        self.gate.configure(config)
         if self._filter_mode:
             self._fusion.cfg = fusion_config(config, self.rig.contact_point_auto)
             if config.mocap_lag >= 0:
