@@ -11,7 +11,7 @@ No ROS import here.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -136,7 +136,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _p("contact_point.auto", False, "bool", "", "true: P_C is the mean tip marker over the first auto_samples"),
     _p("contact_point.position", [0.0, 0.0, 0.307], "float[]", "m", "contact point P_C in world", length=3),
     _p("contact_point.auto_samples", 100, "int", "samples",
-       "tip-marker samples averaged for contact_point.auto (estimator.state: fit); the filter starts from the "
+       "tip-marker samples averaged for contact_point.auto (the fit baseline); the filter starts from the "
        "first tip marker and refines P_C with every marker sample", low=1, high=100000),
     _p("contact_point.sigma", 5.0e-4, "float", "m",
        "prior standard deviation of a given contact_point.position; markers, when present, refine P_C "
@@ -242,11 +242,6 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        "mid-window and arrives later than its pose", low=0.0, high=1.0, read_only=False),
     _p("estimator.lag_markers", 0.0, "float", "s", "alignment lag of the link markers (see estimator.lag_pose)",
        low=0.0, high=1.0, read_only=False),
-    _p("estimator.state", "filter", "str", "",
-       "how the mocap becomes the model's state: filter (the constrained rig's Kalman filter driven by the "
-       "model and the F/T wrench, corrected by pose, the tip constraint and whichever markers are visible; "
-       "markers optional) or fit (per-sample marker fit + kinematic filters, markers required)",
-       choices=("filter", "fit")),
     _p("estimator.mocap_lag", -1.0, "float", "s",
        "filter: an estimate at F/T stamp t uses mocap samples stamped at or before t - lag and predicts the rest "
        "with the model; negative: measured online (largest mocap arrival delay seen + 2 ms, in 5 ms steps), so "
@@ -288,6 +283,13 @@ PARAMETERS: tuple[ParamSpec, ...] = (
 
 SPECS: dict[str, ParamSpec] = {p.name: p for p in PARAMETERS}
 
+# Parameters that were removed, with what replaces them: setting one is an error that says so (not ignored).
+REMOVED: dict[str, str] = {
+    "estimator.state": "the per-sample marker fit is now the baseline flexmanip_estimator.baselines.fit.FitEstimator "
+                       "(flexmanip-replay --fit / python -m flexmanip_estimator.validation --variants fit); "
+                       "the Estimator always runs the state filter",
+}
+
 
 def defaults() -> dict[str, Any]:
     """Every parameter at its default, as a flat dict of dotted names."""
@@ -306,9 +308,17 @@ def flatten(tree: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return flat
 
 
+def check_not_removed(names: Iterable[str]) -> None:
+    """Raise ParamError (one line: what replaces it) for the first removed parameter among ``names``."""
+    for name in names:
+        if name in REMOVED:
+            raise ParamError(f"parameter '{name}' was removed: {REMOVED[name]}")
+
+
 def validate(values: Mapping[str, Any], *, allow_unknown: bool = False) -> dict[str, Any]:
     """Defaults overlaid with ``values``, each checked; raise ParamError naming the first bad one."""
     out = defaults()
+    check_not_removed(values)
     for name, value in values.items():
         spec = SPECS.get(name)
         if spec is None:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from flexmanip_estimator import convert
+from flexmanip_estimator.baselines.fit import FitEstimator
 from flexmanip_estimator.estimation.estimator import Estimate, Estimator
 from flexmanip_estimator.params import load_params_file
 from flexmanip_estimator.rig import RigParams
@@ -36,9 +37,9 @@ def _stream(seconds: float):
     return out
 
 
-def _run(stream, params, tare=0.0):
+def _run(stream, params, tare=0.0, cls=Estimator):
     rig = RigParams.from_params(params)
-    est = Estimator(rig, params)
+    est = cls(rig, params)
     if tare:
         est.tare(tare)  # the bag's F/T has a bias: the replay's default, a model fed the bias drifts between fixes
     conv = {"pose": convert.pose_from_msg, "twist": convert.twist_from_msg,
@@ -66,9 +67,7 @@ def _jittered(stream):
 
 
 LAGS = {
-    "fit": ({"estimator.state": "fit"},
-            {"estimator.state": "fit", "estimator.lag_pose": 0.015, "estimator.lag_twist": 0.035,
-             "estimator.lag_markers": 0.015}),
+    "fit": ({}, {"estimator.lag_pose": 0.015, "estimator.lag_twist": 0.035, "estimator.lag_markers": 0.015}),
     "filter": ({"estimator.mocap_lag": 0.0}, {"estimator.mocap_lag": 0.025}),  # above the twist's delay
 }
 
@@ -80,14 +79,15 @@ def test_lags_make_estimates_independent_of_arrival_order(state):
     jittered = _jittered(stream)
     params = load_params_file(BAG.parent / "gentle.params.yaml")
     no_lag, lag = LAGS[state]
-    base = _run(stream, dict(params, **no_lag))
-    other = _run(jittered, dict(params, **no_lag))
+    cls = FitEstimator if state == "fit" else Estimator
+    base = _run(stream, dict(params, **no_lag), cls=cls)
+    other = _run(jittered, dict(params, **no_lag), cls=cls)
     common = sorted(set(base) & set(other))
     diff0 = max(np.abs(base[k] - other[k]).max() for k in common)
     assert diff0 > 1e-6, "without lags the arrival order must matter (else this test proves nothing)"
 
     lagged = dict(params, **lag)
-    a, b = _run(stream, lagged), _run(jittered, lagged)
+    a, b = _run(stream, lagged, cls=cls), _run(jittered, lagged, cls=cls)
     assert set(a) == set(b) and len(a) > 1500
     assert max(np.abs(a[k] - b[k]).max() for k in a) == 0.0
 

@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from flexmanip_estimator.baselines.fit import FitEstimator
 from flexmanip_estimator.estimation.estimator import REASONS, Estimate, Estimator, EstimatorConfig, Rejection
 from flexmanip_estimator.rig import RigParams
 
 MS = 1_000_000
 G = 9.81
 FRAME = "handle_ft"
-FIT = {"estimator.state": "fit"}  # the per-sample marker fit + timeline (tests of its internals)
+ESTIMATORS = {"filter": Estimator, "fit": FitEstimator}  # the state filter; the per-sample marker fit baseline
 
 
 def _rig(**kw):
@@ -60,7 +61,7 @@ def test_config_from_params_and_reasons():
 @pytest.mark.parametrize("state", ["filter", "fit"])
 def test_end_to_end_hanging_at_rest_then_stale_then_resume(state):
     rig = _rig()
-    est = Estimator(rig, {"estimator.state": state})
+    est = ESTIMATORS[state](rig, {})
     res = _feed_rest(est, rig, 0, 500)
     # fit: the first F/T sample precedes any twist/marker, after that every one is an estimate;
     # filter: a warm-up of a few mocap periods (velocity covariance above its threshold), then every one
@@ -119,8 +120,8 @@ def _moving_state(t):
 def test_world_and_body_twist_give_same_mu():
     rig = _rig()
     for cutoff in (0.0, 20.0):
-        cfg = {"estimator.twist_cutoff": cutoff, **FIT}
-        eb, ew = Estimator(rig, cfg), Estimator(rig, cfg)
+        cfg = {"estimator.twist_cutoff": cutoff}
+        eb, ew = FitEstimator(rig, cfg), FitEstimator(rig, cfg)
         for k in range(50):
             t = round(k * 1e9 / 240)
             R, V, w = _moving_state(k / 240)
@@ -139,7 +140,7 @@ def test_world_and_body_twist_give_same_mu():
 
 def test_world_twist_before_its_pose_is_deferred():
     rig = _rig()
-    e = Estimator(rig, {"estimator.twist_cutoff": 0.0, **FIT})
+    e = FitEstimator(rig, {"estimator.twist_cutoff": 0.0})
     R, V, w = _moving_state(0.1)
     q = Rotation.from_matrix(R).as_quat()
     e.on_pose(0, np.zeros(3), q)
@@ -152,7 +153,7 @@ def test_world_twist_before_its_pose_is_deferred():
 
 def test_out_of_order_duplicate_future_and_reset():
     rig = _rig()
-    e = Estimator(rig, FIT)
+    e = FitEstimator(rig, {})
     q = np.array([0.0, 0, 0, 1])
     assert e.on_pose(100 * MS, np.zeros(3), q) is None
     assert e.on_pose(100 * MS, np.zeros(3), q).reason == "duplicate"
@@ -171,7 +172,7 @@ def test_out_of_order_duplicate_future_and_reset():
     res = _feed_rest(e, rig, 60, 300)
     assert isinstance(res[-1], Estimate)
     # persistent forward jump is accepted as a time jump after a few samples
-    e2 = Estimator(rig, FIT)
+    e2 = FitEstimator(rig, {})
     e2.on_pose(0, np.zeros(3), q)
     reasons = [getattr(e2.on_pose(round((100 + k / 240) * 1e9), np.zeros(3), q), "reason", None) for k in range(30)]
     assert reasons[0] == "future_stamp" and "time_reset" in reasons and reasons[-1] is None
@@ -179,7 +180,7 @@ def test_out_of_order_duplicate_future_and_reset():
 
 def test_validation():
     rig = _rig()
-    e = Estimator(rig, {"estimator.force_max": 100.0, **FIT})
+    e = FitEstimator(rig, {"estimator.force_max": 100.0})
     assert e.on_pose(0, np.array([np.nan, 0, 0]), np.array([0.0, 0, 0, 1])).reason == "non_finite"
     assert e.on_pose(0, np.zeros(3), np.array([0.0, 0, 0, 1.1])).reason == "bad_quaternion"
     assert e.on_pose(0, np.zeros(3), np.array([0.0, 0, 0, 0])).reason == "bad_quaternion"
@@ -204,7 +205,7 @@ def test_validation():
 
 def test_all_markers_occluded_goes_stale():
     rig = _rig()
-    e = Estimator(rig, FIT)
+    e = FitEstimator(rig, {})
     _feed_rest(e, rig, 0, 100)
     nan = np.full((2, 3), np.nan)
     t_last = e.timeline.modes.newest_ns
@@ -223,7 +224,7 @@ def test_all_markers_occluded_goes_stale():
 @pytest.mark.parametrize("state", ["filter", "fit"])
 def test_auto_contact_point(state):
     rig = _rig(**{"contact_point.auto": True, "contact_point.auto_samples": 10})
-    e = Estimator(rig, {"estimator.state": state})
+    e = ESTIMATORS[state](rig, {})
     res = _feed_rest(e, rig, 0, 100)
     reasons = [getattr(r, "reason", "estimate") for r in res]
     # fit: averages auto_samples tip markers first; filter: starts from the first, refines online
@@ -235,7 +236,7 @@ def test_auto_contact_point(state):
 @pytest.mark.parametrize("state", ["filter", "fit"])
 def test_tare_through_estimator(state):
     rig = _rig()
-    e = Estimator(rig, {"estimator.state": state})
+    e = ESTIMATORS[state](rig, {})
     bias = np.array([0.5, -0.3, 2.0, 0.01, 0.02, -0.01])
     e.tare(0.2)
     res = _feed_rest(e, rig, 0, 600, bias=bias)
@@ -249,7 +250,7 @@ def test_tare_through_estimator(state):
 
 def test_public_reset_and_health_snapshot():
     rig = _rig()
-    e = Estimator(rig, FIT)
+    e = FitEstimator(rig, {})
     _feed_rest(e, rig, 0, 100)
     h = e.health()
     assert {f"{k}.age_s" for k in ("pose", "twist", "markers", "wrench")} <= set(h)

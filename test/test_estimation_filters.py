@@ -1,4 +1,4 @@
-"""The Kalman tracking differentiator (estimation/filters.py): lag and noise gain vs its design.
+"""The Kalman tracking differentiator (baselines/fit/filters.py): lag and noise gain vs its design.
 
 Design (continuous-time steady state, ζ = 1/√2, ω_n = 2π f_c): rate = s ω_n²/(s² + 2ζω_n s + ω_n²) y,
 group delay √2/(2π f_c) at low frequency, less half a sample for the discrete update
@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from flexmanip_estimator.estimation.filters import AccelTrackingFilter, TrackingFilter
+from flexmanip_estimator.baselines.fit.filters import AccelTrackingFilter, TrackingFilter
 
 FS = 240.0
 DT = 1.0 / FS
@@ -109,7 +109,7 @@ def test_accel_filter_parabola_exact_and_gaps():
 
 
 def test_noise_estimator_recovers_white_noise_on_smooth_motion():
-    from flexmanip_estimator.estimation.filters import NoiseEstimator
+    from flexmanip_estimator.baselines.fit.filters import NoiseEstimator
 
     rng = np.random.default_rng(3)
     dt = 1.0 / 240.0
@@ -124,7 +124,7 @@ def test_noise_estimator_recovers_white_noise_on_smooth_motion():
 
 def test_adaptive_bandwidth_follows_noise_like_a_kalman_filter():
     """Fixed process noise: 9x the variance at half the rate is the loop of 15 Hz / 18^(1/6) = 9.3 Hz."""
-    from flexmanip_estimator.estimation.filters import AccelTrackingFilter
+    from flexmanip_estimator.baselines.fit.filters import AccelTrackingFilter
 
     rng = np.random.default_rng(5)
     adapted = AccelTrackingFilter(1, 15.0, dt_nominal=1.0 / 240.0)

@@ -1,4 +1,4 @@
-"""Marker inference (estimation/markers.py): Gauss-Newton fit of (a, b) to the markers, eqs. 3-5, 8."""
+"""Marker inference (baselines/fit/markers.py): Gauss-Newton fit of (a, b) to the markers, eqs. 3-5, 8."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from flexmanip_estimator.estimation.markers import MarkerFitter
+from flexmanip_estimator.baselines.fit.markers import MarkerFitter
 from flexmanip_estimator.model.link import LinkModel
 from flexmanip_estimator.rig import RigParams
 

@@ -1,4 +1,4 @@
-"""Time alignment (estimation/timeline.py) on analytic motion; closed-form slerp cost.
+"""Time alignment (baselines/fit/timeline.py) on analytic motion; closed-form slerp cost.
 
 Bounds (h = mocap interval): interpolation |Δp| ≤ h²/8 max|p̈|, angle ≤ h²/8 max|θ̈| (fixed axis);
 extrapolation by Δ ≤ max_input_age: |Δp| ≤ ½ Δ² max|p̈| (+ the held-twist error).
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
+from flexmanip_estimator.baselines.fit.timeline import Ring, Timeline
 from flexmanip_estimator.estimation import so3
-from flexmanip_estimator.estimation.timeline import Ring, Timeline
 
 H = 1.0 / 240.0
 AXIS = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])

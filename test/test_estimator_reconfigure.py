@@ -6,15 +6,16 @@ import numpy as np
 import pytest
 from test_estimation_estimator import FRAME, MS, _feed_rest
 
+from flexmanip_estimator.baselines.fit import FitEstimator
 from flexmanip_estimator.estimation.estimator import Estimate, Estimator, Rejection
 from flexmanip_estimator.params import defaults
 from flexmanip_estimator.rig import RigParams
 
 
-def _running() -> tuple[Estimator, RigParams, dict]:
+def _running(cls: type = Estimator) -> tuple[Estimator, RigParams, dict]:
     rig = RigParams.default()
     values = defaults()
-    est = Estimator(rig, values)
+    est = cls(rig, values)
     assert isinstance(_feed_rest(est, rig, 0, 300)[-1], Estimate)
     est.tare(0.5)
     _feed_rest(est, rig, 300, 400)
@@ -22,16 +23,26 @@ def _running() -> tuple[Estimator, RigParams, dict]:
     return est, rig, values
 
 
-def test_limits_apply_in_place_keeping_filters_buffers_and_tare() -> None:
-    est, rig, values = _running()
-    ab_filter, n_pose = est._ab_filter, est.timeline.pose.n
+@pytest.mark.parametrize("cls", [Estimator, FitEstimator])
+def test_limits_apply_in_place_keeping_filters_buffers_and_tare(cls: type) -> None:
+    est, rig, values = _running(cls)
+    fit = isinstance(est, FitEstimator)
+    if fit:
+        ab_filter, n_pose = est._ab_filter, est.timeline.pose.n
+    else:
+        fusion, state = est._fusion, est._fusion.filter.state
     ok = est.reconfigure({**values, "estimator.force_max": 50.0, "max_input_age": 0.2, "estimator.q_eps": 2e-3,
                           "estimator.lag_pose": 0.01, "estimator.cond_max": 1e9})
     assert ok
-    assert est._ab_filter is ab_filter and est.timeline.pose.n == n_pose  # nothing restarted
     assert est.wrench_map.tare_state == "running"
-    assert est.timeline.max_age_ns == 200 * MS and est.timeline.lag_ns[0] == 10 * MS
-    assert est.fitter.q_eps == 2e-3 and est.config.cond_max == 1e9
+    if fit:
+        assert est._ab_filter is ab_filter and est.timeline.pose.n == n_pose  # nothing restarted
+        assert est.timeline.max_age_ns == 200 * MS and est.timeline.lag_ns[0] == 10 * MS
+        assert est.fitter.q_eps == 2e-3
+    else:
+        assert est._fusion is fusion and est._fusion.filter.state is state  # nothing restarted
+        assert est._fusion.cfg.max_input_age_ns == 200 * MS and est.config.q_eps == 2e-3
+    assert est.config.cond_max == 1e9
     # the next sample is estimated at once, and the new limit is in force
     assert isinstance(_feed_rest(est, rig, 400, 401)[-1], Estimate)
     r = est.on_wrench(402 * MS, FRAME, np.array([60.0, 0, 0]), np.zeros(3))

@@ -22,6 +22,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from flexmanip_estimator.baselines.fit import FitEstimator
 from flexmanip_estimator.estimation.estimator import REASONS, Estimate, Estimator, Rejection
 from flexmanip_estimator.model.dynamics import ContactModel
 from flexmanip_estimator.model.errors import ModelError
@@ -187,7 +188,6 @@ class Ledger:
         return first
 
 
-FIT = {"estimator.state": "fit"}
 
 
 def mocap_lag(est: Estimator) -> float:
@@ -197,6 +197,10 @@ def mocap_lag(est: Estimator) -> float:
 
 def fresh(**cfg) -> Estimator:
     return Estimator(RIG, cfg)
+
+
+def fresh_fit(**cfg) -> FitEstimator:
+    return FitEstimator(RIG, cfg)
 
 
 def warm(est: Estimator, t0: int = T0, seconds: float = 0.3, **kw) -> Ledger:
@@ -220,7 +224,7 @@ def test_pose_non_finite(bad, where, i):
     (p if where == "pos" else q)[i] = bad
     r = e.on_pose(T0, p, q)
     assert r.reason in ("non_finite",), r
-    assert e.counters["pose_rejected"] == 1 and e.timeline.pose.n == 0
+    assert e.counters["pose_rejected"] == 1 and e.gate.last["pose"] is None
 
 
 @pytest.mark.parametrize("scale,reason", [(0.0, "bad_quaternion"), (1e-30, "bad_quaternion"),
@@ -228,7 +232,7 @@ def test_pose_non_finite(bad, where, i):
                                           (1e38, "bad_quaternion"), (1e300, "bad_quaternion"),
                                           (1.009, None), (0.991, None), (-1.0, None)])
 def test_pose_quaternion_norm(scale, reason):
-    e = fresh(**FIT)  # the validation is shared; the fit's timeline shows the stored quaternion
+    e = fresh_fit()  # the validation is shared; the fit's timeline shows the stored quaternion
     q = Rotation.from_rotvec([0.3, -0.2, 0.1]).as_quat()
     with np.errstate(over="raise", invalid="raise"):  # no silent overflow in the check itself
         r = e.on_pose(T0, np.zeros(3), q * scale)
@@ -260,7 +264,7 @@ def test_twist_validation():
         with np.errstate(over="raise", invalid="raise"):
             assert e.on_twist(T0, "body", np.array([big, 0, 0]), z).reason == "too_large"
             assert e.on_twist(T0, "body", z, np.array([0, 0, -big * 3])).reason == "too_large"
-    assert e.counters["twist_rejected"] == 2 + 6 + 6 and e.timeline.twist.n == 0
+    assert e.counters["twist_rejected"] == 2 + 6 + 6 and e.gate.last["twist"] is None
 
 
 def test_wrench_validation():
@@ -341,7 +345,7 @@ def test_persistent_out_of_reach_markers(state):
     """The tip marker stays 3 cm beyond the link's reach: flagged every time. fit: the last good fit is used
     for at most max_input_age, then no estimate (stale_markers) instead of nonsense; filter: the markers are
     extra evidence, the estimate goes on from the pose and P_C. Both: back to normal when the markers are."""
-    e = fresh(**{"estimator.state": state})
+    e = fresh_fit() if state == "fit" else fresh()
     led = warm(e)
     t0 = e.gate.newest + 1
     t_last_good = max(t for t, k, _ in rig_stream(T0, t0) if k == "markers")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 pytest.importorskip("diagnostic_msgs")
@@ -13,7 +15,7 @@ from flexmanip_estimator.estimation.interface import Health, Input, InputHealth
 from flexmanip_estimator.params import defaults
 from flexmanip_estimator.ros import diagnostics as diag
 
-SETTINGS = diag.Settings.from_values({**defaults(), "estimator.state": "fit"})  # every input required
+SETTINGS = dataclasses.replace(diag.Settings.from_values(defaults()), optional=frozenset())  # every input required
 FILTER = diag.Settings.from_values(defaults())  # the default state filter: twist and markers optional
 
 

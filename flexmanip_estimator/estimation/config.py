@@ -8,10 +8,12 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from flexmanip_estimator.estimation.fusion import FusionConfig
 from flexmanip_estimator.params import SPECS, flatten, validate
+
+if TYPE_CHECKING:  # fusion.py imports the fit baseline's MarkerFitter, whose package imports this module
+    from flexmanip_estimator.estimation.fusion import FusionConfig
 
 # fields whose parameter is not ``estimator.<field>`` (contract and contact-point ones)
 _PARAM_NAME = {"max_input_age": "max_input_age", "frame_world": "frames.world", "frame_body": "frames.body",
@@ -49,7 +51,6 @@ class EstimatorConfig:
     lag_pose: float = _default("lag_pose")
     lag_twist: float = _default("lag_twist")
     lag_markers: float = _default("lag_markers")
-    state: str = _default("state")
     mocap_lag: float = _default("mocap_lag")
     mocap_lag_max: float = _default("mocap_lag_max")
     warmup_rate_sigma: float = _default("warmup_rate_sigma")
@@ -68,6 +69,8 @@ class EstimatorConfig:
 
 def fusion_config(config: EstimatorConfig, contact_point_auto: bool) -> FusionConfig:
     """The state filter's settings from the estimator's (one place for start-up and reconfigure)."""
+    from flexmanip_estimator.estimation.fusion import FusionConfig
+
     return FusionConfig(
         max_input_age_ns=round(config.max_input_age * 1e9), mocap_lag=config.mocap_lag,
         lag_max=config.mocap_lag_max, warmup_rate_sigma=config.warmup_rate_sigma,

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from flexmanip_estimator.estimation.markers import MarkerFitter
+from flexmanip_estimator.baselines.fit.markers import MarkerFitter
 from flexmanip_estimator.estimation.so3 import quat_to_matrix
 from flexmanip_estimator.estimation.state_filter import (
     AB,

@@ -161,7 +161,7 @@ class Health(Mapping[str, Any]):
     last_reset: Mapping[str, Any] | None = None
     pending: int = 0
     counters: Mapping[str, int] = field(default_factory=dict)
-    filter: Mapping[str, Any] = field(default_factory=dict)  # estimator.state: filter (flat keys "filter.<k>")
+    filter: Mapping[str, Any] = field(default_factory=dict)  # the state filter's (flat keys "filter.<k>")
 
     @cached_property
     def _flat(self) -> dict[str, Any]:

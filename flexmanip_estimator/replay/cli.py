@@ -78,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--until", type=float, default=None, metavar="S",
                    help="replay only the first S seconds of the bag (log time)")
     p.add_argument("--no-baseline", action="store_true", help="do not run the naive rigid-body baseline")
+    p.add_argument("--fit", action="store_true",
+                   help="also run the per-sample marker fit baseline (flexmanip_estimator.baselines.fit)")
     p.add_argument("--baseline-source", choices=("pose", "twist"), default="pose",
                    help="naive baseline: differentiate the pose twice (default) or the twist's velocity once")
     p.add_argument("--baseline-window", type=float, default=0.1, metavar="S",
@@ -202,7 +204,7 @@ def replay_bag(args: argparse.Namespace, bag: Path, params_path: str, outs: Mapp
             bag, params, params_path=str(params_path), tare_window_s=args.tare_window, until_s=args.until,
             baseline=not args.no_baseline,
             baseline_kw={"source": args.baseline_source, "window_s": args.baseline_window},
-            measured_topic=args.measured_topic, truth_topic=args.truth_topic, progress=bar)
+            measured_topic=args.measured_topic, truth_topic=args.truth_topic, progress=bar, fit=args.fit)
     except core.ReplayError as exc:
         msg = str(exc)
         if msg.startswith("bad params"):

@@ -56,12 +56,24 @@ def make_baseline(rig: RigParams, params: Mapping[str, Any], **kw: Any) -> Conta
     return NaiveEstimator(rig, params, **kw)
 
 
+def make_fit(rig: RigParams, params: Mapping[str, Any]) -> ContactEstimator:
+    """The per-sample marker fit baseline (:mod:`flexmanip_estimator.baselines.fit`)."""
+    from flexmanip_estimator.baselines.fit import FitEstimator
+
+    try:
+        return FitEstimator(rig, params)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ReplayError(f"bad params for the fit baseline: {' '.join(str(exc).split())}") from None
+
+
 def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str = "",
                tare_window_s: float = 0.5, until_s: float | None = None,
                estimators: Mapping[str, ContactEstimator] | None = None, baseline: bool = True,
                baseline_kw: Mapping[str, Any] | None = None, measured_topic: str | None = None,
-               truth_topic: str | None = None, progress: bool = False) -> ReplayData:
-    """Replay ``bag`` through the Estimator (``model``) and the naive baseline (``naive``).
+               truth_topic: str | None = None, progress: bool = False, fit: bool = False) -> ReplayData:
+    """Replay ``bag`` through the Estimator (``model``), the naive baseline (``naive``), the fit baseline (``fit``).
+
+    ``baseline`` / ``fit``: whether to run the naive / the per-sample marker fit baseline.
 
     ``estimators`` overrides the set (name -> object with the on_* interface).
     ``until_s`` stops after that many seconds of log time from the bag start.
@@ -73,6 +85,8 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
         estimators = {"model": make_estimator(rig, params)}
         if baseline:
             estimators = {**estimators, "naive": make_baseline(rig, params, **dict(baseline_kw or {}))}
+        if fit:
+            estimators = {**estimators, "fit": make_fit(rig, params)}
     tracks = {name: Track(name) for name in estimators}
     ests = list(estimators.items())
     topics = role_topics(params, measured_topic, truth_topic)

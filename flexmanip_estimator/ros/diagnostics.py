@@ -103,8 +103,7 @@ class Settings:
             reject_warn=float(v["diagnostics.reject_warn"]), residual_warn=float(v["diagnostics.residual_warn"]),
             cond_warn=float(v["diagnostics.cond_warn"]),
             topics={k: str(v[e.param]) for k, e in INPUTS.items()}, estimate_topic=str(v["topics.estimate"]),
-            optional=frozenset({Input.TWIST, Input.MARKERS}) if v.get("estimator.state", "filter") == "filter"
-            else frozenset())
+            optional=frozenset({Input.TWIST, Input.MARKERS}))
 
 
 def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Health | None,

@@ -32,7 +32,7 @@ from rcl_interfaces.msg import (
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from flexmanip_estimator.params import PARAMETERS, SPECS, ParamError, ParamSpec, validate
+from flexmanip_estimator.params import PARAMETERS, SPECS, ParamError, ParamSpec, check_not_removed, validate
 
 _TYPES = {
     "float": ParameterType.PARAMETER_DOUBLE,
@@ -104,10 +104,11 @@ def declare_from_table(node: Node, specs: Iterable[ParamSpec] = PARAMETERS) -> t
 
     ``node`` must have been created with ``automatically_declare_parameters_from_overrides=True``
     (overrides are otherwise invisible to the public API and the defaults apply).
-    Raises ParamError (naming the parameter) for an override of the wrong type or out of range.
+    Raises ParamError (naming the parameter) for an override of the wrong type or out of range, or removed.
     """
     overrides = {name: node.get_parameter(name).value for name in node.get_parameters_by_prefix("")
                  if not name.startswith(_ROS_OWNED_PREFIXES)}
+    check_not_removed(overrides)  # a removed parameter fails the start, it is not ignored as unknown
     values: dict[str, Any] = {}
     for spec in specs:
         value = spec.default

@@ -2,7 +2,7 @@
 
     python -m flexmanip_estimator.validation dev [--jobs 2] [--json out/validate_dev.json]
         [--markdown out/validate_dev.md] [--params-override estimator.twist_cutoff=8 ...]
-        [--variants model,naive,paper] [--cache out/family] [--only f00 f02]
+        [--variants model,naive,fit,paper] [--cache out/family] [--only f00 f02]
 
 Several sets may be given (``heldout static`` is what ``make validate`` runs). Exit 0 when every
 recording passes every target, 1 otherwise, 2 on a usage error.
@@ -36,7 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--params-override", nargs="*", default=[], metavar="K=V",
                    help="estimator parameter for every recording (value parsed as YAML)")
     p.add_argument("--variants", default="model",
-                   help="comma list of model (the shipped params), naive (rigid-body baseline, same pass), paper "
+                   help="comma list of model (the shipped params), naive (rigid-body baseline, same pass), fit "
+                        "(per-sample marker fit baseline, same pass), paper "
                         "(link.mode_shape clamped_free + axial_shortening second_order, a second pass); default model")
     p.add_argument("--cache", default=str(family.DEFAULT_CACHE), help="recording cache (default out/family)")
     p.add_argument("--seed", type=int, default=family.FAMILY_SEED)

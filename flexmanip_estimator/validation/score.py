@@ -25,7 +25,7 @@ MATCH_TOL_NS = 200_000          # estimates carry the F/T stamp itself; 0.2 ms i
 LAG_MIN_STD = 0.1               # N: lag only where the lateral truth force moves this much
 LAG_MAX_MS = 150
 PAPER_MODEL = {"link.mode_shape": "clamped_free", "link.axial_shortening": "second_order"}
-VARIANTS = ("model", "naive", "paper")
+VARIANTS = ("model", "naive", "fit", "paper")
 
 
 # ------------------------------------------------------------------------------------------------ targets
@@ -229,7 +229,7 @@ def load_params(path: str | Path, overrides: Mapping[str, Any] | None = None) ->
 def replay_tracks(bag: str | Path, params: Mapping[str, Any], *, variants: Sequence[str] = ("model", "naive"),
                   markers: bool = True) -> tuple[Any, dict[str, Any], dict[str, Counter]]:
     """Replay ``bag`` (tare window 0) -> (ReplayData of the first pass, tracks by variant, exceptions)."""
-    from flexmanip_estimator.replay.core import make_baseline, make_estimator, run_replay
+    from flexmanip_estimator.replay.core import make_baseline, make_estimator, make_fit, run_replay
     from flexmanip_estimator.rig import RigParams
 
     passes: list[dict[str, Any]] = []
@@ -239,6 +239,8 @@ def replay_tracks(bag: str | Path, params: Mapping[str, Any], *, variants: Seque
         first["model"] = (Guarded(make_estimator(rig, params)), params)
     if "naive" in variants:
         first["naive"] = (Guarded(make_baseline(rig, params)), params)
+    if "fit" in variants:
+        first["fit"] = (Guarded(make_fit(rig, params)), params)
     if first:
         passes.append(first)
     if "paper" in variants:
