@@ -1,7 +1,8 @@
 """The estimator's contract: what the node, the replay and the baselines rely on, and nothing more.
 
-:class:`ContactEstimator` is the Protocol that :class:`~flexmanip_estimator.estimation.estimator.Estimator`
-and :class:`~flexmanip_estimator.baselines.naive.NaiveEstimator` implement. Every refused input is
+:class:`ContactEstimator` is the Protocol that :class:`~flexmanip_estimator.estimation.estimator.Estimator`,
+:class:`~flexmanip_estimator.baselines.naive.NaiveEstimator` and
+:class:`~flexmanip_estimator.baselines.fit.FitEstimator` implement. Every refused input is
 a :class:`Rejection` that names its :class:`Input` and carries a :class:`Reason`; the reasons are
 ``str`` enums, so that counters, logs and reports print the same strings as before they were typed.
 :meth:`ContactEstimator.health` returns a :class:`Health` (typed fields, and readable as the flat
@@ -72,7 +73,8 @@ _MISSING = {
     Reason.STALE_TWIST: Input.TWIST, Reason.NO_MARKERS: Input.MARKERS, Reason.STALE_MARKERS: Input.MARKERS,
 }
 
-#: The reasons of :class:`~flexmanip_estimator.estimation.estimator.Estimator`, in its counters' order.
+#: The reasons of the :class:`~flexmanip_estimator.estimation.gate.InputGate` (the Estimator's and the fit
+#: baseline's), in its counters' order.
 ESTIMATOR_REASONS: tuple[Reason, ...] = tuple(
     r for r in Reason if r not in (Reason.TOO_FEW_SAMPLES, Reason.BAD_INPUT, Reason.BAD_MESSAGE))
 
