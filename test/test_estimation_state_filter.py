@@ -15,8 +15,9 @@ import pytest
 from synthetic_rig import T0, feed, record, rig_params
 
 from flexmanip_estimator.estimation.estimator import Estimate, Estimator, Rejection
-from flexmanip_estimator.estimation.state_filter import NX, ConstrainedStateFilter, State, so3_exp, so3_log
+from flexmanip_estimator.estimation.state_filter import NX, ConstrainedStateFilter, State
 from flexmanip_estimator.model import ContactModel
+from flexmanip_estimator.model.rotations import so3_exp, so3_log
 from flexmanip_estimator.rig import RigParams
 
 MS = 1_000_000

@@ -12,7 +12,7 @@ import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
 from flexmanip_estimator.baselines.fit.timeline import Ring, Timeline
-from flexmanip_estimator.estimation import so3
+from flexmanip_estimator.model import rotations as so3
 
 H = 1.0 / 240.0
 AXIS = np.array([1.0, 2.0, -0.5]) / np.linalg.norm([1.0, 2.0, -0.5])
@@ -119,7 +119,7 @@ def test_so3_closed_forms_and_cost():
         w = rng.uniform()
         ref = Slerp([0, 1], Rotation.concatenate([r0, r1]))([w])[0]
         assert so3.quat_angle(so3.slerp(r0.as_quat(), r1.as_quat(), w), ref.as_quat()) < 1e-9
-        np.testing.assert_allclose(so3.quat_to_matrix(r0.as_quat()), r0.as_matrix(), atol=1e-14)
+        np.testing.assert_allclose(so3.unit_quat_to_matrix(r0.as_quat()), r0.as_matrix(), atol=1e-14)
         om = rng.normal(size=3)
         ref = (r0 * Rotation.from_rotvec(om * 0.01)).as_quat()
         assert so3.quat_angle(so3.quat_integrate_body(r0.as_quat(), om, 0.01), ref) < 1e-12

@@ -38,8 +38,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from flexmanip_estimator.estimation import so3
 from flexmanip_estimator.estimation.interface import FloatArray, Health, Input, Reason, Rejection
+from flexmanip_estimator.model.rotations import unit_quat_to_matrix
 from flexmanip_estimator.rig import RigParams
 
 REASONS: tuple[Reason, ...] = (Reason.NO_POSE, Reason.NO_TWIST, Reason.STALE_POSE, Reason.STALE_TWIST,
@@ -75,7 +75,7 @@ NaiveRejection = Rejection
 
 def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
     q = np.asarray(q, dtype=float)
-    return so3.quat_to_matrix(q / np.linalg.norm(q))
+    return unit_quat_to_matrix(q / np.linalg.norm(q))
 
 
 @dataclass

@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 
 from flexmanip_estimator.baselines.fit.markers import MarkerFitter
-from flexmanip_estimator.estimation.so3 import quat_to_matrix
 from flexmanip_estimator.estimation.state_filter import (
     AB,
     ABD,
@@ -40,6 +39,7 @@ from flexmanip_estimator.estimation.state_filter import (
     step_floats,
     to_floats,
 )
+from flexmanip_estimator.model.rotations import unit_quat_to_matrix as quat_to_matrix
 
 _SIG_P0 = 0.5e-3  # m: conservative priors of the measurement noise (left within a few samples)
 _SIG_R0 = math.radians(0.3)

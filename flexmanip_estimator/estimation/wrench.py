@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexmanip_estimator.estimation.so3 import Vec, quat_to_matrix
+from flexmanip_estimator.model.rotations import Vec, unit_quat_to_matrix
 
 
 class WrenchMap:
@@ -21,7 +21,7 @@ class WrenchMap:
 
     def __init__(self, position: np.ndarray, quat: np.ndarray) -> None:
         self.r = np.asarray(position, dtype=float).copy()
-        self.Rs = quat_to_matrix(quat)
+        self.Rs = unit_quat_to_matrix(quat)
         self._Rs_list = self.Rs.tolist()
         self._r_list = self.r.tolist()
         self.bias = np.zeros(6)

@@ -90,7 +90,7 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
     tracks = {name: Track(name) for name in estimators}
     ests = list(estimators.items())
     topics = role_topics(params, measured_topic, truth_topic)
-    from flexmanip_estimator.estimation.so3 import quat_to_matrix  # closed form, cheaper than scipy per call
+    from flexmanip_estimator.model.rotations import unit_quat_to_matrix  # closed form, cheaper than scipy per call
 
     with BagReader(bag, topics) as reader:
         info = reader.info(REQUIRED_ROLES)
@@ -155,7 +155,7 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
                     quat = np.asarray(c[3], dtype=float)
                     n = float(np.linalg.norm(quat))
                     if 0.5 < n < 1.5:  # a bad quaternion is the estimator's business; keep the last R
-                        R = quat_to_matrix(quat / n)
+                        R = unit_quat_to_matrix(quat / n)
             else:
                 ser = measured if role == "measured" else truth
                 assert ser is not None

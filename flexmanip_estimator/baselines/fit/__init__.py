@@ -31,9 +31,9 @@ from flexmanip_estimator.baselines.fit.timeline import Timeline
 from flexmanip_estimator.estimation.config import EstimatorConfig
 from flexmanip_estimator.estimation.gate import REASONS, InputGate
 from flexmanip_estimator.estimation.interface import Estimate, FloatArray, Health, Rejection
-from flexmanip_estimator.estimation.so3 import quat_to_matrix
 from flexmanip_estimator.estimation.wrench import WrenchMap
 from flexmanip_estimator.model.errors import MODEL_ERRORS
+from flexmanip_estimator.model.rotations import unit_quat_to_matrix
 from flexmanip_estimator.rig import RigParams
 
 __all__ = ["FitEstimator"]
@@ -185,7 +185,7 @@ class FitEstimator:
         if reason:
             return self._reject(t, reason, "markers")
         assert pos is not None and quat is not None and tw is not None and md is not None
-        R = quat_to_matrix(quat)
+        R = unit_quat_to_matrix(quat)
         ab = md[:2]  # md is a fresh array: views, no copies needed
         ab_dot = md[2:]
         try:
@@ -267,7 +267,7 @@ class FitEstimator:
         if reason:
             return self._reject(t, reason, f"{kind}: no body pose at its stamp")
         assert pos is not None and quat is not None
-        R = quat_to_matrix(quat)
+        R = unit_quat_to_matrix(quat)
         if kind == "twist":
             self._ingest_twist(t, R.T @ payload[:3], R.T @ payload[3:])
             return None

@@ -5,7 +5,7 @@ stamp t is
 
 * interpolated between the two bracketing samples when the newer one has
   arrived: position and (a, b), (V_o, ω), (ȧ, ḃ) linearly, orientation by slerp
-  (closed form, :mod:`.so3`). For a signal with bounded second derivative the
+  (closed form, :mod:`flexmanip_estimator.model.rotations`). For a signal with bounded second derivative the
   error is at most h²/8 · max|ÿ| for a sample interval h (constant-ω rotation
   is reproduced exactly by slerp; the angle error is ≤ h²/8 · max|ω̇|);
 * extrapolated from the newest sample otherwise: R_o + R V_o Δt, orientation
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexmanip_estimator.estimation.so3 import quat_integrate_body, quat_to_matrix, slerp
+from flexmanip_estimator.model.rotations import quat_integrate_body, slerp, unit_quat_to_matrix
 
 _ZERO6 = np.zeros(6)
 
@@ -191,7 +191,7 @@ class Timeline:
         q0 = tuple(x0[3:])
         if reason or tw is None:
             return "", x0[:3].copy(), q0
-        R0 = quat_to_matrix(q0)
+        R0 = unit_quat_to_matrix(q0)
         return "", x0[:3] + (R0 @ tw[:3]) * w, quat_integrate_body(q0, tw[3:], w)
 
     def modes_at(self, t_ns: int) -> tuple[str, np.ndarray | None]:
