@@ -80,7 +80,7 @@ def run(seconds: float = 3.0) -> dict[str, Any]:
         data = serialize_message(wrench)
         td, tp, tr, tq = [], [], [], []
         pub = node._pub
-        from flexmanip_estimator import cdr
+        from flexmanip_estimator.io import cdr
 
         writer = cdr.WrenchWriter("world")
         for _ in range(3000):

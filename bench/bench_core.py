@@ -49,7 +49,7 @@ def bag_stream(bag: Path, flat: dict[str, Any], seconds: float) -> list[tuple[st
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from flexmanip_estimator import convert
+    from flexmanip_estimator.io import convert
 
     roles = {flat["topics.body_pose"]: "pose", flat["topics.body_twist"]: "twist",
              flat["topics.markers"]: "markers", flat["topics.input_wrench"]: "wrench"}

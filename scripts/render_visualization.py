@@ -24,8 +24,8 @@ sys.path.insert(0, str(ROOT))
 from builtin_interfaces.msg import Time  # noqa: E402
 from visualization_msgs.msg import Marker, MarkerArray  # noqa: E402
 
-from flexmanip_estimator import convert  # noqa: E402
 from flexmanip_estimator.contact import contact_state, unit_normal  # noqa: E402
+from flexmanip_estimator.io import convert  # noqa: E402
 from flexmanip_estimator.model.rotations import quat_to_matrix  # noqa: E402
 
 NS = 1_000_000_000

@@ -1,4 +1,4 @@
-"""flexmanip_estimator.cdr against rclpy's own serializer: every field, every alignment, both byte orders."""
+"""flexmanip_estimator.io.cdr against rclpy's own serializer: every field, every alignment, both byte orders."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ pytest.importorskip("rclpy")
 from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
 
-from flexmanip_estimator import cdr
-from flexmanip_estimator.convert import MessageError
 from flexmanip_estimator.estimation.interface import Input
-from flexmanip_estimator.feed import convert_any, convert_msg
+from flexmanip_estimator.io import cdr
+from flexmanip_estimator.io.convert import MessageError
+from flexmanip_estimator.io.feed import convert_any, convert_msg
 
 FRAMES = ["", "w", "ab", "abc", "body", "world", "handle_ft", "frame_of_eight_", "x" * 31, "é"]
 

@@ -5,7 +5,7 @@ from types import SimpleNamespace as NS
 
 import numpy as np
 
-from flexmanip_estimator.convert import (
+from flexmanip_estimator.io.convert import (
     frame_id,
     markers_from_msg,
     pose_from_msg,

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexmanip_estimator import convert
 from flexmanip_estimator.baselines.fit import FitEstimator
 from flexmanip_estimator.estimation.estimator import Estimate, Estimator
+from flexmanip_estimator.io import convert
 from flexmanip_estimator.params import load_params_file
 from flexmanip_estimator.rig import RigParams
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from flexmanip_estimator.estimation.estimator import Estimator
 from flexmanip_estimator.estimation.interface import Input, Reason, Rejection
-from flexmanip_estimator.feed import feed
+from flexmanip_estimator.io.feed import feed
 from flexmanip_estimator.rig import RigParams
 
 

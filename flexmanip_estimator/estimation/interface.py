@@ -59,7 +59,7 @@ class Reason(StrEnum):
     # the naive baseline's own
     TOO_FEW_SAMPLES = "too_few_samples"
     BAD_INPUT = "bad_input"
-    # a message the converters could not read (flexmanip_estimator.feed), before any estimator saw it
+    # a message the converters could not read (flexmanip_estimator.io.feed), before any estimator saw it
     BAD_MESSAGE = "bad_message"
 
     @property

@@ -1,9 +1,9 @@
 """Offline replay run: a bag -> the node's Estimator (and the naive baseline) -> :class:`ReplayData`.
 
 The messages are fed in log-time order through the same functions as in the node: the bag's CDR
-bytes are read by :func:`flexmanip_estimator.feed.convert_any` (the node's ``raw=True`` path;
+bytes are read by :func:`flexmanip_estimator.io.feed.convert_any` (the node's ``raw=True`` path;
 rosbags' deserializer is the fallback for anything that is not plain CDR) and handed over by
-:func:`flexmanip_estimator.feed.dispatch`; ``tare`` as the node's ``~/tare``.
+:func:`flexmanip_estimator.io.feed.dispatch`; ``tare`` as the node's ``~/tare``.
 The measured and true contact wrenches are only collected; they never reach an estimator. No ROS import here.
 
 Tare: the bundled bags start hands-off with a constant bias on the input F/T.
@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from flexmanip_estimator.convert import MessageError
 from flexmanip_estimator.estimation.interface import ContactEstimator, Input, Reason, Rejection
-from flexmanip_estimator.feed import convert_any, dispatch
+from flexmanip_estimator.io.convert import MessageError
+from flexmanip_estimator.io.feed import convert_any, dispatch
 from flexmanip_estimator.replay.bag import REQUIRED_ROLES, BagReader, role_topics
 from flexmanip_estimator.replay.progress import Progress
 from flexmanip_estimator.replay.types import ReplayData, ReplayError, Series, Track

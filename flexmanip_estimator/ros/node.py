@@ -28,7 +28,7 @@ Every subscription callback drains what all four subscriptions already hold and 
 in receive order (:mod:`.drain`); :mod:`.main` spins the node. Only the input wrench wakes the
 executor: the three mocap subscriptions are in a :class:`~.drain.DrainedGroup`, taken at the next
 wrench or by a 20 Hz poll timer (which also bounds how long a stop request waits). Every input is
-taken as its serialized bytes (``raw=True``) and read with :mod:`flexmanip_estimator.cdr`
+taken as its serialized bytes (``raw=True``) and read with :mod:`flexmanip_estimator.io.cdr`
 (rclpy's deserializer is the fallback for anything that is not plain CDR); the estimate is
 published as pre-serialized bytes. bench/README.md has the measurements behind these choices.
 """
@@ -52,9 +52,9 @@ from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
 from visualization_msgs.msg import MarkerArray
 
-from flexmanip_estimator import cdr, convert
 from flexmanip_estimator.estimation.interface import ContactEstimator, Input, Reason, Rejection
-from flexmanip_estimator.feed import convert_any, dispatch
+from flexmanip_estimator.io import cdr, convert
+from flexmanip_estimator.io.feed import convert_any, dispatch
 from flexmanip_estimator.model.rotations import matrix_to_quat
 from flexmanip_estimator.params import NODE_NAME, ParamError
 from flexmanip_estimator.rig import RigParams
@@ -85,7 +85,7 @@ POLL_PERIOD_S = 0.05  # the mocap inputs are taken at least this often (they do 
 
 
 def _deserialize(role: Input, data: bytes) -> Any:
-    """Deserialize with rclpy: the reference for bytes that :mod:`flexmanip_estimator.cdr` does not read."""
+    """Deserialize with rclpy: the reference for bytes that :mod:`flexmanip_estimator.io.cdr` does not read."""
     return deserialize_message(data, _MSG_TYPES[role])
 
 

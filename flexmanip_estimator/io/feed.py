@@ -1,8 +1,8 @@
 """One path from a message to the estimator: convert, then dispatch; the node and the replay both call it.
 
 ``feed(estimator, role, msg)`` works on rclpy messages and on rosbags messages alike
-(:mod:`flexmanip_estimator.convert` is duck-typed); ``convert_any(role, data)`` + ``dispatch`` on the
-message's serialized CDR bytes (:mod:`flexmanip_estimator.cdr`: the node's ``raw=True``
+(:mod:`flexmanip_estimator.io.convert` is duck-typed); ``convert_any(role, data)`` + ``dispatch`` on the
+message's serialized CDR bytes (:mod:`flexmanip_estimator.io.cdr`: the node's ``raw=True``
 subscriptions and a bag's records). Both produce the same tuple per input (:func:`convert_msg`,
 :func:`convert_raw`) and hand it over with :func:`dispatch`, so that live and replay agree by
 construction: the same numbers, the same call, the same frame ids handed over.
@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from flexmanip_estimator import cdr, convert
 from flexmanip_estimator.estimation.interface import ContactEstimator, ForceEstimate, Input, Reason, Rejection
+from flexmanip_estimator.io import cdr, convert
 
 #: per input: WRENCH (stamp_ns, frame_id, force (3), torque (3)); POSE (stamp_ns, frame_id, position (3),
 #: quaternion (4)); TWIST (stamp_ns, frame_id, linear (3), angular (3)); MARKERS (stamp_ns, frame_id, points (n, 3))
@@ -64,7 +64,7 @@ def dispatch(est: ContactEstimator, role: Input, c: Converted) -> Result:
 def feed(est: ContactEstimator, role: Input, msg: Any) -> Result:
     """Convert ``msg`` of input ``role`` and hand it to ``est``; what the estimator returns.
 
-    A message the converters cannot read (:class:`~flexmanip_estimator.convert.MessageError`)
+    A message the converters cannot read (:class:`~flexmanip_estimator.io.convert.MessageError`)
     reaches no estimator; it is returned as a Rejection ``bad_message`` of that input.
     """
     try:

@@ -8,7 +8,7 @@ No validation here: :class:`flexmanip_estimator.estimation.estimator.Estimator`
 checks every field (finite, magnitudes, quaternion norm, frames) so that the node
 and the replay behave identically. A message whose fields cannot be read as numbers
 (a missing field, a non-numeric value) raises :class:`MessageError`, the only error
-this module raises (:func:`flexmanip_estimator.feed.feed` counts it as ``bad_message``).
+this module raises (:func:`flexmanip_estimator.io.feed.feed` counts it as ``bad_message``).
 """
 
 from __future__ import annotations
