@@ -43,7 +43,7 @@ def _parse(path: Path) -> ast.Module:
 
 def test_the_scan_sees_the_package():
     rel = {str(p.relative_to(PKG)) for p in FILES}
-    assert {"params.py", "convert.py", "estimation/estimator.py", "model/dynamics.py"} <= rel
+    assert {"params.py", "io/convert.py", "estimation/estimator.py", "model/dynamics.py"} <= rel
     assert len(FILES) >= 20
 
 
