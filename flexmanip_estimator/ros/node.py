@@ -25,7 +25,7 @@ limits and thresholds go to :meth:`Estimator.reconfigure` (buffers, filters and 
 filter settings rebuild the Estimator, keeping the tare bias and restarting a tare in progress.
 
 Every subscription callback drains what all four subscriptions already hold and handles it
-in receive order (:mod:`.drain`); :mod:`.main` spins the node. Only the input wrench wakes the
+in receive order (:mod:`.drain`); :mod:`.spin` spins the node. Only the input wrench wakes the
 executor: the three mocap subscriptions are in a :class:`~.drain.DrainedGroup`, taken at the next
 wrench or by a 20 Hz poll timer (which also bounds how long a stop request waits). Every input is
 taken as its serialized bytes (``raw=True``) and read with :mod:`flexmanip_estimator.io.cdr`
@@ -43,10 +43,7 @@ from typing import Any
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped, Vector3Stamped, WrenchStamped
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import NameValidationException
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.serialization import deserialize_message
 from std_srvs.srv import Trigger
@@ -62,7 +59,9 @@ from flexmanip_estimator.ros import diagnostics
 from flexmanip_estimator.ros.diagnostics import INPUTS, Mark, NodeCounters
 from flexmanip_estimator.ros.drain import Drain, DrainedGroup
 from flexmanip_estimator.ros.outputs import ContactStateOutput, LinkView
-from flexmanip_estimator.ros.parameters import check_set, declare_from_table
+from flexmanip_estimator.ros.parameters import declare_from_table
+from flexmanip_estimator.ros.runtime_parameters import RuntimeParameters
+from flexmanip_estimator.ros.spin import run
 from flexmanip_estimator.ros.throttle import Gate
 
 
@@ -96,7 +95,7 @@ def default_estimator_factory(rig: RigParams, values: Mapping[str, Any]) -> Cont
     return Estimator(rig, dict(values))
 
 
-class ContactForceEstimatorNode(Node):
+class ContactForceEstimatorNode(RuntimeParameters):
     """rclpy node ``contact_force_estimator`` (see the module docstring)."""
 
     def __init__(self, *, estimator_factory: EstimatorFactory | None = None, **node_kwargs: Any) -> None:
@@ -346,64 +345,6 @@ class ContactForceEstimatorNode(Node):
         self.get_logger().info(response.message)
         return response
 
-    # --- parameters ---------------------------------------------------------------------------
-    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
-        return check_set(parameters)
-
-    def _after_set_parameters(self, parameters: list[Parameter]) -> None:
-        estimator = False
-        for p in parameters:
-            if p.name not in self.values:
-                continue
-            value = p.value
-            self.values[p.name] = value
-            if p.name == "max_input_age" or p.name.startswith("estimator."):
-                estimator = True
-            elif p.name.startswith("contact."):
-                self._contact.configure(self.values)
-            elif p.name.startswith("visualization."):
-                self._view.configure(self.values)
-            elif p.name == "log.throttle":
-                self._gate.set_period(float(value))
-            elif p.name == "diagnostics.period":
-                self._diag_timer.timer_period_ns = int(float(value) * 1e9)
-                self._diag_timer.reset()
-            self.get_logger().info(f"parameter '{p.name}' set to {value!r}")
-        if estimator:
-            self._reconfigure_estimator()
-
-    def _reconfigure_estimator(self) -> None:
-        """Apply changed estimator settings in place if the Estimator allows, else rebuild it."""
-        reconfigure = getattr(self.estimator, "reconfigure", None)
-        if reconfigure is not None and reconfigure(self.values):
-            self.get_logger().info("estimator settings applied live (buffers, filters and tare kept)")
-            return
-        self._rebuild_estimator()
-
-    def _rebuild_estimator(self) -> None:
-        """A new Estimator (filter settings changed), carrying the tare over.
-
-        The mocap buffers and filters restart, so estimates pause for a few mocap samples. The tare
-        bias is kept; a tare in progress starts again over its window (its samples so far were
-        taken with the old settings' timing) and is reported as restarted, not as done.
-        """
-        old = self.estimator
-        new = self._factory(self.rig, self.values)
-        wm_old, wm_new = getattr(old, "wrench_map", None), getattr(new, "wrench_map", None)
-        restarted = False
-        if wm_old is not None and wm_new is not None:
-            wm_new.bias = wm_old.bias
-            wm_new.tare_samples = wm_old.tare_samples
-            wm_new.tare_state = "done" if wm_old.tare_samples else "none"
-            if wm_old.tare_state in ("armed", "running"):
-                new.tare(self._tare_window)
-                restarted = True
-                self.counters.tare_restarts += 1
-                self.counters.tare_restarted = True
-        self.estimator = new
-        self.get_logger().info("estimator rebuilt for the new filter settings (mocap buffers and filters restart; "
-                               + ("the tare in progress restarted)" if restarted else "tare bias kept)"))
-
     # --- diagnostics --------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
         # the timer's outermost guard: a failing diagnostics period is counted and warned, never fatal
@@ -431,10 +372,8 @@ class ContactForceEstimatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Console script ``contact_force_estimator`` (:func:`flexmanip_estimator.ros.main.main`)."""
-    from flexmanip_estimator.ros.main import main as run
-
-    return run(args)
+    """``python -m flexmanip_estimator.ros.node``: as the console script (:func:`.spin.run` of this node)."""
+    return run(ContactForceEstimatorNode, args)
 
 
 if __name__ == "__main__":
