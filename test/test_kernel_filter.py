@@ -27,7 +27,7 @@ T = 13.0  # N, a link tension near the rig's hanging weight
 
 def _kernel(shape="tensioned", axial="exact"):
     rig = RigParams.from_params(rig_params(**{"link.mode_shape": shape, "link.axial_shortening": axial}))
-    k = FilterKernel(ContactModel(rig), rig, KernelSettings())
+    k = FilterKernel(ContactModel(rig), rig, KernelSettings.of(EstimatorConfig()))
     k.I[L.I_PC_FREE] = 1  # P_C is a state: its columns of the Jacobians are exercised
     return rig, k
 
@@ -151,7 +151,7 @@ def test_no_allocation_per_message():
     from numba.core.runtime import _nrt_python, rtsys
 
     rig = RigParams.from_params(rig_params())
-    k = FilterKernel(ContactModel(rig), rig, KernelSettings())
+    k = FilterKernel(ContactModel(rig), rig, KernelSettings.of(EstimatorConfig()))
     pos, P0 = _rest(rig)
     t = _feed(k, 200, 1_700_000_000_000_000_000, pos, P0)  # warmed up, estimating
     assert k.wrench(t + 1_000_000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) == L.R_OK
@@ -170,7 +170,7 @@ def test_no_allocation_per_message():
 def test_compilation_is_off_after_import():
     """A call with other argument types raises instead of compiling a new specialisation on the hot path."""
     rig = RigParams.from_params(rig_params())
-    k = FilterKernel(ContactModel(rig), rig, KernelSettings())
+    k = FilterKernel(ContactModel(rig), rig, KernelSettings.of(EstimatorConfig()))
     with pytest.raises(TypeError):
         k.markers(1, np.zeros((k.n, 3), dtype=np.float32), True)
     X = np.zeros(L.M_SIZE, dtype=np.float32)

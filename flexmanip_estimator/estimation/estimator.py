@@ -1,124 +1,50 @@
-"""The estimator: raw mocap + F/T samples -> δ, μ, τ at each F/T stamp -> λ (eqs. 1-11, 19-20).
+"""The estimator: raw mocap + F/T samples -> the rig's filtered state -> λ at each F/T stamp (eqs. 1-11, 19-20).
 
-One code path for the live node (arrival order) and the bag replay (log-time
-order). Every input is validated here (finite, magnitudes, quaternion norm,
-frame ids, stamps) so that both behave identically; each refusal is a
-:class:`Rejection` with a reason from :data:`REASONS` and is counted.
+One code path for the live node (arrival order) and the bag replay (log-time order). A thin
+facade: every input passes the :class:`~.gate.InputGate` (frame ids, finiteness, magnitudes,
+quaternion norm, marker count and reach from P_C, stamps), then the state path: one call of the
+compiled kernel per message (:mod:`.kernel`: the F/T smoother, the scheduling of mocap corrections
+at t − lag, the constrained-state filter and the model's solve), and an F/T sample becomes an
+:class:`Estimate`. Each refusal is a
+:class:`Rejection` with a reason from :data:`REASONS`, and is counted.
 
-Per F/T sample (``on_wrench``): τ from the handle F/T (:mod:`.wrench`), the
-mocap state aligned to its stamp (:mod:`.timeline`): δ = (R_o, R, a, b),
-μ = (V_o, ω, ȧ, ḃ), then ``ContactModel.solve`` (eqs. 19-20) -> λ in world.
-
-Reasons: ``no_pose``/``no_twist``/``no_markers`` (nothing buffered yet), ``stale_*`` (nearest
-sample more than ``max_input_age`` from the F/T stamp), ``too_old`` (F/T stamp before the
-buffer), ``bad_frame`` (pose/markers frame not frames.world, when the caller passes it; twist
+Reasons: ``no_pose`` (no pose yet), ``stale_pose`` (newest pose more than ``max_input_age`` before
+the F/T stamp), ``too_old`` (F/T stamp before the filter's), ``warming_up`` (the filter's covariance
+above the estimator.warmup_* thresholds), ``awaiting_contact_point`` (contact_point.auto: no tip
+marker yet), ``bad_frame`` (pose/markers frame not frames.world, when the caller passes it; twist
 frame not frames.body/frames.world; wrench frame not estimator.input_ft_frame), ``non_finite``,
-``too_large`` (estimator.*_max limits),
-``bad_quaternion`` (| |q| − 1 | > estimator.quat_norm_tol; else normalised), ``bad_markers``
-(wrong count), ``out_of_order``/``duplicate`` (stamp not after the stream's last; dropped),
-``future_stamp`` (> estimator.future_tolerance ahead of the newest stamp seen, 20 in a row
-are taken as a forward time jump; or ahead of its own stream's last, 3 in a row are a gap in
-it), ``time_reset`` (a stamp more than
-estimator.time_reset_threshold behind its stream's last: buffers and filters reset, the sample kept),
-``out_of_reach`` (a marker beyond the inextensible link's reach or a fit residual above
-estimator.marker_residual_max), ``ill_conditioned`` (ModelError or cond > estimator.cond_max),
-``awaiting_contact_point`` (contact_point.auto still averaging).
-Markers and world-frame twists need the body pose at their own stamp; when it has not
-arrived yet they wait (≤ 64) until it does, or until an F/T sample needs them (then the pose
-is extrapolated, bounded by max_input_age); rejections found then are counted only.
+``too_large`` (estimator.*_max limits), ``bad_quaternion`` (| |q| − 1 | > estimator.quat_norm_tol;
+else normalised), ``bad_markers`` (wrong count), ``out_of_order``/``duplicate`` (stamp not after
+the stream's last; dropped), ``future_stamp`` (> estimator.future_tolerance ahead of the newest stamp
+seen, 20 in a row are taken as a forward time jump; or ahead of its own stream's last, 3 in a row are
+a gap in it), ``time_reset`` (a stamp more than estimator.time_reset_threshold behind its stream's
+last: buffers and filters reset, the sample kept), ``out_of_reach`` (a marker beyond the
+inextensible link's reach from P_C), ``ill_conditioned`` (the model refused the state, or cond > estimator.cond_max).
+The per-sample marker fit is the baseline :class:`flexmanip_estimator.baselines.fit.FitEstimator`.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from flexmanip_estimator.estimation.filters import AccelTrackingFilter, NoiseEstimator, TrackingFilter
-from flexmanip_estimator.estimation.interface import (
-    ESTIMATOR_REASONS,
-    Estimate,
-    FloatArray,
-    Health,
-    Input,
-    InputHealth,
-    Reason,
-    Rejection,
-)
+from flexmanip_estimator.estimation.config import EstimatorConfig
+from flexmanip_estimator.estimation.gate import REASONS, InputGate
+from flexmanip_estimator.estimation.interface import Estimate, FloatArray, Health, Rejection
 from flexmanip_estimator.estimation.kernel import layout as KL  # noqa: N812
 from flexmanip_estimator.estimation.kernel.api import FilterKernel, reason_name
-from flexmanip_estimator.estimation.markers import MarkerFitter
-from flexmanip_estimator.estimation.so3 import quat_to_matrix
-from flexmanip_estimator.estimation.timeline import Timeline
 from flexmanip_estimator.estimation.wrench import WrenchMap
-from flexmanip_estimator.params import flatten, validate
 from flexmanip_estimator.rig import RigParams
 
-REASONS: tuple[Reason, ...] = ESTIMATOR_REASONS
-"""Every reason a :class:`Rejection` of the Estimator can carry (members of the str enum :class:`Reason`)."""
+__all__ = ["REASONS", "Estimate", "Estimator", "EstimatorConfig", "Rejection"]
 
-_INPUTS = ("pose", "twist", "markers", "wrench")
-_AB_DT_REF = 1.0 / 240.0  # marker interval at which estimator.ab_rate_cutoff holds (with ab_noise_ref)
-_WARM_START_NS = 20_000_000  # reuse the previous estimate's link tension if it is at most 20 ms old
-_FUTURE_RESET_COUNT = 20  # consecutive future stamps accepted as a forward time jump
-_STREAM_JUMP_COUNT = 3  # consecutive samples of one input far ahead of its last, taken as a gap in it
-
-
-@dataclass(frozen=True)
-class EstimatorConfig:
-    """The estimator's run-time settings (the ``estimator.*`` group of params.py plus a few contract ones)."""
-
-    max_input_age: float = 0.05
-    frame_world: str = "world"
-    frame_body: str = "body"
-    input_ft_frame: str = "handle_ft"
-    twist_cutoff: float = 10.0
-    ab_rate_cutoff: float = 15.0
-    ab_rate_model: str = "ca"
-    q_eps: float = 1e-3
-    marker_residual_max: float = 5e-3
-    quat_norm_tol: float = 1e-2
-    future_tolerance: float = 0.5
-    time_reset_threshold: float = 1.0
-    position_max: float = 100.0
-    linear_velocity_max: float = 20.0
-    angular_velocity_max: float = 50.0
-    force_max: float = 2000.0
-    torque_max: float = 200.0
-    cond_max: float = 1e10
-    buffer_size: int = 512
-    ab_noise_ref: float = 4e-4
-    lag_pose: float = 0.0
-    lag_twist: float = 0.0
-    lag_markers: float = 0.0
-    state: str = "filter"
-    mocap_lag: float = -1.0
-    mocap_lag_max: float = 0.03
-    warmup_rate_sigma: float = 0.1
-    warmup_angular_sigma: float = 0.15
-    warmup_contact_sigma: float = 1e-3
-    input_smoothing: bool = True
-    contact_point_sigma: float = 5e-4
-
-    @classmethod
-    def from_params(cls, values: Mapping[str, Any]) -> EstimatorConfig:
-        """From a flat (dotted) or nested parameter mapping; unknown names ignored, known ones validated."""
-        flat = flatten(values) if any(isinstance(v, Mapping) for v in values.values()) else dict(values)
-        p = validate(flat, allow_unknown=True)
-        kw: dict[str, Any] = {
-            "max_input_age": p["max_input_age"],
-            "frame_world": p["frames.world"],
-            "frame_body": p["frames.body"],
-            "contact_point_sigma": p["contact_point.sigma"],
-        }
-        for name in cls.__dataclass_fields__:
-            key = "estimator." + name
-            if key in p:
-                kw[name] = p[key]
-        return cls(**kw)
+# Settings the filters' state depends on: a change needs a new Estimator (the node then rebuilds it).
+# twist_cutoff, ab_* are the fit baseline's filters; refused here too, as before it moved out.
+_REBUILD = ("twist_cutoff", "ab_rate_cutoff", "ab_rate_model", "ab_noise_ref", "buffer_size",
+            "frame_world", "frame_body", "input_smoothing", "contact_point_sigma")
 
 
 class Estimator:
@@ -145,353 +71,85 @@ class Estimator:
         self.model = model
         link = model.link
         tension = getattr(link, "hanging_tension", None) if getattr(link, "tension_dependent", False) else None
-        self.fitter = MarkerFitter(link, rig.marker_arclengths, rig.link_root, q_eps=config.q_eps,
-                                   residual_max=config.marker_residual_max, tension=tension)
+        self._co = link.coeffs() if tension is None else link.coeffs(tension)  # the link at rest, for health
         self.wrench_map = WrenchMap(rig.input_ft_position, rig.input_ft_quat)
-        self.timeline = Timeline(config.buffer_size, config.max_input_age)
-        self.timeline.set_lags(config.lag_pose, config.lag_twist, config.lag_markers)
-        self._twist_filter = TrackingFilter(6, config.twist_cutoff) if config.twist_cutoff > 0.0 else None
-        adaptive = config.ab_noise_ref > 0.0 and config.ab_rate_model == "ca"
-        self._ab_filter: TrackingFilter | AccelTrackingFilter = (
-            AccelTrackingFilter(2, config.ab_rate_cutoff, _AB_DT_REF if adaptive else None)
-            if config.ab_rate_model == "ca" else TrackingFilter(2, config.ab_rate_cutoff))
-        self._ab_noise = NoiseEstimator(2, config.ab_noise_ref**2) if adaptive else None
-        try:
-            from flexmanip_estimator.model.errors import ModelError
-
-            # ArithmeticError: ZeroDivisionError / OverflowError / FloatingPointError of a degenerate solve
-            self._model_errors: tuple[type[BaseException], ...] = (
-                ModelError, np.linalg.LinAlgError, ArithmeticError)
-        except ImportError:  # pragma: no cover
-            self._model_errors = (ValueError, np.linalg.LinAlgError, ArithmeticError)
-        self.counters: dict[str, int] = {r: 0 for r in REASONS}
-        for k in _INPUTS:
-            self.counters[k + "_accepted"] = 0
-            self.counters[k + "_rejected"] = 0
-        self._kind = "wrench"  # input being handled (for the per-input rejection counters)
-        self.counters["estimates"] = 0
-        self.counters["pending_dropped"] = 0
-        # rejections of queued samples found later (counted by reason, never returned to a caller)
-        self.counters["deferred_rejections"] = 0
-        # marker samples with every marker occluded (NaN): neither used nor refused, the last fit is held
-        self.counters["markers_occluded"] = 0
-        self._age_ns = round(config.max_input_age * 1e9)
-        self._future_ns = round(config.future_tolerance * 1e9)
-        self._reset_ns = round(config.time_reset_threshold * 1e9)
-        self._no_residual = np.zeros(rig.marker_arclengths.size)
-        self._no_used = np.zeros(rig.marker_arclengths.size, bool)
-        self._no_residual.setflags(write=False)
-        self._no_used.setflags(write=False)
-        self._tip_index = int(np.argmax(rig.marker_arclengths))
-        self._tip_is_marker = abs(float(rig.marker_arclengths[self._tip_index]) - rig.link_length) < 1e-6
-        self._filter_mode = config.state == "filter"
-        self._reach = rig.link_length - np.asarray(rig.marker_arclengths, dtype=float)
-        self._reach_list: list[float] = self._reach.tolist()
-        if self._filter_mode:
-            self._kernel = FilterKernel(model, rig, config)
+        self.gate = InputGate(rig, config, self._on_time_reset)
+        self.counters = self.gate.counters
+        self._kernel = FilterKernel(model, rig, config)
         self._clear_state()
-        self._contact_point: np.ndarray | None = None if rig.contact_point_auto else np.array(rig.contact_point)
-        self._cp_sum = np.zeros(3)
-        self._cp_n = 0
-        self._last_reset: dict[str, Any] | None = None
-        self.time_resets = 0
 
     # ---------------------------------------------------------------- state
     def _clear_state(self) -> None:
-        if self._filter_mode:
-            self._kernel.reset()
-        self.timeline.clear()
-        if self._twist_filter is not None:
-            self._twist_filter.reset()
-        self._ab_filter.reset()
-        if self._ab_noise is not None:
-            self._ab_noise.reset()
-        self.fitter.reset()
-        self._last: dict[str, int | None] = dict.fromkeys(_INPUTS)
-        self._dt: dict[str, float] = dict.fromkeys(_INPUTS, 0.0)
-        self._newest: int | None = None
-        self._future_run = 0
-        self._jump: dict[str, tuple[int, int]] = {}  # input -> (count, stamp) of its run of stamps far ahead of it
-        self._pending: list[tuple[int, str, Any]] = []
+        self._kernel.reset()
         self._alpha_last = 0.0
-        self._last_fit: Any = None
         self._last_solution: tuple[Any, ...] | None = None
-        # Link tension of the previous estimate and its stamp: warm start of the "tensioned" shape's
-        # fixed point (one solve instead of four; the tension moves little in one F/T period).
-        self._tension: tuple[int, float] | None = None
 
-    def _reset(self, stamp_ns: int, why: str) -> None:
-        self._last_reset = {"stamp_ns": stamp_ns, "from_ns": self._newest, "why": why}
+    def _on_time_reset(self) -> None:
+        """The gate saw a time reset: buffers and filters restart, a running tare is cancelled."""
         self._clear_state()
         self.wrench_map.cancel_tare()
-        self.time_resets += 1
-        self.counters["time_reset"] += 1
 
     def _reject(self, stamp_ns: int, reason: str, detail: str = "") -> Rejection:
-        r = Reason(reason)
-        self.counters[r] += 1
-        self.counters[self._kind + "_rejected"] += 1
-        return Rejection(stamp_ns, r, detail, Input(self._kind))
-
-    def _stamp(self, kind: str, t: int) -> Rejection | bool | None:
-        """Stamp checks; returns a Rejection, True (time reset happened, message accepted) or None."""
-        newest = self._newest
-        reset = False
-        own = self._last[kind]
-        if newest is not None:
-            # A jump back is judged against the stream's *own* last stamp: a stream that merely lags the
-            # others (a node's executor draining one subscription late, a bag whose topics are logged with
-            # different delays) must not reset everything, and then lock the leading streams out as
-            # future_stamp (measured in test_robust_node.py: a 1 s skew killed the estimates for good).
-            if own is not None and t < own - self._reset_ns:
-                self._reset(t, f"{kind} stamp jumped back {(own - t) * 1e-9:.3f} s")
-                reset = True
-            elif t > newest + self._future_ns:
-                # A forward jump is confirmed by _FUTURE_RESET_COUNT future stamps in a row only. (Tried and
-                # dropped: "3 inputs agreeing" recovers a restarted publisher in ~1 mocap period instead of
-                # ~20 messages, but the node's stamp-sorted batches put corrupt future stamps of several
-                # inputs next to each other, and those then reset the filters again and again.)
-                self._future_run += 1
-                if self._future_run < _FUTURE_RESET_COUNT:
-                    return self._reject(t, "future_stamp",
-                                        f"{kind} stamp {(t - newest) * 1e-9:.3f} s ahead of the newest seen")
-                self._reset(t, f"{kind} stamps jumped ahead {(t - newest) * 1e-9:.3f} s")
-                reset = True
-        if not reset and own is not None and t > own + self._future_ns:
-            # Ahead of its *own* stream by more than the tolerance, though not of the newest stamp seen
-            # (the node handled other inputs ahead of this one): one such outlier accepted would refuse
-            # the stream's next future_tolerance of samples as out_of_order (measured in
-            # test_robust_node.py: 400 ms of wrenches lost to one corrupt stamp). Taken as the stream
-            # resuming after a gap only when _STREAM_JUMP_COUNT consecutive samples of it agree.
-            n, t_prev = self._jump.get(kind, (0, 0))
-            n = n + 1 if 0 < t - t_prev <= self._future_ns else 1
-            if n < _STREAM_JUMP_COUNT:
-                self._jump[kind] = (n, t)
-                return self._reject(t, "future_stamp",
-                                    f"{kind} stamp {(t - own) * 1e-9:.3f} s ahead of the stream's last")
-        if self._jump:
-            self._jump.pop(kind, None)
-        if not reset:
-            last = self._last[kind]
-            if last is not None and t <= last:
-                if t == last:
-                    return self._reject(t, "duplicate", f"{kind} stamp repeated")
-                return self._reject(t, "out_of_order", f"{kind} stamp {(last - t) * 1e-6:.3f} ms older than last")
-        self._future_run = 0
-        last = self._last[kind]
-        if last is not None:
-            dt = (t - last) * 1e-9
-            d = self._dt[kind]  # running mean interval; a gap counts at most 4 intervals
-            self._dt[kind] = dt if d == 0.0 else d + 0.05 * (min(dt, 4.0 * d) - d)
-        self._last[kind] = t
-        if self._newest is None or t > self._newest:
-            self._newest = t
-        return True if reset else None
-
-    def _reset_rejection(self, t: int) -> Rejection:
-        d = self._last_reset or {}
-        return Rejection(t, Reason.TIME_RESET, f"buffers and filters reset ({d.get('why', '')}); sample kept",
-                         Input(self._kind))
+        return self.gate.reject(stamp_ns, reason, detail, "wrench")
 
     # ---------------------------------------------------------------- inputs
-    def on_pose(self, stamp_ns: int, position: np.ndarray, quat: np.ndarray,
+    def on_pose(self, stamp_ns: int, position: FloatArray, quat: FloatArray,
                 frame_id: str | None = None) -> Rejection | None:
         """Body pose in world (R_o, quaternion x y z w body -> world) at its capture stamp.
 
         ``frame_id`` (the message's header.frame_id; None: not checked) must be frames.world.
         """
-        self._kind = "pose"
-        t = int(stamp_ns)
-        if frame_id is not None and frame_id != self.config.frame_world:
-            return self._reject(t, "bad_frame", f"pose frame_id {frame_id!r}, expected {self.config.frame_world!r}")
-        p = np.asarray(position, dtype=float).reshape(3)
-        q = np.asarray(quat, dtype=float).reshape(4)
-        # checks on Python floats: a few numpy reductions on 3-4 numbers cost more than the rest of the call
-        x, y, z = pl = p.tolist()
-        ql = q.tolist()
-        if not math.isfinite(x + y + z + ql[0] + ql[1] + ql[2] + ql[3]) and not all(
-                math.isfinite(v) for v in (*pl, *ql)):  # (a finite sum overflowing is no NaN: too_large below)
-            return self._reject(t, "non_finite", "pose")
-        # element bounds first: the squared norms below then cannot overflow (no RuntimeWarning for 1e300)
-        pm = self.config.position_max
-        if max(abs(x), abs(y), abs(z)) > pm or x * x + y * y + z * z > pm**2:
-            return self._reject(t, "too_large", f"|position| {float(np.hypot.reduce(p)):.3g} m")
-        qmax = max(abs(v) for v in ql)
-        if qmax > 2.0:
-            return self._reject(t, "bad_quaternion", f"|q| >= {qmax:.6g}")
-        nq = math.sqrt(ql[0] * ql[0] + ql[1] * ql[1] + ql[2] * ql[2] + ql[3] * ql[3])
-        if abs(nq - 1.0) > self.config.quat_norm_tol:
-            return self._reject(t, "bad_quaternion", f"|q| = {nq:.6g}")
-        s = self._stamp("pose", t)
-        if isinstance(s, Rejection):
-            return s
-        if self._filter_mode:
-            self._kernel.pose(t, x, y, z, ql[0], ql[1], ql[2], ql[3], nq)
-            self.counters["pose_accepted"] += 1
-            return self._reset_rejection(t) if s is True else None
-        self.timeline.push_pose(t, p, q / nq)
+        g = self.gate.check_pose(stamp_ns, position, quat, frame_id)
+        if isinstance(g, Rejection):
+            return g
+        q = g.quat
+        p = g.position
+        self._kernel.pose(g.t, p[0], p[1], p[2], q[0], q[1], q[2], q[3], 1.0)
         self.counters["pose_accepted"] += 1
-        self._process_pending(t, extrapolate=False)
-        return self._reset_rejection(t) if s is True else None
+        return self.gate.reset_rejection(g.t, "pose") if g.reset else None
 
-    def on_twist(self, stamp_ns: int, frame_id: str, linear: np.ndarray, angular: np.ndarray) -> Rejection | None:
+    def on_twist(self, stamp_ns: int, frame_id: str, linear: FloatArray, angular: FloatArray) -> Rejection | None:
         """Body twist; ``frame_id`` body -> (V_o, ω) body axes; world -> (Ṙ_o, ω) world axes (contract)."""
-        self._kind = "twist"
-        t = int(stamp_ns)
-        v = np.asarray(linear, dtype=float).reshape(3)
-        w = np.asarray(angular, dtype=float).reshape(3)
-        if frame_id == self.config.frame_body:
-            world = False
-        elif frame_id == self.config.frame_world:
-            world = True
-        else:
-            return self._reject(t, "bad_frame", f"twist frame_id {frame_id!r}")
-        if not (np.isfinite(v).all() and np.isfinite(w).all()):
-            return self._reject(t, "non_finite", "twist")
-        vm, wm = self.config.linear_velocity_max, self.config.angular_velocity_max
-        if (float(np.abs(v).max()) > vm or float(np.abs(w).max()) > wm
-                or v @ v > vm**2 or w @ w > wm**2):
-            return self._reject(t, "too_large",
-                                f"twist |v| {float(np.hypot.reduce(v)):.3g}, |w| {float(np.hypot.reduce(w)):.3g}")
-        s = self._stamp("twist", t)
-        if isinstance(s, Rejection):
-            return s
-        if self._filter_mode:
-            self._kernel.twist(t, world, v, w)
-            self.counters["twist_accepted"] += 1
-        elif world:
-            self._defer_or_run(t, "twist", np.concatenate((v, w)))
-        else:
-            self._ingest_twist(t, v, w)
-        return self._reset_rejection(t) if s is True else None
+        g = self.gate.check_twist(stamp_ns, frame_id, linear, angular)
+        if isinstance(g, Rejection):
+            return g
+        self._kernel.twist(g.t, g.world, g.linear, g.angular)
+        self.counters["twist_accepted"] += 1
+        return self.gate.reset_rejection(g.t, "twist") if g.reset else None
 
-    def on_markers(self, stamp_ns: int, points: np.ndarray, frame_id: str | None = None) -> Rejection | None:
+    def on_markers(self, stamp_ns: int, points: FloatArray, frame_id: str | None = None) -> Rejection | None:
         """Link markers in world, ``points[i]`` at ``markers.arclengths[i]``; NaN rows = occluded.
 
         ``frame_id`` (the message's header.frame_id; None: not checked) must be frames.world.
         """
-        self._kind = "markers"
-        t = int(stamp_ns)
-        if frame_id is not None and frame_id != self.config.frame_world:
-            return self._reject(t, "bad_frame",
-                                f"markers frame_id {frame_id!r}, expected {self.config.frame_world!r}")
-        P = np.asarray(points, dtype=float)
-        n = self.rig.marker_arclengths.size
-        if P.shape != (n, 3):
-            return self._reject(t, "bad_markers", f"expected ({n}, 3) marker positions, got {P.shape}")
-        rows = P.tolist()  # checks on Python floats (a handful of markers: numpy's per-call cost dominates)
-        visible: list[int] = []
-        big = 0.0
-        for i, (a, b, c) in enumerate(rows):
-            if math.isinf(a) or math.isinf(b) or math.isinf(c):
-                return self._reject(t, "non_finite", "marker position is infinite")
-            if not (math.isnan(a) or math.isnan(b) or math.isnan(c)):  # visible (a NaN row is occluded)
-                visible.append(i)
-                big = max(big, abs(a), abs(b), abs(c))
-        if visible and big > self.config.position_max:
-            return self._reject(t, "too_large", "marker position")
-        s = self._stamp("markers", t)
-        if isinstance(s, Rejection):
-            return s
-        if self._filter_mode:
-            # the tip is pinned at P_C: a marker at arclength s is at most L - s from it (any pose)
-            cp = self.contact_point
-            if cp is not None and visible:
-                cx, cy, cz = cp.tolist()
-                reach = self._reach_list
-                over, i = max((math.sqrt((rows[k][0] - cx) ** 2 + (rows[k][1] - cy) ** 2 + (rows[k][2] - cz) ** 2)
-                               - reach[k], k) for k in visible)
-                if over > self.config.marker_residual_max:
-                    return self._reject(t, "out_of_reach",
-                                        f"marker {i} is {over * 1e3:.1f} mm beyond the link's reach from P_C")
-            self._kernel.markers(t, np.ascontiguousarray(P, dtype=np.float64), bool(visible))
-            self.counters["markers_accepted" if visible else "markers_occluded"] += 1
-            return self._reset_rejection(t) if s is True else None
-        r = self._defer_or_run(t, "markers", P)
-        if s is True:
-            return self._reset_rejection(t)
-        return r
+        # P_C read after the stamp check: a time reset there moves it back to the prior
+        g = self.gate.check_markers(stamp_ns, points, frame_id, lambda: self.contact_point)
+        if isinstance(g, Rejection):
+            return g
+        self._kernel.markers(g.t, np.ascontiguousarray(g.points, dtype=np.float64), bool(g.visible))
+        self.counters["markers_accepted" if g.visible else "markers_occluded"] += 1
+        return self.gate.reset_rejection(g.t, "markers") if g.reset else None
 
-    def on_wrench(self, stamp_ns: int, frame_id: str, force: np.ndarray, torque: np.ndarray) -> Estimate | Rejection:
+    def on_wrench(self, stamp_ns: int, frame_id: str, force: FloatArray, torque: FloatArray) -> Estimate | Rejection:
         """Handle F/T sample (sensor frame) -> λ at its stamp, or why not."""
-        self._kind = "wrench"
-        t = int(stamp_ns)
-        cfg = self.config
-        if frame_id != cfg.input_ft_frame:
-            return self._reject(t, "bad_frame", f"wrench frame_id {frame_id!r}, expected {cfg.input_ft_frame!r}")
-        f = np.asarray(force, dtype=float).reshape(3)
-        m = np.asarray(torque, dtype=float).reshape(3)
-        fx, fy, fz = f.tolist()
-        mx, my, mz = m.tolist()
-        ff = fx * fx + fy * fy + fz * fz
-        mm = mx * mx + my * my + mz * mz
-        if not (math.isfinite(fx + fy + fz + mx + my + mz) and math.isfinite(ff + mm)):
-            if not (np.isfinite(f).all() and np.isfinite(m).all()):
-                return self._reject(t, "non_finite", "wrench")
-            return self._reject(t, "too_large", "wrench overflows")
-        if ff > cfg.force_max**2 or mm > cfg.torque_max**2:
-            return self._reject(t, "too_large", f"|F| {math.sqrt(ff):.3g} N, |M| {math.sqrt(mm):.3g} N m")
-        s = self._stamp("wrench", t)
-        if isinstance(s, Rejection):
-            return s
+        g = self.gate.check_wrench(stamp_ns, frame_id, force, torque)
+        if isinstance(g, Rejection):
+            return g
+        t = g.t
         self.counters["wrench_accepted"] += 1
-        if s is True:
-            return self._reset_rejection(t)
+        if g.reset:
+            return self.gate.reset_rejection(t, "wrench")
         wm = self.wrench_map
         if wm.tare_state in ("armed", "running"):
-            wm.accumulate(t, f, m)
-        if self._filter_mode:
-            return self._wrench_filtered(t, [fx, fy, fz, mx, my, mz])
-        tau = wm.tau((fx, fy, fz), (mx, my, mz))
-        if self._pending:
-            self._process_pending(t, extrapolate=True)
-        if self._contact_point is None:
-            return self._reject(t, "awaiting_contact_point", f"{self._cp_n}/{self.rig.contact_point_auto_samples}")
-        tl = self.timeline
-        reason, pos, quat = tl.pose_at(t)
-        if reason:
-            return self._reject(t, reason, "pose")
-        reason, tw = tl.twist_at(t)
-        if reason:
-            return self._reject(t, reason, "twist")
-        reason, md = tl.modes_at(t)
-        if reason:
-            return self._reject(t, reason, "markers")
-        assert pos is not None and quat is not None and tw is not None and md is not None
-        R = quat_to_matrix(quat)
-        ab = md[:2]  # md is a fresh array: views, no copies needed
-        ab_dot = md[2:]
-        try:
-            warm = self._tension
-            tension = warm[1] if warm is not None and 0 < t - warm[0] <= _WARM_START_NS else None
-            sol = self.model.solve(R, tw[:3], tw[3:], ab, ab_dot, tau, tension=tension)
-        except self._model_errors as exc:
-            return self._reject(t, "ill_conditioned", f"model: {exc}")
-        lam = np.asarray(sol.lam, dtype=float)
-        cond = float(sol.cond)
-        if not np.isfinite(lam).all():
-            return self._reject(t, "non_finite", "model returned a non-finite lambda")
-        if not cond <= cfg.cond_max:
-            return self._reject(t, "ill_conditioned", f"cond {cond:.3g}")
-        q = math.hypot(ab[0], ab[1])
-        defined = q >= cfg.q_eps
-        if defined:
-            self._alpha_last = math.atan2(ab[1], ab[0])
-        fit = self._last_fit
-        if fit is not None:
-            res, used = fit.residual, fit.used  # read-only, one pair per marker sample
-        else:
-            res, used = self._no_residual, self._no_used
-        self._last_solution = (cond, q, self._alpha_last, defined, t, R, pos, ab)
-        self._tension = (t, float(sol.tension))
-        self.counters["estimates"] += 1
-        return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab, ab_dot, tau, used)
+            wm.accumulate(t, g.force, g.torque)
+        return self._estimate(t, g.floats)
 
-    def _wrench_filtered(self, t: int, raw: list[float]) -> Estimate | Rejection:
-        """The state filter at the F/T stamp: one kernel call (estimation/kernel/fusion.py).
+    def _estimate(self, t: int, raw: list[float]) -> Estimate | Rejection:
+        """The state filter at the F/T stamp: one kernel call (``kernel/fusion.py: k_wrench``).
 
-        ``raw``: the sensor's (force, torque), 6 floats. During a tare the model is driven by the sensor's
-        deviation from the tare's running mean (the handle is released), see ``k_wrench``.
+        ``raw``: the sensor's (force, torque), 6 floats. A tare means the handle is released: the model is
+        then driven by the sensor's deviation from the tare's running mean (the kernel's reference), not by
+        the bias being measured.
         """
         wm = self.wrench_map
         mean = wm.running_mean()
@@ -500,11 +158,8 @@ class Estimator:
         kn.set_tare(bias, bias if mean is None else mean)
         code = kn.wrench(t, raw[0], raw[1], raw[2], raw[3], raw[4], raw[5])
         if code != KL.R_OK:
-            detail = "model" if code == KL.R_ILL else "state filter"
-            return self._reject(t, reason_name(code), detail)
+            return self._reject(t, reason_name(code), "model" if code == KL.R_ILL else "state filter")
         F = kn.F
-        lam = F[KL.F_OUT_LAM:KL.F_OUT_LAM + 3].copy()
-        cond = float(F[KL.F_OUT_COND])
         x0 = KL.F_OUT_X
         ab = F[x0 + KL.M_AB:x0 + KL.M_AB + 2].copy()
         q = math.hypot(ab[0], ab[1])
@@ -513,118 +168,27 @@ class Estimator:
             self._alpha_last = math.atan2(ab[1], ab[0])
         res, used = kn.last_markers()
         R = F[x0 + KL.M_R:x0 + KL.M_R + 9].reshape(3, 3).copy()
-        pos = F[KL.F_OUT_POS:KL.F_OUT_POS + 3].copy()
-        tau = F[KL.F_OUT_TAU:KL.F_OUT_TAU + 6].copy()
+        pos = F[KL.F_OUT_POS:KL.F_OUT_POS + 3].copy()  # R_o from the constraint (eq. 11)
+        cond = float(F[KL.F_OUT_COND])
         self._last_solution = (cond, q, self._alpha_last, defined, t, R, pos, ab)
         self.counters["estimates"] += 1
-        return Estimate(t, lam, q, self._alpha_last, defined, cond, res, ab,
-                        F[x0 + KL.M_ABD:x0 + KL.M_ABD + 2].copy(), tau, used, body_rotation=R, body_position=pos)
+        return Estimate(t, F[KL.F_OUT_LAM:KL.F_OUT_LAM + 3].copy(), q, self._alpha_last, defined, cond, res, ab,
+                        F[x0 + KL.M_ABD:x0 + KL.M_ABD + 2].copy(), F[KL.F_OUT_TAU:KL.F_OUT_TAU + 6].copy(), used,
+                        body_rotation=R, body_position=pos)
 
     def reset(self) -> None:
         """Drop every buffered sample and filter state (e.g. on a clock jump seen by the node); keeps the tare."""
-        self._reset(self._newest or 0, "reset() called")
+        self.gate.reset(self.gate.newest or 0, "reset() called")
 
     def tare(self, window_s: float) -> None:
         """Average the raw input F/T (sensor frame) over the next ``window_s`` s; subtract it afterwards."""
         self.wrench_map.tare(window_s)
 
-    # ---------------------------------------------------------------- internals
-    def _defer_or_run(self, t: int, kind: str, payload: np.ndarray) -> Rejection | None:
-        """Run now if the body pose at ``t`` is known (bracketed), else queue until it is."""
-        newest_pose = self.timeline.pose.newest_ns
-        if newest_pose is not None and t <= newest_pose:
-            self._process_pending(newest_pose, extrapolate=False)
-            return self._run_deferred(t, kind, payload)
-        self._pending.append((t, kind, payload))
-        if len(self._pending) > 64:
-            self._pending.pop(0)
-            self.counters["pending_dropped"] += 1
-        return None
-
-    def _process_pending(self, t_limit: int, *, extrapolate: bool) -> None:
-        if not self._pending:
-            return
-        newest_pose = self.timeline.pose.newest_ns
-        if newest_pose is None:
-            return
-        limit = t_limit if extrapolate else newest_pose
-        lags = self.timeline.lag_ns
-        keep = []
-        for item in self._pending:
-            # At an F/T stamp, a deferred sample is only forced through (pose extrapolated) once it is
-            # older than its stream's alignment lag, so the result does not depend on arrival order.
-            lag = (lags[1] if item[1] == "twist" else lags[2]) if extrapolate else 0
-            if item[0] <= limit - lag:
-                if self._run_deferred(item[0], item[1], item[2]) is not None:
-                    self.counters["deferred_rejections"] += 1
-            else:
-                keep.append(item)
-        self._pending = keep
-
-    def _run_deferred(self, t: int, kind: str, payload: np.ndarray) -> Rejection | None:
-        outer, self._kind = self._kind, kind
-        try:
-            return self._run_deferred_inner(t, kind, payload)
-        finally:
-            self._kind = outer
-
-    def _run_deferred_inner(self, t: int, kind: str, payload: np.ndarray) -> Rejection | None:
-        reason, pos, quat = self.timeline.pose_at(t, lagged=False)
-        if reason:
-            return self._reject(t, reason, f"{kind}: no body pose at its stamp")
-        assert pos is not None and quat is not None
-        R = quat_to_matrix(quat)
-        if kind == "twist":
-            self._ingest_twist(t, R.T @ payload[:3], R.T @ payload[3:])
-            return None
-        return self._ingest_markers(t, payload, pos, R)
-
-    def _ingest_twist(self, t: int, v: np.ndarray, w: np.ndarray) -> None:
-        z = np.concatenate((v, w))
-        rate = None
-        if self._twist_filter is not None:
-            z, rate = self._twist_filter.update(t, z)
-        if self.timeline.twist.n and t <= self.timeline.twist.t[self.timeline.twist.head]:
-            return
-        self.timeline.push_twist(t, z, rate)
-        self.counters["twist_accepted"] += 1
-
-    def _ingest_markers(self, t: int, P: np.ndarray, pos: np.ndarray, R: np.ndarray) -> Rejection | None:
-        if not np.isfinite(P).any():
-            self.counters["markers_occluded"] += 1
-            return None  # all occluded: the last fit is held (stale after max_input_age)
-        fit = self.fitter.fit_world(P, pos, R)
-        if not fit.ok:
-            if fit.reason == "no_markers":
-                return None
-            return self._reject(t, fit.reason if fit.reason in REASONS else "bad_markers", fit.detail)
-        ring = self.timeline.modes
-        if ring.n and t <= ring.t[ring.head]:
-            return None
-        if self._ab_noise is not None:
-            var = self._ab_noise.update(t, fit.ab)
-            self._ab_filter.set_noise_var(var / self.config.ab_noise_ref**2)  # type: ignore[union-attr]
-        _, ab_dot = self._ab_filter.update(t, fit.ab)
-        ring.push(t, (fit.ab[0], fit.ab[1], ab_dot[0], ab_dot[1]))
-        fit.residual.setflags(write=False)
-        fit.used.setflags(write=False)
-        self._last_fit = fit
-        self.counters["markers_accepted"] += 1
-        if self._contact_point is None:
-            tip = P[self._tip_index] if self._tip_is_marker and fit.used[self._tip_index] else fit.tip_world
-            self._cp_sum += tip
-            self._cp_n += 1
-            if self._cp_n >= self.rig.contact_point_auto_samples:
-                self._contact_point = self._cp_sum / self._cp_n
-        return None
-
     # ---------------------------------------------------------------- health
     @property
     def contact_point(self) -> np.ndarray | None:
-        """P_C in world (eq. 7), or None while ``contact_point.auto`` is still averaging."""
-        if self._filter_mode:
-            return self._kernel.contact_point
-        return None if self._contact_point is None else self._contact_point.copy()
+        """P_C in world (eq. 7): the filter's, else the prior; None while ``contact_point.auto`` has none yet."""
+        return self._kernel.contact_point
 
     @property
     def tare_bias(self) -> FloatArray:
@@ -635,18 +199,11 @@ class Estimator:
         """Cheap snapshot for /diagnostics (:class:`Health`; also readable as the flat mapping of ``Health.flat``).
 
         Per input (pose, twist, markers, wrench): last stamp, age behind the newest stamp seen (any
-        input), rate; of the last estimate: cond, q, α, alpha_defined; of the last accepted fit:
+        input), rate; of the last estimate: cond, q, α, alpha_defined; of the last marker correction:
         marker_residual, markers_used; ``constraint_error`` (|Ω| of eq. 11 at the last estimate, m);
-        ``contact_point``; the tare; time resets, the last reset, pending samples, counters.
+        ``contact_point``; the tare; time resets, the last reset, counters; the filter's ``filter.*``.
         """
-        newest = self._newest
-        inputs = {}
-        for k in _INPUTS:
-            last = self._last[k]
-            dt = self._dt[k]
-            inputs[Input(k)] = InputHealth(last, None if last is None or newest is None else (newest - last) * 1e-9,
-                                           1.0 / dt if dt > 0.0 else 0.0)
-        fit = self._last_fit
+        gate = self.gate
         sol = self._last_solution
         constraint_error = None
         cond = q = alpha = defined = None
@@ -654,50 +211,35 @@ class Estimator:
             cond, q, alpha, defined, _, R, pos, ab = sol
             cp = self.contact_point
             if cp is not None:
-                tip_b = self.model.link.tip_position(self.fitter.co, ab)
+                tip_b = self.model.link.tip_position(self._co, ab)
                 constraint_error = float(np.linalg.norm(R @ tip_b + pos - cp))
         wm = self.wrench_map
-        residual = None if fit is None else fit.residual.tolist()
-        used = None if fit is None else fit.used.tolist()
-        extra: dict[str, Any] = {}
-        if self._filter_mode:
-            kn = self._kernel
-            extra = kn.health()
-            res_k, used_k = kn.last_markers()
-            if used_k.any():
-                residual, used = res_k.tolist(), used_k.tolist()
+        kn = self._kernel
+        residual = used = None
+        res_k, used_k = kn.last_markers()
+        if used_k.any():
+            residual, used = res_k.tolist(), used_k.tolist()
         cp_now = self.contact_point
         return Health(
-            newest_stamp_ns=newest, inputs=inputs, last_cond=cond, last_q=q, last_alpha=alpha, alpha_defined=defined,
-            marker_residual=residual, markers_used=used, constraint_error=constraint_error,
-            contact_point=None if cp_now is None else cp_now.tolist(),
-            contact_point_samples=self._cp_n, tare_state=wm.tare_state, tare_bias=wm.bias.tolist(),
-            tare_samples=wm.tare_samples, time_resets=self.time_resets, last_reset=self._last_reset,
-            pending=len(self._pending), counters=dict(self.counters), filter=extra)
+            newest_stamp_ns=gate.newest, inputs=gate.inputs_health(), last_cond=cond, last_q=q, last_alpha=alpha,
+            alpha_defined=defined, marker_residual=residual, markers_used=used, constraint_error=constraint_error,
+            contact_point=None if cp_now is None else cp_now.tolist(), contact_point_samples=0,
+            tare_state=wm.tare_state, tare_bias=wm.bias.tolist(), tare_samples=wm.tare_samples,
+            time_resets=gate.time_resets, last_reset=gate.last_reset, pending=0, counters=dict(self.counters),
+            filter=kn.health())
 
     def reconfigure(self, config: EstimatorConfig | Mapping[str, Any]) -> bool:
         """Apply new settings in place if they leave buffers, filters and the tare valid; False if not.
 
-        Limits, thresholds, ``input_ft_frame``, ``q_eps``, ``marker_residual_max``, the alignment lags and
-        ``max_input_age`` (and for the state filter ``mocap_lag*``, ``warmup_*``) take effect from the next
-        sample, nothing reset. A change of the filters (``twist_cutoff``, ``ab_rate_cutoff``,
-        ``ab_rate_model``, ``ab_noise_ref``, ``state``, ``input_smoothing``), ``buffer_size`` or the frames
-        needs a new Estimator: nothing is applied and False is returned.
+        Limits, thresholds, ``input_ft_frame``, ``q_eps``, ``max_input_age``, ``mocap_lag*`` and
+        ``warmup_*`` take effect from the next sample, nothing reset. A change of :data:`_REBUILD`
+        (the filters, ``buffer_size``, the frames) needs a new Estimator: nothing is applied, False.
         """
         if not isinstance(config, EstimatorConfig):
             config = EstimatorConfig.from_params(config)
-        rebuild = ("twist_cutoff", "ab_rate_cutoff", "ab_rate_model", "ab_noise_ref", "buffer_size",
-                   "frame_world", "frame_body", "state", "input_smoothing", "contact_point_sigma")
-        if any(getattr(config, f) != getattr(self.config, f) for f in rebuild):
+        if any(getattr(config, f) != getattr(self.config, f) for f in _REBUILD):
             return False
         self.config = config
-        self.fitter.q_eps = float(config.q_eps)
-        self.fitter.residual_max = float(config.marker_residual_max)
-        self.timeline.max_age_ns = round(config.max_input_age * 1e9)
-        self.timeline.set_lags(config.lag_pose, config.lag_twist, config.lag_markers)
-        self._age_ns = round(config.max_input_age * 1e9)
-        self._future_ns = round(config.future_tolerance * 1e9)
-        self._reset_ns = round(config.time_reset_threshold * 1e9)
-        if self._filter_mode:
-            self._kernel.configure(config)
+        self.gate.configure(config)
+        self._kernel.configure(config)
         return True

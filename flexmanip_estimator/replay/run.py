@@ -1,9 +1,9 @@
 """Offline replay run: a bag -> the node's Estimator (and the naive baseline) -> :class:`ReplayData`.
 
 The messages are fed in log-time order through the same functions as in the node: the bag's CDR
-bytes are read by :func:`flexmanip_estimator.feed.convert_any` (the node's ``raw=True`` path;
+bytes are read by :func:`flexmanip_estimator.io.feed.convert_any` (the node's ``raw=True`` path;
 rosbags' deserializer is the fallback for anything that is not plain CDR) and handed over by
-:func:`flexmanip_estimator.feed.dispatch`; ``tare`` as the node's ``~/tare``.
+:func:`flexmanip_estimator.io.feed.dispatch`; ``tare`` as the node's ``~/tare``.
 The measured and true contact wrenches are only collected; they never reach an estimator. No ROS import here.
 
 Tare: the bundled bags start hands-off with a constant bias on the input F/T.
@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from flexmanip_estimator.convert import MessageError
 from flexmanip_estimator.estimation.interface import ContactEstimator, Input, Reason, Rejection
-from flexmanip_estimator.feed import convert_any, dispatch
+from flexmanip_estimator.io.convert import MessageError
+from flexmanip_estimator.io.feed import convert_any, dispatch
 from flexmanip_estimator.replay.bag import REQUIRED_ROLES, BagReader, role_topics
 from flexmanip_estimator.replay.progress import Progress
 from flexmanip_estimator.replay.types import ReplayData, ReplayError, Series, Track
@@ -56,12 +56,24 @@ def make_baseline(rig: RigParams, params: Mapping[str, Any], **kw: Any) -> Conta
     return NaiveEstimator(rig, params, **kw)
 
 
+def make_fit(rig: RigParams, params: Mapping[str, Any]) -> ContactEstimator:
+    """The per-sample marker fit baseline (:mod:`flexmanip_estimator.baselines.fit`)."""
+    from flexmanip_estimator.baselines.fit import FitEstimator
+
+    try:
+        return FitEstimator(rig, params)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise ReplayError(f"bad params for the fit baseline: {' '.join(str(exc).split())}") from None
+
+
 def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str = "",
                tare_window_s: float = 0.5, until_s: float | None = None,
                estimators: Mapping[str, ContactEstimator] | None = None, baseline: bool = True,
                baseline_kw: Mapping[str, Any] | None = None, measured_topic: str | None = None,
-               truth_topic: str | None = None, progress: bool = False) -> ReplayData:
-    """Replay ``bag`` through the Estimator (``model``) and the naive baseline (``naive``).
+               truth_topic: str | None = None, progress: bool = False, fit: bool = False) -> ReplayData:
+    """Replay ``bag`` through the Estimator (``model``), the naive baseline (``naive``), the fit baseline (``fit``).
+
+    ``baseline`` / ``fit``: whether to run the naive / the per-sample marker fit baseline.
 
     ``estimators`` overrides the set (name -> object with the on_* interface).
     ``until_s`` stops after that many seconds of log time from the bag start.
@@ -73,10 +85,12 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
         estimators = {"model": make_estimator(rig, params)}
         if baseline:
             estimators = {**estimators, "naive": make_baseline(rig, params, **dict(baseline_kw or {}))}
+        if fit:
+            estimators = {**estimators, "fit": make_fit(rig, params)}
     tracks = {name: Track(name) for name in estimators}
     ests = list(estimators.items())
     topics = role_topics(params, measured_topic, truth_topic)
-    from flexmanip_estimator.estimation.so3 import quat_to_matrix  # closed form, cheaper than scipy per call
+    from flexmanip_estimator.model.rotations import unit_quat_to_matrix  # closed form, cheaper than scipy per call
 
     with BagReader(bag, topics) as reader:
         info = reader.info(REQUIRED_ROLES)
@@ -141,7 +155,7 @@ def run_replay(bag: str | Path, params: Mapping[str, Any], *, params_path: str =
                     quat = np.asarray(c[3], dtype=float)
                     n = float(np.linalg.norm(quat))
                     if 0.5 < n < 1.5:  # a bad quaternion is the estimator's business; keep the last R
-                        R = quat_to_matrix(quat / n)
+                        R = unit_quat_to_matrix(quat / n)
             else:
                 ser = measured if role == "measured" else truth
                 assert ser is not None

@@ -18,24 +18,24 @@ from flexmanip_estimator.estimation.kernel.filter import sigma as _sigma
 from flexmanip_estimator.estimation.kernel.filter import wk_size
 from flexmanip_estimator.estimation.kernel.fusion import e_markers, e_pose, e_reset, e_twist, e_wrench, sigmas
 from flexmanip_estimator.estimation.kernel.model_data import model_arrays
-from flexmanip_estimator.estimation.so3 import quat_to_matrix
+from flexmanip_estimator.model.rotations import unit_quat_to_matrix
 
 REASONS = L.REASON_NAMES
 
 
 @dataclass(frozen=True)
 class KernelSettings:
-    """What the kernel reads of the estimator's settings (``estimator.*``, ``contact_point.*``, the rig)."""
+    """What the kernel reads of the estimator's settings (an :class:`~..config.EstimatorConfig`'s fields)."""
 
-    max_input_age: float = 0.05
-    mocap_lag: float = -1.0
-    mocap_lag_max: float = 0.03
-    warmup_rate_sigma: float = 0.1
-    warmup_angular_sigma: float = 0.15
-    warmup_contact_sigma: float = 1e-3
-    contact_point_sigma: float = 5e-4
-    cond_max: float = 1e10
-    input_smoothing: bool = True
+    max_input_age: float
+    mocap_lag: float
+    mocap_lag_max: float
+    warmup_rate_sigma: float
+    warmup_angular_sigma: float
+    warmup_contact_sigma: float
+    contact_point_sigma: float
+    cond_max: float
+    input_smoothing: bool
 
     @classmethod
     def of(cls, config: Any) -> KernelSettings:
@@ -81,7 +81,7 @@ class FilterKernel:
         self.USED: NDArray[np.int64] = self.S[L.S_USED]
         CF, CI = self.S[L.S_CF], self.S[L.S_CI]
         CF[L.CF_LINK_LENGTH] = float(rig.link_length)
-        CF[L.CF_RS:L.CF_RS + 9] = quat_to_matrix(np.asarray(rig.input_ft_quat, dtype=float)).ravel()
+        CF[L.CF_RS:L.CF_RS + 9] = unit_quat_to_matrix(np.asarray(rig.input_ft_quat, dtype=float)).ravel()
         CF[L.CF_RPOS:L.CF_RPOS + 3] = np.asarray(rig.input_ft_position, dtype=float)
         CF[L.CF_PC_GIVEN:L.CF_PC_GIVEN + 3] = np.asarray(rig.contact_point, dtype=float)
         CF[L.CF_L_INIT] = link.length + link.root_z
