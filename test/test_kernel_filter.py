@@ -13,6 +13,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 from synthetic_rig import rig_params
 
+from flexmanip_estimator.estimation.config import EstimatorConfig
 from flexmanip_estimator.estimation.kernel import layout as L
 from flexmanip_estimator.estimation.kernel.api import FilterKernel, KernelSettings
 from flexmanip_estimator.estimation.kernel.filter import marker_model, pose_model, retract, step_mean
