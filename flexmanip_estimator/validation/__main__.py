@@ -21,7 +21,7 @@ from typing import Any
 
 import yaml
 
-from flexmanip_estimator.validation import family, score
+from flexmanip_estimator.validation import family, record, score
 
 SETS = ("dev", "heldout", "all", "static")
 
@@ -96,6 +96,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("validation: nothing selected", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
+    started = record.provenance()      # the code measured: taken before the run, not when it ends
     records: dict[str, dict[str, Any]] = {}
     jobs = max(1, min(a.jobs, len(draws), os.cpu_count() or 1))
     opts = {"cache": a.cache, "variants": variants, "overrides": overrides, "generate_only": a.generate_only,
@@ -129,7 +130,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(text)
     tag = "_".join(a.sets)
     json_path = a.json or f"out/validate_{tag}.json"
-    score.write_json(json_path, {"sets": a.sets, "seed": a.seed, "variants": variants, "overrides": overrides,
+    score.write_json(json_path, {**started, "sets": a.sets, "seed": a.seed, "variants": variants, "overrides": overrides,
                                  "wall_seconds": wall, "records": ordered,
                                  "distribution": {v: score.distribution(ordered, v) for v in variants}})
     if a.markdown:
