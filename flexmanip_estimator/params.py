@@ -150,6 +150,11 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     # --- frames and topics ------------------------------------------------
     _p("frames.world", "world", "str", "", "frame_id of the world (inertial) frame"),
     _p("frames.body", "body", "str", "", "frame_id of the body-fixed frame"),
+    _p("output_frame", "world", "str", "",
+       "axes of the published estimate: world (frame_id frames.world) or body (frame_id frames.body, lambda "
+       "rotated into body axes by the estimator's own body rotation at the wrench's stamp; needs "
+       "estimator.state: filter). ~/contact_state, ~/visualization and the replay stay in world",
+       choices=("world", "body")),
     _p("topics.body_pose", "/flexmanip/body/pose", "str", "", "geometry_msgs/PoseStamped of body in world"),
     _p("topics.body_twist", "/flexmanip/body/twist", "str", "", "geometry_msgs/TwistStamped, body or world axes"),
     _p("topics.markers", "/flexmanip/arm/markers", "str", "", "geometry_msgs/PoseArray of link markers in world"),
@@ -169,7 +174,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        "keep-last depth of the reliable estimate publisher", low=1, high=100000),
     _p("executor", "single", "str", "",
        "rclpy executor: single (SingleThreadedExecutor, draining every input per wake-up; the only choice: "
-       "the EventsExecutor missed input wrenches at every rate, bench/README.md)",
+       "the EventsExecutor missed input wrenches at every rate, docs/benchmark.md)",
        choices=("single",)),
     _p("tare.window", 0.5, "float", "s", "averaging window of the input F/T tare started by the ~/tare service",
        low=0.0, low_open=True, high=60.0, read_only=False),

@@ -308,7 +308,8 @@ def run_through_node(bag: str | Path, params_path: str | Path, params: Mapping[s
         msgs = list(reader.raw_messages(tuple(r for r in INPUT_ROLES if r in info.topics), stop_ns=stop_ns))
     if not msgs:
         raise ReplayError(f"bag {bag}: no input messages to play")
-    cmd = _node_command(params_path, node_exe, tare_window_s)
+    world_copy = _world_axes_copy(params_path) if params.get("output_frame", "world") != "world" else None
+    cmd = _node_command(world_copy or params_path, node_exe, tare_window_s)
     player = Player(topics, str(params["topics.estimate"]))
     try:
         with NodeProcess(cmd, timeout_s) as proc:
@@ -321,6 +322,8 @@ def run_through_node(bag: str | Path, params_path: str | Path, params: Mapping[s
             node_diag = _diag_summary(last) if last is not None else None
     finally:
         player.close()
+        if world_copy is not None:
+            world_copy.unlink(missing_ok=True)
     rep = _node_report(offline, rec.rx, published, n_pub, late_ns, rate=rate, cmd=cmd, node_rc=proc.returncode,
                        log_path=proc.log_path, tare_answer=tare_answer, sub_qos=player.sub_qos,
                        play_wall_s=play_wall_s, until_s=until_s)
@@ -329,6 +332,23 @@ def run_through_node(bag: str | Path, params_path: str | Path, params: Mapping[s
         shutil.rmtree(proc.log_dir, ignore_errors=True)  # keep the node's log only when something is off
         rep["node_log"] = None
     return rep
+
+
+def _world_axes_copy(params_path: str | Path) -> Path:
+    """A temporary copy of the params file with ``output_frame: world``: the report compares λ in world axes."""
+    import yaml
+
+    from flexmanip_estimator.params import params_section
+
+    doc = yaml.safe_load(Path(params_path).read_text(encoding="utf-8"))
+    section = params_section(doc)
+    if section is None:
+        raise ReplayError(f"{params_path}: no ros__parameters section")
+    section["output_frame"] = "world"
+    fd, name = tempfile.mkstemp(prefix="flexmanip_world_axes_", suffix=".yaml")
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        yaml.safe_dump(doc, f)
+    return Path(name)
 
 
 def _inputs_known(arr: Any) -> bool | None:

@@ -6,7 +6,8 @@ wrench (WrenchStamped). Each input wrench is handed to
 :meth:`Estimator.on_wrench`; an :class:`Estimate` is published at once on
 ``topics.estimate`` (reliable, so that a controller gets every sample) with
 ``header.stamp`` = the input wrench's stamp, ``frame_id`` = ``frames.world``,
-``force`` = λ and ``torque`` = 0. A :class:`Rejection` (e.g. a stale pose) publishes
+``force`` = λ and ``torque`` = 0 (with ``output_frame: body``: ``frames.body``, λ in body axes,
+:mod:`.frames`). A :class:`Rejection` (e.g. a stale pose) publishes
 nothing; it is counted per reason and logged, throttled, naming the input.
 
 ``~/tare`` (std_srvs/Trigger) starts :meth:`Estimator.tare` over ``tare.window`` seconds
@@ -61,6 +62,7 @@ from flexmanip_estimator.rig import RigParams
 from flexmanip_estimator.ros import diagnostics
 from flexmanip_estimator.ros.diagnostics import INPUTS, Mark, NodeCounters
 from flexmanip_estimator.ros.drain import Drain, DrainedGroup
+from flexmanip_estimator.ros.frames import OutputFrame
 from flexmanip_estimator.ros.outputs import ContactStateOutput, LinkView
 from flexmanip_estimator.ros.parameters import check_set, declare_from_table
 from flexmanip_estimator.ros.throttle import Gate
@@ -134,7 +136,8 @@ class ContactForceEstimatorNode(Node):
         )
 
         # --- the estimate, pre-serialized: only stamp and force change per sample ----------
-        self._out = cdr.WrenchWriter(str(values["frames.world"]))
+        self._frame = OutputFrame(values)  # ParamError for body axes without a body rotation
+        self._out = cdr.WrenchWriter(self._frame.frame_id)
         self._pub = _topic_checked("topics.estimate", values, self.create_publisher, WrenchStamped, out_qos)
         self._publish = self._pub.publish  # bytes: rclpy publishes them as they are (no serialization)
         # beside the estimate: its contact state (same rate and QoS) and, rate-limited, what to draw
@@ -240,8 +243,13 @@ class ContactForceEstimatorNode(Node):
         if out is None:  # not for a wrench (the protocol): nothing to publish
             return
         lam3 = out.lam.tolist()
+        try:
+            force = self._frame.force(out, lam3)  # lam3 itself in world axes
+        except ValueError as exc:  # an estimator without a body rotation: counted, never a crash
+            self._count_exception(Input.WRENCH, exc)
+            return
         sec, nsec = divmod(c[0], 1_000_000_000)  # header.stamp = the input wrench's
-        self._publish(self._out.pack(sec, nsec, lam3))
+        self._publish(self._out.pack(sec, nsec, force))
         self.counters.published += 1
         self.counters.last_estimate = out
         # Published only to subscribers (counted by the poll timer: a publish to none costs ~8 µs, a MarkerArray

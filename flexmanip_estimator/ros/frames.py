@@ -1,0 +1,36 @@
+"""The axes the estimate is published in (``output_frame``): world, or body for controllers that work in body axes.
+
+The estimator's contract is λ in world; :class:`OutputFrame` rotates it into body axes with the
+estimator's own body rotation at the wrench's stamp (``Estimate.body_rotation``, body -> world), so
+λ_body = Rᵀ λ. Only the published estimate changes: ``~/contact_state`` stays in world (the contact
+normal is the stand's), and the replay scores λ in world whatever the setting.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from flexmanip_estimator.params import ParamError
+
+
+class OutputFrame:
+    """``output_frame`` of the node's parameters: the estimate's ``frame_id`` and its force in those axes."""
+
+    def __init__(self, values: Mapping[str, Any]) -> None:
+        self.body = values["output_frame"] == "body"
+        self.frame_id = str(values["frames.body" if self.body else "frames.world"])
+        # the fit state reports no body rotation; refusing at start-up beats a node that publishes nothing
+        if self.body and values.get("estimator.state", "filter") != "filter":
+            raise ParamError("parameter 'output_frame' body needs estimator.state: filter "
+                             f"(got {values['estimator.state']!r}, which reports no body rotation)")
+
+    def force(self, est: Any, lam: list[float]) -> list[float]:
+        """λ (``lam``, world, as a list) in the published axes; ValueError if body axes lack a rotation."""
+        if not self.body:
+            return lam
+        R = getattr(est, "body_rotation", None)
+        if R is None:
+            raise ValueError("output_frame body: the estimate carries no body rotation")
+        r = R.tolist()  # Rᵀ λ on floats: three dot products, cheaper than numpy at 1 kHz
+        return [r[0][i] * lam[0] + r[1][i] * lam[1] + r[2][i] * lam[2] for i in range(3)]
