@@ -41,6 +41,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--cache", default=str(family.DEFAULT_CACHE), help="recording cache (default out/family)")
     p.add_argument("--seed", type=int, default=family.FAMILY_SEED)
     p.add_argument("--only", nargs="*", default=None, metavar="NAME", help="only these recordings (f00, static)")
+    p.add_argument("--commit", default=None,
+                   help="the commit measured, recorded in the JSON and docs/validation.md (make validate passes it)")
     p.add_argument("--generate-only", action="store_true", help="generate missing recordings, score nothing")
     p.add_argument("--check-sim", action="store_true",
                    help="only check that the MuJoCo rig simulates each draw accurately (vs N = 28, dt / 2)")
@@ -96,7 +98,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("validation: nothing selected", file=sys.stderr)
         return 2
     t0 = time.perf_counter()
-    started = record.provenance()      # the code measured: taken before the run, not when it ends
+    started = record.provenance(a.commit)      # the code measured: taken before the run, not when it ends
     records: dict[str, dict[str, Any]] = {}
     jobs = max(1, min(a.jobs, len(draws), os.cpu_count() or 1))
     opts = {"cache": a.cache, "variants": variants, "overrides": overrides, "generate_only": a.generate_only,
@@ -130,8 +132,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(text)
     tag = "_".join(a.sets)
     json_path = a.json or f"out/validate_{tag}.json"
-    score.write_json(json_path, {**started, "sets": a.sets, "seed": a.seed, "variants": variants, "overrides": overrides,
-                                 "wall_seconds": wall, "records": ordered,
+    score.write_json(json_path, {**started, "sets": a.sets, "seed": a.seed, "variants": variants,
+                                 "overrides": overrides, "wall_seconds": wall, "records": ordered,
                                  "distribution": {v: score.distribution(ordered, v) for v in variants}})
     if a.markdown:
         Path(a.markdown).parent.mkdir(parents=True, exist_ok=True)
