@@ -30,16 +30,24 @@ clean:
 	rm -rf build install log out .pytest_cache .ruff_cache
 
 # Validation on the seeded family of simulated recordings (flexmanip_estimator/validation, issue 12).
-# `validate` is the README's held-out run (the held-out half + the long static recording, run once);
-# `validate-dev` is the development half. Recordings are generated into out/family/ (cached by config hash).
+# `validate` is the held-out run (the held-out half + the long static recording, run once), then the bundled
+# bags; `validate-dev` is the development half. Each rewrites its section of docs/validation.md (and
+# `validate` the README's results table from it), with the commit measured: commit the result. The scoring
+# exits 1 when a recording misses a target; the record is written all the same, and make fails after it.
+# Recordings are generated into out/family/ (cached by config hash).
 JOBS ?= 2
+COMMIT = $(shell git describe --always --dirty --abbrev=12 2>/dev/null || echo unknown)
+RECORD := $(PY) -m flexmanip_estimator.validation.record
 .PHONY: validate validate-dev
 validate:
 	@scripts/setup.sh test
 	$(PY) -m flexmanip_estimator.validation heldout static --jobs $(JOBS) --variants model,naive,paper \
-		--json out/validate_heldout.json --markdown out/validate_heldout.md
+		--commit "$(COMMIT)" --json out/validate_heldout.json --markdown out/validate_heldout.md; rc=$$?; \
+	[ $$rc -le 1 ] && $(RECORD) json out/validate_heldout.json && $(RECORD) bags --commit "$(COMMIT)" && \
+		$(RECORD) readme && exit $$rc
 
 validate-dev:
 	@scripts/setup.sh test
 	$(PY) -m flexmanip_estimator.validation dev static --jobs $(JOBS) --variants model,naive,paper \
-		--json out/validate_dev.json --markdown out/validate_dev.md
+		--commit "$(COMMIT)" --json out/validate_dev.json --markdown out/validate_dev.md; rc=$$?; \
+	[ $$rc -le 1 ] && $(RECORD) json out/validate_dev.json && exit $$rc

@@ -1,33 +1,59 @@
-"""Markdown table of the issue-15 targets from out/bench.json (this run and the run kept in it), for the README.
+"""Markdown table of the issue-15 targets from out/bench.json (this run and the run kept in it), for docs/benchmark.md.
 
-``python bench/readme_table.py [out/bench.json]``
+``python bench/readme_table.py [out/bench.json]`` prints it; ``--write docs/benchmark.md`` adds it, dated, as
+the first entry under that file's "## History" (newest first; the entries below are kept as they are).
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 from pathlib import Path
 
 import run_all
 
+HISTORY = "## History\n"
 
-def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    res = json.loads(Path(argv[0] if argv else run_all.common.ROOT / "out" / "bench.json").read_text())
+
+def table(res: dict) -> str:
+    """The machine line and the targets table of one ``run_all`` result (with its ``previous``)."""
     prev = res.get("previous") or {}
     now, before = run_all.headline(res), run_all.headline(prev) if prev else {}
     m = res["machine"]
-    print(f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, rclpy {m['rclpy']} ({m['rmw']}), "
-          f"numpy {m['numpy']}; load average at start {m['loadavg_start'][0]:.2f}; run {res.get('started', '?')}, "
-          f"run before {prev.get('started', '?')}.\n")
-    print("| target (issue 15) | this run | target | verdict | run before |")
-    print("|---|---|---|---|---|")
+    lines = [f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, rclpy {m['rclpy']} ({m['rmw']}), "
+             f"numpy {m['numpy']}; load average at start {m['loadavg_start'][0]:.2f}; run {res.get('started', '?')}, "
+             f"run before {prev.get('started', '?')}.", "",
+             "| target (issue 15) | this run | target | verdict | run before |", "|---|---|---|---|---|"]
     for key, (label, want, ok_fn) in run_all.HEADLINE.items():
         got, text = now.get(key, (None, "-"))
         ok = None if got is None else ok_fn(got, now)
-        print(f"| {label} | {text} | {want.replace('<=', '≤').replace('>=', '≥')} | {run_all._verdict(ok)} | "
-              f"{before.get(key, (None, '-'))[1]} |")
+        lines.append(f"| {label} | {text} | {want.replace('<=', '≤').replace('>=', '≥')} | {run_all._verdict(ok)} | "
+                     f"{before.get(key, (None, '-'))[1]} |")
+    return "\n".join(lines)
+
+
+def with_entry(doc: str, res: dict) -> str:
+    """``doc`` (docs/benchmark.md) with this run's table as the first History entry."""
+    if HISTORY not in doc:
+        raise ValueError("no '## History' heading in the document")
+    day = str(res.get("started", "?")).split(" ")[0]
+    entry = f"### {day}: make bench\n\n{table(res)}\n\n"
+    i = doc.index(HISTORY) + len(HISTORY)
+    return doc[:i] + "\n" + entry + doc[i:].lstrip("\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("bench_json", nargs="?", default=str(run_all.common.ROOT / "out" / "bench.json"))
+    ap.add_argument("--write", metavar="MD", default=None, help="add the table to this file's History")
+    a = ap.parse_args(sys.argv[1:] if argv is None else argv)
+    res = json.loads(Path(a.bench_json).read_text())
+    if a.write:
+        p = Path(a.write)
+        p.write_text(with_entry(p.read_text(encoding="utf-8"), res), encoding="utf-8")
+    else:
+        print(table(res))
     return 0
 
 

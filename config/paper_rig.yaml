@@ -49,7 +49,7 @@
       # Hanging under the stand this link carries ~13.7 N and is tension-dominated: the cantilever mode
       # then overstates the link's axial shortening by 15 %, and eq. (5)'s truncation turns the chord's
       # tan(theta) into sin(theta) at large bending. On the MuJoCo reference rig these two cost 0.2-1.2 N
-      # RMSE (bags/README.md, closing notes of issues 3 and 6); the two options below fix them.
+      # RMSE (docs/model.md); the two options below fix them.
       mode_shape: tensioned             # assumed first mode phi(s): clamped_free | cubic | tensioned
       axial_shortening: exact           # second_order (paper, eq. 5) | exact (inextensible to all orders)
       mass: 0.0152                      # kg, link + end-effector; the paper neglects it (0 reproduces the paper)
@@ -65,6 +65,7 @@
     frames:
       world: world
       body: body
+    output_frame: world                 # axes of the estimate: world | body (frame_id frames.body, R^T lambda)
     topics:
       body_pose: /flexmanip/body/pose            # geometry_msgs/PoseStamped, world
       body_twist: /flexmanip/body/twist          # geometry_msgs/TwistStamped, body or world (frame_id decides)
@@ -73,7 +74,7 @@
       estimate: /flexmanip/contact_wrench/estimate  # out: WrenchStamped, world, force = lambda, torque = 0
     max_input_age: 0.05                 # s; no estimate while pose/twist/markers are older (run-time changeable)
     # --- node (QoS, ~/tare, /diagnostics, logging) -------------------------------------------
-    executor: single                    # single (SingleThreadedExecutor + drain; the only choice, bench/README.md)
+    executor: single                    # single (SingleThreadedExecutor + drain; the only choice, docs/benchmark.md)
     qos:
       inputs: sensor_data               # sensor_data (best effort) | reliable
       depth: 100                        # keep-last depth of each input subscription (rides out ~0.1 s stalls at 1 kHz)
