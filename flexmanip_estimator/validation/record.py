@@ -101,9 +101,10 @@ def _nan(x: Any) -> Any:
 
 
 def _mn(x: float, digits: int = 1) -> str:
+    """N as mN; no decimals from 100 mN on (they would only be noise)."""
     if x is None or not math.isfinite(x):
         return "inf" if x is not None and math.isinf(x) else "-"
-    return f"{1e3 * x:.{digits}f}"
+    return f"{1e3 * x:.{digits if abs(x) < 0.1 else 0}f}"
 
 
 def _tri(d: Mapping[str, Any], key: str, digits: int = 1) -> str:
