@@ -141,3 +141,18 @@ def test_live_body_axes_are_R_transpose_of_the_offline_world_estimate(tmp_path: 
     # the bag's body is tilted: body and world axes differ, or the test would prove nothing
     tilt = max(float(np.degrees(np.arccos(np.clip(R[2, 2], -1, 1)))) for R in spy.R.values())
     assert tilt > 2.0, tilt
+
+
+def test_through_node_runs_the_node_in_world_axes(tmp_path: Path) -> None:
+    """--through-node compares with the offline λ in world: a body-axes params file is run as world."""
+    pytest.importorskip("rclpy")
+    from flexmanip_estimator.replay.through_node import _world_axes_copy
+
+    src = tmp_path / "p.yaml"
+    src.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"output_frame": "body", "body": {"mass": 2.0}}}}))
+    copy = _world_axes_copy(src)
+    try:
+        values = load_params_file(copy)
+        assert values["output_frame"] == "world" and values["body.mass"] == 2.0
+    finally:
+        copy.unlink()
