@@ -152,7 +152,8 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _p("frames.body", "body", "str", "", "frame_id of the body-fixed frame"),
     _p("output_frame", "world", "str", "",
        "axes of the published estimate: world (frame_id frames.world) or body (frame_id frames.body, lambda "
-       "rotated into body axes by the estimator's own body rotation at the wrench's stamp). ~/contact_state, ~/visualization and the replay stay in world",
+       "rotated into body axes by the estimator's own body rotation at the wrench's stamp). ~/contact_state, "
+       "~/visualization and the replay stay in world",
        choices=("world", "body")),
     _p("topics.body_pose", "/flexmanip/body/pose", "str", "", "geometry_msgs/PoseStamped of body in world"),
     _p("topics.body_twist", "/flexmanip/body/twist", "str", "", "geometry_msgs/TwistStamped, body or world axes"),
