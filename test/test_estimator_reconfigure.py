@@ -30,7 +30,9 @@ def test_limits_apply_in_place_keeping_filters_buffers_and_tare(cls: type) -> No
     if fit:
         ab_filter, n_pose = est._ab_filter, est.timeline.pose.n
     else:
-        fusion, state = est._fusion, est._fusion.filter.state
+        from flexmanip_estimator.estimation.kernel import layout as KL
+
+        kernel, P = est._kernel, est._kernel.covariance()
     ok = est.reconfigure({**values, "estimator.force_max": 50.0, "max_input_age": 0.2, "estimator.q_eps": 2e-3,
                           "estimator.lag_pose": 0.01, "estimator.cond_max": 1e9})
     assert ok
@@ -40,8 +42,9 @@ def test_limits_apply_in_place_keeping_filters_buffers_and_tare(cls: type) -> No
         assert est.timeline.max_age_ns == 200 * MS and est.timeline.lag_ns[0] == 10 * MS
         assert est.fitter.q_eps == 2e-3
     else:
-        assert est._fusion is fusion and est._fusion.filter.state is state  # nothing restarted
-        assert est._fusion.cfg.max_input_age_ns == 200 * MS and est.config.q_eps == 2e-3
+        assert est._kernel is kernel and est._kernel.has_state  # nothing restarted
+        assert np.array_equal(est._kernel.covariance(), P)
+        assert kernel.S[KL.S_CI][KL.CI_MAX_AGE] == 200 * MS and est.config.q_eps == 2e-3
     assert est.config.cond_max == 1e9
     # the next sample is estimated at once, and the new limit is in force
     assert isinstance(_feed_rest(est, rig, 400, 401)[-1], Estimate)
