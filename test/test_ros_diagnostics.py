@@ -96,3 +96,21 @@ def test_health_entries_go_to_their_input() -> None:
     assert "markers.rate_hz" not in st["body pose"][2]
     est = st["estimator"][2]
     assert est["tare.state"] == "done" and est["tare.bias"] == "[0.5, 0, 0, 0, 0, 0]"
+
+
+def test_unknown_values_are_absent_and_numbers_parse() -> None:
+    """A value not known yet (no marker used in the period, no estimate, no reset) is left out, never "" (issue 20):
+    a monitor that parses ``marker_residual`` or ``constraint_error`` as numbers gets numbers or nothing."""
+    c = diag.NodeCounters()
+    for st_in in c.inputs.values():
+        st_in.received, st_in.last_rx, st_in.publishers = 100, 9.99, 1
+    h = Health(newest_stamp_ns=9_990_000_000, inputs={i: InputHealth(9_990_000_000, 0.0, 240.0) for i in Input},
+               marker_residual=None, markers_used=None, constraint_error=None, filter={"process_noise_scale": 0.5})
+    arr, _ = diag.build(10.0, Time(sec=10), c, diag.Mark(9.0), health=h, counters={}, s=FILTER)
+    for s in arr.status:
+        for kv in s.values:
+            assert kv.value != "", (s.name, kv.key)
+    st = _by_name(arr)
+    assert "marker_residual" not in st["arm markers"][2]
+    assert "constraint_error" not in st["estimator"][2]
+    assert float(st["estimator"][2]["filter.process_noise_scale"]) == 0.5

@@ -283,5 +283,6 @@ def _fmt(x: Any) -> str:
 
 def _status(name: str, hw: str, level: bytes, message: str, values: list[tuple[str, str]]) -> DiagnosticStatus:
     st = DiagnosticStatus(name=name, hardware_id=hw, message=message, level=level)
-    st.values = [KeyValue(key=k, value=val) for k, val in values]
+    # a value not known yet (None) is left out: every value present parses as what its key names
+    st.values = [KeyValue(key=k, value=val) for k, val in values if val != ""]
     return st
