@@ -177,3 +177,26 @@ def test_compilation_is_off_after_import():
     X = np.zeros(L.M_SIZE, dtype=np.float32)
     with pytest.raises(TypeError):
         step_mean(X, 0, np.zeros(8), 0, 1e-3)
+
+
+def test_covariance_follows_the_anchor_when_no_correction_comes_for_seconds():
+    """With no mocap for longer than the acceleration table (8192 F/T samples), the anchor moves to the head
+    and the covariance is propagated with it (issue 20: it used to stay at the last correction's)."""
+    rig = RigParams.from_params(rig_params())
+    k = FilterKernel(ContactModel(rig), rig, KernelSettings.of(EstimatorConfig()))
+    pos, P0 = _rest(rig)
+    t = _feed(k, 200, 1_700_000_000_000_000_000, pos, P0)
+    for _ in range(50):  # the last mocap samples are applied at t − lag
+        t += 1_000_000
+        k.wrench(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    sig0 = k.sigma(L.AB, L.AB + 2)
+    P_last = k.covariance()
+    for _ in range(L.ACC_KEEP + 1):
+        t += 1_000_000
+        k.wrench(t, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        if not np.array_equal(k.covariance(), P_last):
+            break
+    assert k.I[L.I_T_ANCHOR] == t  # moved to the head
+    sig1 = k.sigma(L.AB, L.AB + 2)
+    assert sig1 > 10 * sig0  # 8 s of white accelerations, not the last correction's σ
+    np.testing.assert_allclose(k.covariance(), k.covariance().T, atol=0)

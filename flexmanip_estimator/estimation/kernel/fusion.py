@@ -821,6 +821,8 @@ def at_wrench(M, S, t, tau):
     I[I_T_HEAD] = t
     trim(S)
     if I[I_ACC_LEN] > ACC_KEEP:  # no correction for seconds (then stale anyway): bound the memory
+        # the anchor moves to the head: its covariance with it (the reference left it behind; issue 20)
+        propagate_cov(S, (t - I[I_T_ANCHOR]) * 1e-9, X[M_W], X[M_W + 1], X[M_W + 2])
         set_anchor(S, t, X, 0)
         trim(S)
     if t - I[I_NEWEST_POSE] > CI[CI_MAX_AGE]:
