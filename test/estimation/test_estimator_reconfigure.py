@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_estimation_estimator import FRAME, MS, _feed_rest
+from helpers.rest import FRAME, MS, feed_rest
 
 from flexmanip_estimator.estimation.estimator import Estimate, Estimator, Rejection
 from flexmanip_estimator.params import defaults
@@ -15,9 +15,9 @@ def _running() -> tuple[Estimator, RigParams, dict]:
     rig = RigParams.default()
     values = defaults()
     est = Estimator(rig, values)
-    assert isinstance(_feed_rest(est, rig, 0, 300)[-1], Estimate)
+    assert isinstance(feed_rest(est, rig, 0, 300)[-1], Estimate)
     est.tare(0.5)
-    _feed_rest(est, rig, 300, 400)
+    feed_rest(est, rig, 300, 400)
     assert est.wrench_map.tare_state == "running"
     return est, rig, values
 
@@ -33,10 +33,10 @@ def test_limits_apply_in_place_keeping_filters_buffers_and_tare() -> None:
     assert est.timeline.max_age_ns == 200 * MS and est.timeline.lag_ns[0] == 10 * MS
     assert est.fitter.q_eps == 2e-3 and est.config.cond_max == 1e9
     # the next sample is estimated at once, and the new limit is in force
-    assert isinstance(_feed_rest(est, rig, 400, 401)[-1], Estimate)
+    assert isinstance(feed_rest(est, rig, 400, 401)[-1], Estimate)
     r = est.on_wrench(402 * MS, FRAME, np.array([60.0, 0, 0]), np.zeros(3))
     assert isinstance(r, Rejection) and r.reason == "too_large"
-    _feed_rest(est, rig, 403, 1000)
+    feed_rest(est, rig, 403, 1000)
     assert est.wrench_map.tare_state == "done"
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-PKG = Path(__file__).resolve().parents[1] / "flexmanip_estimator"
+PKG = Path(__file__).resolve().parents[2] / "flexmanip_estimator"
 FILES = sorted(PKG.rglob("*.py"))
 
 # calls that must not exist anywhere in the package

@@ -15,7 +15,7 @@ import yaml
 from flexmanip_estimator.params import NODE_NAME, load_params_file, params_section
 from flexmanip_estimator.replay import core
 
-BAGS_DIR = Path(__file__).resolve().parents[1] / "bags"
+BAGS_DIR = Path(__file__).resolve().parents[2] / "bags"
 BAGS = sorted(p for p in BAGS_DIR.iterdir() if (p / "metadata.yaml").is_file()) if BAGS_DIR.is_dir() else []
 TARE_S = 0.5
 THROUGH_NODE_S = 3.0  # > tare window; keeps the through-node tests to a few seconds each

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from link_polar import K1, K2, K3, H_alpha_e, H_qe
+from helpers.link_polar import K1, K2, K3, H_alpha_e, H_qe
 
 from flexmanip_estimator.model import LinkModel, ModelError
 from flexmanip_estimator.model.link import BETA_L

@@ -21,9 +21,9 @@ import pytest
 
 pytest.importorskip("rosbags")
 
-import replay_fixtures as fx
+from helpers import replay_fixtures as fx
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 BAGS = REPO / "bags"
 GENTLE, VIGOROUS = BAGS / "gentle", BAGS / "vigorous"
 UNTIL = ("--until", "2")

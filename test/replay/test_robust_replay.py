@@ -17,12 +17,12 @@ import pytest
 
 pytest.importorskip("rosbags")
 
-import replay_fixtures as fx
+from helpers import replay_fixtures as fx
+from helpers.robust_stream import CORRUPTIONS, KINDS, NS, T0, corrupt, rig_stream
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from test_robust_estimator import CORRUPTIONS, KINDS, NS, T0, corrupt, rig_stream
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 T = fx.T
 TS = fx.TS
 ROLE = {"pose": "pose", "twist": "twist", "markers": "markers", "wrench": "input_wrench"}

@@ -11,9 +11,9 @@ import pytest
 
 pytest.importorskip("rosbags")  # no rosdep key: pip install rosbags (README)
 
-import replay_fixtures as fx
+from helpers import replay_fixtures as fx
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

@@ -15,7 +15,7 @@ from rosbags.typesys import Stores, get_typestore  # noqa: E402
 from flexmanip_estimator.rig import RigParams  # noqa: E402
 from flexmanip_estimator.sim.config import SimSettings  # noqa: E402
 
-BAGS = Path(__file__).resolve().parents[1] / "bags"
+BAGS = Path(__file__).resolve().parents[2] / "bags"
 NAMES = ["gentle", "vigorous", "occluded_noisy"]
 CONTRACT_TOPICS = {
     "/flexmanip/body/pose": "geometry_msgs/msg/PoseStamped",

@@ -15,7 +15,7 @@ from flexmanip_estimator.estimation.estimator import Estimate, Estimator
 from flexmanip_estimator.params import load_params_file
 from flexmanip_estimator.rig import RigParams
 
-BAG = Path(__file__).resolve().parents[1] / "bags" / "gentle"
+BAG = Path(__file__).resolve().parents[2] / "bags" / "gentle"
 TOPICS = {"/flexmanip/body/pose": "pose", "/flexmanip/body/twist": "twist",
           "/flexmanip/arm/markers": "markers", "/flexmanip/input_wrench": "wrench"}
 

@@ -2,10 +2,10 @@
 
 import math
 
-import link_polar
 import numpy as np
 import pytest
-from link_polar import H_alpha_e, H_qe
+from helpers import link_polar
+from helpers.link_polar import H_alpha_e, H_qe
 
 from flexmanip_estimator.model import ContactModel, ModelError
 from flexmanip_estimator.model.rotations import J_d, euler_zyx_to_matrix, skew, so3_exp

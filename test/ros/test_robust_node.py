@@ -7,7 +7,7 @@
 * bursts of 10x the sensor rate: the node stays alive, keeps publishing sound estimates, and accounts
   for every wrench it received (published or dropped by reason).
 
-The rig is the consistent swinging rig of test_robust_estimator.py.
+The rig is the consistent swinging rig of helpers/robust_stream.py (as in test_robust_estimator.py).
 """
 
 from __future__ import annotations
@@ -23,18 +23,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ros_helpers import wait_for
+from helpers.ros import wait_for
 
 rclpy = pytest.importorskip("rclpy")
-pytest.importorskip("hypothesis")  # its rig and corruptions come from test_robust_estimator
 
-from builtin_interfaces.msg import Time  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from geometry_msgs.msg import Pose, PoseArray, PoseStamped, TwistStamped, WrenchStamped  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
-from test_robust_estimator import (  # noqa: E402
+from helpers.player import EST_TOPIC, REL, REL_HW, STATUS, TOPICS, LiveNode, Player  # noqa: E402
+from helpers.robust_stream import (  # noqa: E402
     CORRUPTIONS,
     KINDS,
     NS,
@@ -44,20 +38,14 @@ from test_robust_estimator import (  # noqa: E402
     fresh,
     rig_stream,
 )
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
 
 from flexmanip_estimator.estimation.estimator import REASONS, Rejection  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-TOPICS = {"pose": "/flexmanip/body/pose", "twist": "/flexmanip/body/twist", "markers": "/flexmanip/arm/markers",
-          "wrench": "/flexmanip/input_wrench"}
-TYPES = {"pose": PoseStamped, "twist": TwistStamped, "markers": PoseArray, "wrench": WrenchStamped}
-EST_TOPIC = "/flexmanip/contact_wrench/estimate"
-STATUS = {"pose": "body pose", "twist": "body twist", "markers": "arm markers", "wrench": "input wrench"}
+ROOT = Path(__file__).resolve().parents[2]
 
-# Every node of this file has its own topics and hardware_id: another test process on this machine that
-# drew the same random ROS_DOMAIN_ID (conftest.py) must not feed it (seen once: 1200 foreign wrenches).
-REL = f"/r{os.getpid()}"
-REL_HW = f"robust{os.getpid()}"
+# Every node of this file has its own topics and hardware_id (REL, REL_HW: helpers/player.py).
 PARAMS_RELIABLE = f"""\
 contact_force_estimator:
   ros__parameters:
@@ -94,141 +82,6 @@ contact_force_estimator:
       input_wrench: {BURST}{TOPICS["wrench"]}
       estimate: {BURST}{EST_TOPIC}
 """
-
-
-def _time(ns: int) -> Time:
-    return Time(sec=ns // NS, nanosec=ns % NS)
-
-
-def _ns(t: Time) -> int:
-    return t.sec * NS + t.nanosec
-
-
-def to_msg(t: int, kind: str, payload):
-    """(stamp, kind, payload) of the rig stream -> a ROS message."""
-    m = TYPES[kind]()
-    m.header.stamp = _time(t)
-    if kind == "pose":
-        p, q = payload[0], payload[1]
-        m.header.frame_id = payload[2] if len(payload) > 2 else "world"
-        pp, o = m.pose.position, m.pose.orientation
-        pp.x, pp.y, pp.z = (float(v) for v in p)
-        o.x, o.y, o.z, o.w = (float(v) for v in q)
-    elif kind == "twist":
-        m.header.frame_id = payload[0]
-        lin, ang = m.twist.linear, m.twist.angular
-        lin.x, lin.y, lin.z = (float(v) for v in payload[1])
-        ang.x, ang.y, ang.z = (float(v) for v in payload[2])
-    elif kind == "markers":
-        P, frame = payload if isinstance(payload, tuple) else (payload, "world")
-        m.header.frame_id = frame
-        poses = []
-        for row in P:
-            ps = Pose()
-            ps.position.x, ps.position.y, ps.position.z = (float(v) for v in row)
-            ps.orientation.w = 1.0
-            poses.append(ps)
-        m.poses = poses
-    else:
-        m.header.frame_id = payload[0]
-        f, tq = m.wrench.force, m.wrench.torque
-        f.x, f.y, f.z = (float(v) for v in payload[1])
-        tq.x, tq.y, tq.z = (float(v) for v in payload[2])
-    return m
-
-
-class Player(Node):
-    """Publishes rig messages; records the node's estimates and /diagnostics."""
-
-    def __init__(self, name: str, qos, prefix: str = REL, hw: str = REL_HW) -> None:
-        super().__init__(name)
-        self.prefix = prefix
-        self.hw = hw
-        self.pubs = {k: self.create_publisher(TYPES[k], prefix + TOPICS[k], qos) for k in KINDS}
-        self.lock = threading.Lock()
-        self.estimates: list[tuple[int, float, tuple[float, float, float], str]] = []
-        self.diags: list[tuple[float, dict]] = []
-        self.create_subscription(WrenchStamped, prefix + EST_TOPIC, self._on_est,
-                                 QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE))
-        self.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 100)
-
-    def _on_est(self, m: WrenchStamped) -> None:
-        f = m.wrench.force
-        with self.lock:
-            self.estimates.append((_ns(m.header.stamp), time.monotonic(), (f.x, f.y, f.z), m.header.frame_id))
-
-    def _on_diag(self, m: DiagnosticArray) -> None:
-        hw = self.hw
-        d = {s.name.split(": ", 1)[-1]: (s.level, s.message, {kv.key: kv.value for kv in s.values})
-             for s in m.status if s.hardware_id == hw}
-        if not d:
-            return
-        with self.lock:
-            self.diags.append((time.monotonic(), d))
-
-    def matched(self) -> bool:
-        return all(p.get_subscription_count() > 0 for p in self.pubs.values()) and \
-            self.count_publishers(self.prefix + EST_TOPIC) > 0
-
-    def estimates_after(self, wall: float):
-        with self.lock:
-            return [e for e in self.estimates if e[1] >= wall]
-
-    def diag_after(self, wall: float) -> dict | None:
-        with self.lock:
-            for t, d in reversed(self.diags):
-                if t >= wall:
-                    return d
-        return None
-
-    def recent_diag(self, age: float = 0.3, timeout: float = 5.0) -> dict:
-        """The newest /diagnostics array received at most ``age`` s before now, waiting up to ``timeout`` for one
-        (they come every 0.25 s; a loaded machine can delay one past the moment a test looks)."""
-        wall = time.monotonic() - age
-        d = wait_for(lambda: self.diag_after(wall), timeout)
-        assert d, f"no /diagnostics array within {timeout} s"
-        return d
-
-    def play(self, events, rate_msgs: float = 4000.0, chunk: int = 50) -> int:
-        """Publish (stamp, kind, payload) events in order, paced to ``rate_msgs`` messages/s (``chunk`` at once)."""
-        t0 = time.monotonic()
-        for i, (t, kind, payload) in enumerate(events):
-            self.pubs[kind].publish(to_msg(t, kind, payload))
-            if i % chunk == chunk - 1:
-                lag = t0 + (i + 1) / rate_msgs - time.monotonic()
-                if lag > 0:
-                    time.sleep(lag)
-        return len(events)
-
-
-class LiveNode:
-    """The node subprocess plus its output."""
-
-    def __init__(self, params: Path) -> None:
-        env = dict(os.environ)
-        env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-        env["PYTHONUNBUFFERED"] = "1"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "flexmanip_estimator.ros.node", "--ros-args", "--params-file", str(params)],
-            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        self.output: list[str] = []
-        threading.Thread(target=lambda: self.output.extend(self.proc.stdout), daemon=True).start()
-
-    def text(self) -> str:
-        return "".join(self.output)
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self) -> int | None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(15.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5.0)
-        return self.proc.returncode
 
 
 @pytest.fixture(scope="module")
@@ -410,8 +263,9 @@ import sys, time
 sys.path.insert(0, sys.argv[1])
 import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from test_robust_node import Player, TOPICS, KINDS, to_msg, wait_for
-from test_robust_estimator import rig_state, FT, NS, T0
+from helpers.player import Player, TOPICS, to_msg
+from helpers.robust_stream import rig_state, FT, KINDS, NS, T0
+from helpers.ros import wait_for
 import numpy as np
 rclpy.init()
 p = Player("robust_publisher_" + sys.argv[2], QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),

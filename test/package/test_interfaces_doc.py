@@ -8,7 +8,7 @@ from pathlib import Path
 
 from flexmanip_estimator.params import PARAMETERS, SPECS, with_table
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 DOC = ROOT / "docs" / "interfaces.md"
 
 
@@ -33,7 +33,8 @@ def test_nothing_refers_outside_the_repository() -> None:
     hits = []
     for rel in files:
         path = ROOT / rel
-        if rel == "test/test_interfaces_doc.py" or not path.is_file() or path.suffix in (".mcap", ".db3", ".png"):
+        if rel == "test/package/test_interfaces_doc.py" or not path.is_file() \
+                or path.suffix in (".mcap", ".db3", ".png"):
             continue
         text = path.read_text(encoding="utf-8", errors="replace")
         hits += [f"{rel}:{i}" for i, line in enumerate(text.splitlines(), 1) if outside.search(line)]

@@ -15,12 +15,12 @@ import threading
 import time
 
 import pytest
-from ros_helpers import wait_for
+from helpers.ros import wait_for
 
 rclpy = pytest.importorskip("rclpy")
 
+from helpers.live_rig import Rig, spawn_node  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from test_node_live import Rig, spawn_node  # noqa: E402
 
 REPEATS = int(os.environ.get("FLEXMANIP_SIGNAL_REPEATS", "3"))
 

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers.rest import FRAME, feed_rest, hanging_markers
 from scipy.spatial.transform import Rotation
 
 from flexmanip_estimator.estimation.estimator import REASONS, Estimate, Estimator, EstimatorConfig, Rejection
@@ -13,39 +14,11 @@ from flexmanip_estimator.rig import RigParams
 
 MS = 1_000_000
 G = 9.81
-FRAME = "handle_ft"
 FIT = {"estimator.state": "fit"}  # the per-sample marker fit + timeline (tests of its internals)
 
 
 def _rig(**kw):
     return RigParams.from_params(kw)
-
-
-def _hanging_markers(rig):
-    root = rig.link_root
-    return np.array([root + np.array([0, 0, s]) for s in rig.marker_arclengths])
-
-
-def _feed_rest(est, rig, t0_ms=0, t1_ms=1000, *, pose=True, noise=0.0, rng=None, bias=None):
-    """Hanging at rest: mocap at 240 Hz (stamps k/240 s), F/T at 1 kHz; returns the wrench results."""
-    out = []
-    mocap_ns = [round(k * 1e9 / 240) for k in range(int(t0_ms * 0.24), int(t1_ms * 0.24) + 2)]
-    mocap_ns = [t for t in mocap_ns if t0_ms * MS <= t < t1_ms * MS]
-    j = 0
-    P = _hanging_markers(rig)
-    f0 = np.zeros(3) if bias is None else bias[:3]
-    m0 = np.zeros(3) if bias is None else bias[3:]
-    for t in range(t0_ms * MS, t1_ms * MS, MS):
-        while j < len(mocap_ns) and mocap_ns[j] <= t:
-            tm = mocap_ns[j]
-            if pose:
-                assert est.on_pose(tm, np.zeros(3), np.array([0.0, 0, 0, 1])) is None
-            est.on_twist(tm, "body", np.zeros(3), np.zeros(3))
-            pts = P if noise == 0.0 else P + rng.normal(0, noise, P.shape)
-            est.on_markers(tm, pts)
-            j += 1
-        out.append(est.on_wrench(t, FRAME, f0.copy(), m0.copy()))
-    return out
 
 
 def test_config_from_params_and_reasons():
@@ -61,7 +34,7 @@ def test_config_from_params_and_reasons():
 def test_end_to_end_hanging_at_rest_then_stale_then_resume(state):
     rig = _rig()
     est = Estimator(rig, {"estimator.state": state})
-    res = _feed_rest(est, rig, 0, 500)
+    res = feed_rest(est, rig, 0, 500)
     # fit: the first F/T sample precedes any twist/marker, after that every one is an estimate;
     # filter: a warm-up of a few mocap periods (velocity covariance above its threshold), then every one
     ests = [r for r in res if isinstance(r, Estimate)]
@@ -72,7 +45,7 @@ def test_end_to_end_hanging_at_rest_then_stale_then_resume(state):
         np.testing.assert_allclose(e.lam, expected, atol=1e-9)
         assert np.isfinite(e.lam).all() and not e.alpha_defined and e.alpha == 0.0
     # pose stops: estimates until max_input_age, then stale_pose
-    res = _feed_rest(est, rig, 500, 700, pose=False)
+    res = feed_rest(est, rig, 500, 700, pose=False)
     t_last_pose = round(119 * 1e9 / 240)  # the last pose fed, at 495.8 ms
     for k, r in enumerate(res):
         t = (500 + k) * MS
@@ -81,7 +54,7 @@ def test_end_to_end_hanging_at_rest_then_stale_then_resume(state):
         else:
             assert isinstance(r, Rejection) and r.reason == "stale_pose", r
     assert est.counters["stale_pose"] > 100
-    res = _feed_rest(est, rig, 700, 900)
+    res = feed_rest(est, rig, 700, 900)
     assert all(isinstance(r, Estimate) for r in res[5:])
     h = est.health()
     assert h["wrench.rate_hz"] == pytest.approx(1000, rel=1e-6)
@@ -92,10 +65,10 @@ def test_end_to_end_hanging_at_rest_then_stale_then_resume(state):
 def test_noisy_markers_and_cost():
     rig = _rig()
     est = Estimator(rig, {})
-    _feed_rest(est, rig, 0, 200, noise=0.2e-3, rng=np.random.default_rng(0))
+    feed_rest(est, rig, 0, 200, noise=0.2e-3, rng=np.random.default_rng(0))
     n = 400
     t0 = time.perf_counter()
-    res = _feed_rest(est, rig, 200, 200 + n, noise=0.2e-3, rng=np.random.default_rng(1))
+    res = feed_rest(est, rig, 200, 200 + n, noise=0.2e-3, rng=np.random.default_rng(1))
     dt = (time.perf_counter() - t0) / n
     lam = np.array([r.lam for r in res if isinstance(r, Estimate)])
     assert len(lam) == n
@@ -163,12 +136,12 @@ def test_out_of_order_duplicate_future_and_reset():
     assert e.on_pose(104 * MS, np.zeros(3), q) is None
     assert e.timeline.pose.n == 2
     # backwards jump > time_reset_threshold (bag loop)
-    _feed_rest(e, rig, 105, 1300)
+    feed_rest(e, rig, 105, 1300)
     r = e.on_pose(50 * MS, np.zeros(3), q)
     assert r.reason == "time_reset"
     assert e.counters["time_reset"] == 1 and e.health()["time_resets"] == 1
     assert e.timeline.pose.n == 1 and e.timeline.modes.n == 0
-    res = _feed_rest(e, rig, 60, 300)
+    res = feed_rest(e, rig, 60, 300)
     assert isinstance(res[-1], Estimate)
     # persistent forward jump is accepted as a time jump after a few samples
     e2 = Estimator(rig, FIT)
@@ -195,7 +168,7 @@ def test_validation():
     r = e.on_wrench(2, FRAME, np.zeros(3), np.zeros(3))
     assert r.reason in ("no_twist", "no_markers")
     # markers beyond reach
-    P = _hanging_markers(rig) + np.array([0, 0, 0.05])
+    P = hanging_markers(rig) + np.array([0, 0, 0.05])
     e.on_twist(3, "body", np.zeros(3), np.zeros(3))
     assert e.on_pose(3, np.zeros(3), np.array([0.0, 0, 0, 1])) is None
     assert e.on_markers(3, P).reason == "out_of_reach"
@@ -205,7 +178,7 @@ def test_validation():
 def test_all_markers_occluded_goes_stale():
     rig = _rig()
     e = Estimator(rig, FIT)
-    _feed_rest(e, rig, 0, 100)
+    feed_rest(e, rig, 0, 100)
     nan = np.full((2, 3), np.nan)
     t_last = e.timeline.modes.newest_ns
     reasons = []
@@ -224,12 +197,12 @@ def test_all_markers_occluded_goes_stale():
 def test_auto_contact_point(state):
     rig = _rig(**{"contact_point.auto": True, "contact_point.auto_samples": 10})
     e = Estimator(rig, {"estimator.state": state})
-    res = _feed_rest(e, rig, 0, 100)
+    res = feed_rest(e, rig, 0, 100)
     reasons = [getattr(r, "reason", "estimate") for r in res]
     # fit: averages auto_samples tip markers first; filter: starts from the first, refines online
     assert reasons[0] in ("awaiting_contact_point", "warming_up") and reasons[-1] == "estimate"
     assert state == "filter" or "awaiting_contact_point" in reasons
-    np.testing.assert_allclose(e.contact_point, _hanging_markers(rig)[0], atol=1e-12)
+    np.testing.assert_allclose(e.contact_point, hanging_markers(rig)[0], atol=1e-12)
 
 
 @pytest.mark.parametrize("state", ["filter", "fit"])
@@ -238,7 +211,7 @@ def test_tare_through_estimator(state):
     e = Estimator(rig, {"estimator.state": state})
     bias = np.array([0.5, -0.3, 2.0, 0.01, 0.02, -0.01])
     e.tare(0.2)
-    res = _feed_rest(e, rig, 0, 600, bias=bias)
+    res = feed_rest(e, rig, 0, 600, bias=bias)
     assert e.health()["tare.state"] == "done"
     expected = np.array([0.0, 0.0, -(rig.body_mass + rig.link_mass) * G])
     # fit: exact once the bias is known; filter: during the tare the model believed the biased wrench and
@@ -250,7 +223,7 @@ def test_tare_through_estimator(state):
 def test_public_reset_and_health_snapshot():
     rig = _rig()
     e = Estimator(rig, FIT)
-    _feed_rest(e, rig, 0, 100)
+    feed_rest(e, rig, 0, 100)
     h = e.health()
     assert {f"{k}.age_s" for k in ("pose", "twist", "markers", "wrench")} <= set(h)
     assert h["wrench.age_s"] == 0.0 and h["last_q"] == 0.0 and h["alpha_defined"] is False

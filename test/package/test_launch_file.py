@@ -13,12 +13,12 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from launch_stub import command_line, console_script, load
-from ros_helpers import stop_process, wait_for
+from helpers.launch_stub import command_line, console_script, load
+from helpers.ros import stop_process, wait_for
 
 from flexmanip_estimator.params import NODE_NAME, SPECS
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 LAUNCH = ROOT / "launch" / "contact_force_estimator.launch.py"
 INPUTS = ("body_pose", "body_twist", "markers", "input_wrench")
 ARGUMENTS = {"params_file", "namespace", *INPUTS}

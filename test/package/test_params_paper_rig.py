@@ -10,7 +10,7 @@ import yaml
 from flexmanip_estimator.params import NODE_NAME, PARAMS_KEY, SPECS, flatten, load_params_file, params_section
 from flexmanip_estimator.rig import RigParams
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 PAPER_RIG = ROOT / "config" / "paper_rig.yaml"
 
 # The contract's parameter names (docs/interfaces.md, "Parameters") with the paper rig's values.

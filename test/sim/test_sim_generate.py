@@ -15,7 +15,7 @@ from flexmanip_estimator.sim import cli
 from flexmanip_estimator.sim.config import SimSettings, preset
 from flexmanip_estimator.sim.sensors import finite_difference_twist
 
-PARAMS = Path(__file__).resolve().parents[1] / "config" / "paper_rig.yaml"
+PARAMS = Path(__file__).resolve().parents[2] / "config" / "paper_rig.yaml"
 
 
 def _params(tmp_path: Path) -> Path:

@@ -12,7 +12,7 @@ import functools
 
 import numpy as np
 import pytest
-from synthetic_rig import T0, feed, record, rig_params
+from helpers.synthetic_rig import T0, feed, record, rig_params
 
 from flexmanip_estimator.estimation.estimator import Estimate, Estimator, Rejection
 from flexmanip_estimator.estimation.state_filter import NX, ConstrainedStateFilter, State, so3_exp, so3_log
