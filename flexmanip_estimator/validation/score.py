@@ -51,11 +51,14 @@ def error_metrics(err: np.ndarray) -> dict[str, list[float]]:
 
 
 def lag_ms(est_ns: np.ndarray, est: np.ndarray, ref_ns: np.ndarray, ref: np.ndarray, *,
-           max_lag_ms: int = LAG_MAX_MS) -> float:
+           max_lag_ms: int = LAG_MAX_MS, subsample: bool = False) -> float:
     """Lag (ms, 1 ms steps) of ``est`` behind ``ref``: the d maximising corr(est(t), ref(t - d)).
 
-    ``ref`` is linearly interpolated at ``t - d``; positive: the estimate is late. NaN if too few samples;
-    ±inf when the best lag is at the edge of the search (the true lag is beyond it).
+    The correlation is normalised (Pearson's, means removed over the overlap at each d), so a slow axis whose
+    overlap sum barely changes with d still peaks at its lag. ``ref`` is linearly interpolated at ``t - d``;
+    positive: the estimate is late. ``subsample``: refine the peak by a parabola through the correlations at
+    d - 1, d, d + 1 (a fraction of a ms). NaN if too few samples; ±inf when the best lag is at the edge of the
+    search (the true lag is beyond it).
     """
     est_ns = np.asarray(est_ns, dtype=np.int64)
     ref_ns = np.asarray(ref_ns, dtype=np.int64)
@@ -66,6 +69,7 @@ def lag_ms(est_ns: np.ndarray, est: np.ndarray, ref_ns: np.ndarray, ref: np.ndar
     r_v = np.asarray(ref, dtype=float)[o]
     t_e = (est_ns - ref_ns[o][0]) * 1e-9
     e_v = np.asarray(est, dtype=float)
+    corr: dict[int, float] = {}
     best, best_c = math.nan, -math.inf
     for d in range(-max_lag_ms, max_lag_ms + 1):
         tq = t_e - d * 1e-3
@@ -77,10 +81,17 @@ def lag_ms(est_ns: np.ndarray, est: np.ndarray, ref_ns: np.ndarray, ref: np.ndar
         b = b - b.mean()
         den = math.sqrt(float(a @ a) * float(b @ b))
         c = float(a @ b) / den if den > 0 else -math.inf
+        corr[d] = c
         if c > best_c:
             best, best_c = float(d), c
     if abs(best) >= max_lag_ms:
         return math.copysign(math.inf, best)
+    if subsample and math.isfinite(best):
+        d0 = int(best)
+        cm, cp = corr.get(d0 - 1, -math.inf), corr.get(d0 + 1, -math.inf)
+        curv = cm - 2.0 * best_c + cp
+        if math.isfinite(cm) and math.isfinite(cp) and curv < 0:
+            best += 0.5 * (cm - cp) / curv
     return best
 
 

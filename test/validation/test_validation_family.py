@@ -132,14 +132,42 @@ def _header_stamps(bag, topics):
     return {t: sorted(v) for t, v in out.items()}
 
 
-def test_lag_recovers_a_known_delay():
+# three axes as the contact force moves: a slow sine (x: an unnormalised overlap sum read 0 ms for 2-5 ms and
+# 1 ms for 8 ms on such an axis, issue 23), two tones (y), a slow tone on a large offset (z: the weight)
+AXIS_SIGNALS = {
+    "x": lambda x: np.sin(2 * np.pi * 0.7 * x),
+    "y": lambda x: np.sin(2 * np.pi * 0.7 * x) + 0.5 * np.sin(2 * np.pi * 2.3 * x + 1.0),
+    "z": lambda x: -9.5 + 0.3 * np.sin(2 * np.pi * 0.45 * x + 0.4),
+}
+
+
+@pytest.mark.parametrize("axis", AXIS_SIGNALS)
+def test_lag_recovers_known_delays_on_every_axis(axis):
+    """Known lags of 1-10 ms (and fractional ones, sub-ms peak) with white noise of 2 % of the signal's std (the
+    state filter's error is 1.2 % of the lateral force's, test_estimation_state_filter.py), estimates at 1 kHz
+    and at 500 Hz against a 1 kHz truth: each recovered within 1 ms (fractional ones within 0.5 ms)."""
+    f = AXIS_SIGNALS[axis]
+    t_ns = 1_700_000_000_000_000_000 + np.arange(0, 4_000_000_000, 1_000_000)   # 1 kHz, 4 s
+    t = (t_ns - t_ns[0]) * 1e-9
+    rng = np.random.default_rng(1)
+    noise = 0.02 * np.std(f(t))
+    for delay_ms in range(1, 11):
+        est = f(t - delay_ms * 1e-3) + rng.normal(0, noise, t.size)
+        got = score.lag_ms(t_ns, est, t_ns, f(t))
+        assert abs(got - delay_ms) <= 1.0, (axis, delay_ms, got)
+        got = score.lag_ms(t_ns[::2], est[::2], t_ns, f(t), subsample=True)          # estimates at 500 Hz
+        assert abs(got - delay_ms) <= 1.0, (axis, delay_ms, got)
+    for delay_ms in (1.5, 2.5, 4.3, 7.7, 9.2):
+        est = f(t - delay_ms * 1e-3) + rng.normal(0, noise, t.size)
+        got = score.lag_ms(t_ns, est, t_ns, f(t), subsample=True)
+        assert abs(got - delay_ms) <= 0.5, (axis, delay_ms, got)
+    assert score.lag_ms(t_ns, f(t + 0.004), t_ns, f(t)) == -4                           # early: negative
+
+
+def test_lag_search_edges():
     t_ns = 1_700_000_000_000_000_000 + np.arange(0, 6_000_000_000, 1_000_000)   # 1 kHz, 6 s
     t = (t_ns - t_ns[0]) * 1e-9
-    f = lambda x: np.sin(2 * np.pi * 0.7 * x) + 0.5 * np.sin(2 * np.pi * 2.3 * x + 1.0)  # noqa: E731
-    rng = np.random.default_rng(1)
-    for delay_ms in (0, 2, 7, -4):
-        est = f(t - delay_ms * 1e-3) + rng.normal(0, 0.02, t.size)
-        assert score.lag_ms(t_ns, est, t_ns, f(t)) == delay_ms
+    f = AXIS_SIGNALS["y"]
     # estimates only on a subset of stamps (a 2 kHz truth, estimates at 500 Hz)
     tr_ns = t_ns[0] + np.arange(0, 6_000_000_000, 500_000)
     tr = (tr_ns - t_ns[0]) * 1e-9
@@ -147,6 +175,7 @@ def test_lag_recovers_a_known_delay():
     # a lag beyond the search is reported as such, not as the edge of the search
     slow = np.sin(2 * np.pi * 0.3 * t)
     assert score.lag_ms(t_ns, np.sin(2 * np.pi * 0.3 * (t - 0.2)), t_ns, slow, max_lag_ms=20) == math.inf
+    assert math.isnan(score.lag_ms(t_ns[:5], f(t[:5]), t_ns, f(t)))                      # too few samples
 
 
 def test_metrics_match_hand_computation():
