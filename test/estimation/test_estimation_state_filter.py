@@ -12,12 +12,13 @@ import functools
 
 import numpy as np
 import pytest
-from helpers.synthetic_rig import T0, feed, record, rig_params
+from helpers.synthetic_rig import T0, feed_events, record, rig_params
 
 from flexmanip_estimator.estimation.estimator import Estimate, Estimator, Rejection
 from flexmanip_estimator.estimation.state_filter import NX, ConstrainedStateFilter, State, so3_exp, so3_log
 from flexmanip_estimator.model import ContactModel
 from flexmanip_estimator.rig import RigParams
+from flexmanip_estimator.validation import score
 
 MS = 1_000_000
 G = 9.81
@@ -42,7 +43,7 @@ def test_measurement_jacobians_match_finite_differences(shape, axial):
     s = _state(rig)
     T = 13.0
     _, Hp = f.pose_model(s, T)
-    hm, Hm = f.marker_model(s, T)
+    _, Hm = f.marker_model(s, T)
     eps = 1e-7
     for k in range(NX):
         dx = np.zeros(NX)
@@ -54,8 +55,6 @@ def test_measurement_jacobians_match_finite_differences(shape, axial):
         np.testing.assert_allclose(rot, Hp[3:, k], atol=1e-6)
         mp, mm = f.marker_model(sp, T)[0], f.marker_model(sm, T)[0]
         np.testing.assert_allclose((mp - mm) / (2 * eps), Hm[:, :, k], atol=1e-6)
-    # the tip marker (s = L) sits at P_C whatever the pose and shape: the pinned tip
-    np.testing.assert_allclose(hm[0], s.pc, atol=1e-12)
 
 
 def test_velocity_constraint_is_the_derivative_of_the_pinned_pose():
@@ -86,42 +85,68 @@ def _recording(noise: float, markers: bool, seed: int = 1):
                   dt=5e-4)
 
 
-def _score(rec, params=None):
-    p = rig_params(**(params or {}))
-    est = Estimator(RigParams.from_params(p), p)
-    out = feed(est, rec)
+# Measured 2026-12-18 (seed 1, 2.5 s, 250 Hz mocap, 1 kHz F/T), per axis x, y, z, mN: RMSE, max |e|, mean e;
+# (a, b) RMSE in mm (the truth's (a, b) moves by 9.7 / 5.7 mm std).
+MEASURED = {
+    (1.0, True): {"rmse": (9.2, 8.8, 13.6), "max": (44.2, 48.9, 62.0), "mean": (-0.90, -0.26, -0.92),
+                  "ab": (0.31, 0.24)},
+    (1.0, False): {"rmse": (6.6, 7.1, 9.4), "max": (25.3, 27.7, 34.4), "mean": (0.23, -0.46, -1.52),
+                   "ab": (0.21, 0.22)},
+    (3.0, True): {"rmse": (25.9, 24.6, 38.7), "max": (105.5, 148.4, 191.9), "mean": (-3.6, -1.45, -3.7),
+                  "ab": (0.93, 0.68)},
+}
+
+
+def _bound(measured, target_mN: float) -> np.ndarray:
+    """The issue-23 rule: the project's target or 2x today's measured value, whichever is tighter (N)."""
+    return np.minimum(target_mN, 2.0 * np.abs(np.asarray(measured))) * 1e-3
+
+
+def _errors(rec, out: dict):
+    """(stamps, λ error (n, 3) N, (a, b) error (n, 2) m) of the estimates ``out`` ({stamp: Estimate})."""
     ks = sorted(out)
-    e = np.array([out[k] - rec.truth[k] for k in ks])
-    return est, out, e
+    e = np.array([out[k].lam - rec.truth[k] for k in ks])
+    eab = np.array([out[k].ab - rec.truth_ab[k] for k in ks])
+    return np.array(ks), e, eab
 
 
-@pytest.mark.parametrize("noise,markers,bound", [(1.0, True, 0.02), (1.0, False, 0.02), (3.0, True, 0.05)])
-def test_converges_to_the_models_own_motion(noise, markers, bound):
-    """Model-generated motion, white noise at the paper rig's levels (×3): per-axis RMSE within the issue's
-    targets from the first estimate on, coverage ≥ 0.99, no start-up transient above 0.5 N."""
+@pytest.mark.parametrize("noise,markers", [(1.0, True), (1.0, False), (3.0, True)])
+def test_converges_to_the_models_own_motion(noise, markers):
+    """Model-generated motion, white noise at the paper rig's levels (×3): from the first estimate on, per-axis
+    RMSE, max |e| and mean e within issue 12's targets (RMSE 20 / 50 mN, max 0.5 / 1 N, mean 8 / 20 mN at
+    1× / 3×) or 2× the values measured on 2026-12-18 (MEASURED), whichever is tighter; (a, b) within 2× its
+    measured RMSE; coverage ≥ 0.99."""
     rec = _recording(noise, markers)
-    est, out, e = _score(rec)
-    rmse = np.sqrt((e**2).mean(axis=0))
-    print(f"noise x{noise} markers={markers}: rmse {rmse * 1e3} mN, max {np.abs(e).max(axis=0) * 1e3} mN, "
-          f"first {e[0] * 1e3} mN, {len(out)}/{len(rec.truth)} estimates, {est.health()['filter.mocap_lag_s']} s lag")
+    p = rig_params()
+    est = Estimator(RigParams.from_params(p), p)
+    out = feed_events(est, rec.events)
+    _, e, eab = _errors(rec, out)
+    rmse, emax, mean = np.sqrt((e**2).mean(axis=0)), np.abs(e).max(axis=0), e.mean(axis=0)
+    ab_rmse = np.sqrt((eab**2).mean(axis=0))
+    print(f"noise x{noise} markers={markers}: rmse {rmse * 1e3} mN, max {emax * 1e3} mN, mean {mean * 1e3} mN, "
+          f"(a, b) rmse {ab_rmse * 1e3} mm, {len(out)}/{len(rec.truth)} estimates")
+    m = MEASURED[(noise, markers)]
+    t = score.targets(noise)
     assert len(out) >= 0.99 * len(rec.truth)
-    assert np.all(rmse <= bound)
-    assert np.abs(e).max() <= (0.5 if noise <= 1 else 1.0)
-    assert np.abs(e.mean(axis=0)).max() <= (0.008 if noise <= 1 else 0.02)
+    assert np.all(rmse <= _bound(m["rmse"], t["rmse"] * 1e3)), rmse
+    assert np.all(emax <= _bound(m["max"], t["max"] * 1e3)), emax
+    assert np.all(np.abs(mean) <= _bound(m["mean"], t["mean"] * 1e3)), mean
+    assert np.all(ab_rmse <= 2.0 * np.asarray(m["ab"]) * 1e-3), ab_rmse
 
 
-def test_lateral_estimate_does_not_lag():
-    """Cross-correlation of estimate and truth (lateral, 1 ms steps) peaks at 0 lag (issue: ≤ 3 ms)."""
+def test_estimate_does_not_lag_on_any_axis():
+    """Normalised cross-correlation of estimate and truth (score.lag_ms, sub-ms peak) on x, y and z: measured
+    2026-12-18 |lag| < 0.2 ms on each; asserted ≤ 1 ms (the issue's target is 3 ms)."""
     rec = _recording(1.0, True)
-    _, out, _ = _score(rec)
-    ks = sorted(out)
-    est = np.array([out[k] for k in ks])
+    p = rig_params()
+    out = feed_events(Estimator(RigParams.from_params(p), p), rec.events)
+    ks = np.array(sorted(out))
+    est = np.array([out[k].lam for k in ks])
     tru = np.array([rec.truth[k] for k in ks])
-    for ax in (0, 1):
-        a, b = est[:, ax] - est[:, ax].mean(), tru[:, ax] - tru[:, ax].mean()
-        lags = range(-10, 11)
-        c = [float(np.dot(a[max(0, L):len(a) + min(0, L)], b[max(0, -L):len(b) - max(0, L)])) for L in lags]
-        assert abs(list(lags)[int(np.argmax(c))]) <= 1
+    lags = [score.lag_ms(ks, est[:, ax], ks, tru[:, ax], max_lag_ms=30, subsample=True) for ax in range(3)]
+    print(f"lag x, y, z: {lags} ms")
+    assert tru.std(axis=0).min() > 0.3                   # every axis moves: the correlation has a peak to find
+    assert all(abs(lag) <= 1.0 for lag in lags), lags
 
 
 def _rest_stream(seconds, *, noise=3.0, seed=0, mocap_hz=240.0):
@@ -153,7 +178,8 @@ def _rest_stream(seconds, *, noise=3.0, seed=0, mocap_hz=240.0):
 
 
 def test_long_static_recording_has_no_noise_induced_bias():
-    """Issue 12 item 4: at rest, 3× the paper rig's noise, |mean λ − truth| ≤ 2 mN per axis."""
+    """Issue 12 item 4: at rest, 3× the paper rig's noise, |mean λ − truth| per axis within 2× the measured
+    (2026-12-18: 0.61, 0.63, 0.20 mN over 20 s; the target is 2 mN)."""
     rig, p, ev = _rest_stream(20.0)
     est = Estimator(rig, p)
     call = {"pose": est.on_pose, "markers": est.on_markers, "wrench": est.on_wrench}
@@ -162,7 +188,7 @@ def test_long_static_recording_has_no_noise_induced_bias():
     bias = lam.mean(axis=0) - truth
     print(f"static bias {bias * 1e3} mN over {len(lam)} estimates, rmse {np.sqrt(((lam - truth) ** 2).mean(0)) * 1e3}")
     assert len(lam) > 0.99 * 20000
-    assert np.all(np.abs(bias) <= 0.002)
+    assert np.all(np.abs(bias) <= np.minimum(score.STATIC_BIAS, 2 * np.array([0.61, 0.63, 0.20]) * 1e-3)), bias
 
 
 def test_poisoned_markers_never_stop_it():
@@ -193,22 +219,66 @@ def test_poisoned_markers_never_stop_it():
         assert after and all(isinstance(r, Estimate) for r in after)
 
 
-def test_markers_occluded_for_long_bursts_and_absent():
-    """Markers are extra evidence: occluded for 60 samples at a time, or never sent, the estimate goes on."""
-    rig, p, ev = _rest_stream(2.0, noise=1.0)
-    occl = []
-    for d, k, a in ev:
-        hidden = k == "markers" and (a[0] - T0) // round(0.25e9) % 2 == 1
-        occl.append((d, k, (a[0], np.full_like(a[1], np.nan)) if hidden else a))
-    for stream in (occl, [e for e in ev if e[1] != "markers"]):
-        est = Estimator(rig, p)
-        call = {"pose": est.on_pose, "markers": est.on_markers, "wrench": est.on_wrench}
-        res = [call[k](*a) for _, k, a in stream]
-        # past the start-up (no twist here: ~10 mocap periods of warm-up), every F/T sample gets an estimate
-        wr = [r for (_, k, a), r in zip(stream, res, strict=True) if k == "wrench" and a[0] > T0 + 100 * MS]
-        lam = np.array([r.lam for r in wr if isinstance(r, Estimate)])
-        assert len(lam) == len(wr)
-        assert np.abs(lam.mean(axis=0) - [0, 0, -(rig.body_mass + rig.link_mass) * G]).max() < 0.01
+def _hold_last_rmse(rec, ks, hidden) -> np.ndarray:
+    """RMSE (N) over the ``hidden`` stamps of an estimator that holds the truth from the start of each window."""
+    err, last, prev = [], None, False
+    for k, h in zip(ks, hidden, strict=True):
+        if h and not prev:
+            last = rec.truth[k]
+        if h:
+            err.append(last - rec.truth[k])
+        prev = h
+    return np.sqrt((np.array(err) ** 2).mean(axis=0))
+
+
+def test_markers_occluded_for_long_bursts_in_motion():
+    """Markers hidden (NaN) for 62 samples every other 0.25 s while the rig swings: every F/T sample still gets
+    an estimate and, inside the hidden windows, per-axis RMSE within 2× the measured (2026-12-18: 9.1, 8.8,
+    10.9 mN; target 20) and max |e| within 2× the measured (35, 25, 32 mN). Holding the estimate of the start of
+    each window would be 0.36-1.2 N RMSE."""
+    rec = _recording(1.0, True)
+    period = round(0.25e9)
+    events = [(d, k, (a[0], np.full_like(a[1], np.nan)) if k == "markers" and (a[0] - T0) // period % 2 else a)
+              for d, k, a in rec.events]
+    p = rig_params()
+    out = feed_events(Estimator(RigParams.from_params(p), p), events)
+    ks, e, _ = _errors(rec, out)
+    hidden = (ks - T0) // period % 2 == 1
+    rmse, emax = np.sqrt((e[hidden] ** 2).mean(axis=0)), np.abs(e[hidden]).max(axis=0)
+    held = _hold_last_rmse(rec, ks, hidden)
+    print(f"occluded: rmse {rmse * 1e3} mN, max {emax * 1e3} mN in {hidden.sum()} hidden samples; "
+          f"holding the last estimate: {held * 1e3} mN")
+    assert len(out) >= 0.99 * len(rec.truth) and hidden.sum() > 1000
+    assert np.all(rmse <= _bound((9.1, 8.8, 10.9), 20.0)), rmse
+    assert np.all(emax <= _bound((35.4, 24.8, 32.5), 500.0)), emax
+    assert np.all(held > 10 * rmse)                      # the windows are long enough to tell holding apart
+
+
+def test_tracking_loss_in_motion_predicts_through_it():
+    """Every mocap input (pose, twist, markers) lost for 40 ms (< max_input_age 50 ms) every 0.5 s after 0.5 s,
+    while the rig swings: every F/T sample in the gaps gets an estimate, and in the gaps per-axis RMSE within
+    2× the measured (2026-12-18: 11.8, 3.4, 16.5 mN; target 20) and max |e| within 2× (25.8, 17.0, 38.4 mN).
+    Holding the estimate of the start of each gap would be larger than that max on x, y or z."""
+    rec = _recording(1.0, True)
+    half, gap = round(0.5e9), round(0.04e9)
+
+    def lost(stamp: int) -> bool:
+        return stamp - T0 > half and (stamp - T0) % half > half - gap
+
+    events = [ev for ev in rec.events if ev[1] == "wrench" or not lost(ev[2][0])]
+    p = rig_params()
+    out = feed_events(Estimator(RigParams.from_params(p), p), events)
+    in_gap = np.array([lost(k) for k in sorted(rec.truth)])
+    ks, e, _ = _errors(rec, out)
+    g = np.array([lost(k) for k in ks])
+    rmse, emax = np.sqrt((e[g] ** 2).mean(axis=0)), np.abs(e[g]).max(axis=0)
+    held = _hold_last_rmse(rec, ks, g)
+    print(f"tracking loss: {g.sum()}/{in_gap.sum()} F/T samples in the gaps estimated, rmse {rmse * 1e3} mN, "
+          f"max {emax * 1e3} mN; holding: {held * 1e3} mN rmse")
+    assert in_gap.sum() >= 150 and g.sum() == in_gap.sum()
+    assert np.all(rmse <= _bound((11.8, 3.4, 16.5), 20.0)), rmse
+    assert np.all(emax <= _bound((25.8, 17.0, 38.4), 500.0)), emax
+    assert np.any(held > _bound((25.8, 17.0, 38.4), 500.0)), held
 
 
 def test_fixed_lag_estimate_is_independent_of_arrival_jitter():

@@ -28,6 +28,7 @@ class Recording:
 
     events: list = field(default_factory=list)  # (delivery_ns, kind, args)
     truth: dict = field(default_factory=dict)  # F/T stamp -> λ (3,)
+    truth_ab: dict = field(default_factory=dict)  # F/T stamp -> (a, b) (2,), m
 
 
 def rig_params(**over) -> dict:
@@ -97,6 +98,7 @@ def record(params: dict, *, seconds: float = 3.0, force: float = 1.0, freq: floa
             noise = np.concatenate((rng.normal(0, ft_sigma, 3), rng.normal(0, ft_sigma / 50, 3)))
             rec.events.append((st, "wrench", (st, "handle_ft", tau[:3] + noise[:3], tau[3:] + noise[3:])))
             rec.truth[st] = np.asarray(sol.lam, dtype=float).copy()
+            rec.truth_ab[st] = ab.copy()
             next_ft += ft_every
         if t >= next_mc - 1e-12:
             st = T0 + round(t * 1e9)
@@ -146,4 +148,17 @@ def feed(est, rec: Recording) -> dict:
         r = call[kind](*args)
         if isinstance(r, Estimate):
             out[r.stamp_ns] = r.lam.copy()
+    return out
+
+
+def feed_events(est, events) -> dict:
+    """Play (delivery, kind, args) events into an Estimator; returns {stamp: Estimate} of the estimates."""
+    from flexmanip_estimator.estimation.estimator import Estimate
+
+    call = {"pose": est.on_pose, "twist": est.on_twist, "markers": est.on_markers, "wrench": est.on_wrench}
+    out = {}
+    for _, kind, args in events:
+        r = call[kind](*args)
+        if isinstance(r, Estimate):
+            out[r.stamp_ns] = r
     return out
