@@ -11,7 +11,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
@@ -466,16 +466,15 @@ def test_model_solve_total(xs, scale):
 # --------------------------------------------------------------------------------------- the fuzz
 @dataclass
 class FuzzTotals:
+    """What one or more fuzz runs fed and got (each test its own: no state shared between tests)."""
+
     messages: int = 0
     corrupted: int = 0
     rejections: int = 0
     deferred: int = 0
     estimates: int = 0
-    recoveries: list | None = None
-    by_reason: dict | None = None
-
-
-TOTALS = FuzzTotals(recoveries=[], by_reason={})
+    recoveries: list = field(default_factory=list)
+    by_reason: dict = field(default_factory=dict)
 
 
 def world_payload(t: int, kind: str, payload, world_twist: bool, kw: dict):
@@ -487,7 +486,8 @@ def world_payload(t: int, kind: str, payload, world_twist: bool, kw: dict):
 
 
 def run_fuzz(seed: int, n_segments: int, p_bad: float, kinds_bad: tuple[str, ...], world_twist: bool,
-             mocap_hz: float) -> None:
+             mocap_hz: float, totals: FuzzTotals | None = None) -> FuzzTotals:
+    totals = FuzzTotals() if totals is None else totals
     rng = np.random.default_rng(seed)
     e = fresh()
     led = Ledger(e)
@@ -505,11 +505,11 @@ def run_fuzz(seed: int, n_segments: int, p_bad: float, kinds_bad: tuple[str, ...
         good_len = round(0.1 * NS)
         for tt, kind, payload0 in rig_stream(t, t + bad_len, **stream_kw):
             payload = world_payload(tt, kind, payload0, world_twist, stream_kw)
-            TOTALS.messages += 1
+            totals.messages += 1
             if kind in kinds_bad and rng.random() < p_bad:
                 how = str(rng.choice(CORRUPTIONS))
                 c = corrupt(kind, tt, payload, how, last_t[kind], rng)
-                TOTALS.corrupted += 1
+                totals.corrupted += 1
                 if c is not None:
                     led.feed(c[0], kind, c[1])
             else:
@@ -519,7 +519,7 @@ def run_fuzz(seed: int, n_segments: int, p_bad: float, kinds_bad: tuple[str, ...
         t_good = t
         t_first = None
         for tt, kind, payload0 in rig_stream(t, t + good_len, **stream_kw):
-            TOTALS.messages += 1
+            totals.messages += 1
             r = led.feed(tt, kind, world_payload(tt, kind, payload0, world_twist, stream_kw))
             last_t[kind] = tt
             if t_first is None and isinstance(r, Estimate):
@@ -527,19 +527,20 @@ def run_fuzz(seed: int, n_segments: int, p_bad: float, kinds_bad: tuple[str, ...
         t += good_len
         assert t_first is not None, ("no estimate after good input returned", led.by_reason)
         rec = (t_first - t_good) / NS
-        TOTALS.recoveries.append(rec)
+        totals.recoveries.append(rec)
         # one mocap period for the fresh triple, plus the F/T sample that follows it
         assert rec <= mocap_period + 1e-3 + 1e-9, (rec, led.by_reason)
     # nothing silent: the reason counters are exactly what was returned plus the deferred-only ones
     assert reason_sum(e) == led.returned + e.counters["deferred_rejections"]
     for r, n in led.by_reason.items():
         assert e.counters[r] >= n
-    TOTALS.rejections += led.returned
-    TOTALS.deferred += e.counters["deferred_rejections"]
-    TOTALS.estimates += len(led.estimates)
+    totals.rejections += led.returned
+    totals.deferred += e.counters["deferred_rejections"]
+    totals.estimates += len(led.estimates)
     for r in REASONS:
         if e.counters[r]:
-            TOTALS.by_reason[r] = TOTALS.by_reason.get(r, 0) + e.counters[r]
+            totals.by_reason[r] = totals.by_reason.get(r, 0) + e.counters[r]
+    return totals
 
 
 @settings(settings.get_profile("robust"), max_examples=25)
@@ -550,24 +551,26 @@ def test_fuzz_pure_core(seed, p_bad, kinds_bad, world_twist, mocap_hz):
     run_fuzz(seed, n_segments=4, p_bad=p_bad, kinds_bad=kinds_bad, world_twist=world_twist, mocap_hz=mocap_hz)
 
 
-@pytest.mark.parametrize("seed,p_bad,kinds_bad,world_twist,mocap_hz", [
+SEVERE = [
     (1, 1.0, KINDS, False, 240.0),        # everything corrupted for up to 150 ms: stale, then back
     (2, 1.0, ("pose",), True, 120.0),     # no usable pose: world twists and markers wait, then resume
     (3, 1.0, ("markers",), False, 360.0),
     (4, 0.5, KINDS, True, 240.0),
-])
-def test_fuzz_pure_core_severe(seed, p_bad, kinds_bad, world_twist, mocap_hz):
-    run_fuzz(seed, n_segments=6, p_bad=p_bad, kinds_bad=kinds_bad, world_twist=world_twist, mocap_hz=mocap_hz)
+]
 
 
-def test_fuzz_report():
-    """Runs after the fuzz (file order): print the totals for the issue's report."""
-    if not TOTALS.messages:
-        pytest.skip("fuzz not run")
-    rec = np.array(TOTALS.recoveries) * 1e3
-    print(f"\nfuzz: {TOTALS.messages} messages ({TOTALS.corrupted} corrupted), {TOTALS.estimates} estimates, "
-          f"{TOTALS.rejections} rejections returned + {TOTALS.deferred} deferred-only")
-    print("fuzz rejections by reason: " + ", ".join(f"{k} {v}" for k, v in sorted(TOTALS.by_reason.items())))
+def test_fuzz_pure_core_severe_with_report():
+    """The severe cases (each asserts inside run_fuzz), their totals printed for the issue's report: its own
+    runs, so it passes alone and in any order."""
+    totals = FuzzTotals()
+    for seed, p_bad, kinds_bad, world_twist, mocap_hz in SEVERE:
+        run_fuzz(seed, n_segments=6, p_bad=p_bad, kinds_bad=kinds_bad, world_twist=world_twist, mocap_hz=mocap_hz,
+                 totals=totals)
+    rec = np.array(totals.recoveries) * 1e3
+    print(f"\nfuzz: {totals.messages} messages ({totals.corrupted} corrupted), {totals.estimates} estimates, "
+          f"{totals.rejections} rejections returned + {totals.deferred} deferred-only")
+    print("fuzz rejections by reason: " + ", ".join(f"{k} {v}" for k, v in sorted(totals.by_reason.items())))
     print(f"fuzz recovery after good input returns: n={rec.size}, median {np.median(rec):.2f} ms, "
           f"p95 {np.percentile(rec, 95):.2f} ms, max {rec.max():.2f} ms")
-    assert TOTALS.messages > 10_000
+    assert rec.size == 4 * 6 and totals.corrupted > 1000 and totals.estimates > 0
+    assert totals.messages > 7000 and totals.rejections > 450    # measured 2026-12-18: 7753 and 919
