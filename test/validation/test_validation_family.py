@@ -70,32 +70,67 @@ def test_split_is_fixed_and_disjoint():
         family.indices("train")
 
 
-def _short(d: family.Draw, **kw) -> family.Draw:
-    s = dataclasses.replace(d.sim, duration=2.4, hands_off=0.3, ramp=0.3, settle_time=0.3,
+def _short(d: family.Draw, duration: float = 2.4, **kw) -> family.Draw:
+    s = dataclasses.replace(d.sim, duration=duration, hands_off=0.3, ramp=0.3, settle_time=0.3,
                             sensors=dataclasses.replace(d.sim.sensors, mocap_rate=200.0, ft_rate=500.0,
                                                         tracking_losses=[[1.0, 1.08]], **kw))
     return dataclasses.replace(d, sim=s.check(), meta=dict(d.meta))
 
 
-def test_short_recording_generates_replays_and_scores(tmp_path):
+# The family recording `make test` runs: dev draw 4 (f04: gentle motion, massless link, markers occluded ~10 % of
+# the time, noise 1x) shortened to 3 s at 200 Hz mocap / 500 Hz F/T with one 80 ms tracking loss, generated into
+# out/family/ (cached by the draw's key: ~30 s of MuJoCo on a fresh clone, nothing after).
+MOTION_INDEX, MOTION_SECONDS = 4, 3.0
+# Measured 2026-12-18, model variant, per axis x, y, z (N): RMSE, mean, max |e|; coverage 0.9959, lag 0 / 0 ms.
+MOTION_MEASURED = {"rmse": (0.0065, 0.0059, 0.0119), "mean": (-0.00014, -0.00022, -0.0016),
+                   "max": (0.031, 0.021, 0.075)}
+
+
+@pytest.fixture(scope="module")
+def motion():
+    """(sidecar, paths, scored record with the model and naive variants) of the short in-motion recording."""
     pytest.importorskip("mujoco")
     pytest.importorskip("rosbags")
-    d = _short(family.draw(0), twist_method="backward", twist_lowpass_hz=25.0)
-    side = family.generate(d, tmp_path)
-    p = family.paths(d, tmp_path)
+    d = _short(family.draw(MOTION_INDEX), MOTION_SECONDS)
+    side = family.generate(d)
+    p = family.paths(d)
+    return d, side, p, score.score_recording(p["bag"], p["params"], side, variants=("model", "naive"))
+
+
+def test_short_recording_in_motion_meets_the_family_targets(motion):
+    """Per-axis RMSE, mean and max |e|, coverage and lag of the model variant against score.targets at the
+    recording's noise factor, or 2x MOTION_MEASURED where that is tighter (issue 23); the naive baseline fails
+    them (so they can fail)."""
+    d, side, _, rec = motion
+    assert side["noise_factor"] == 1.0 and side["marker_nan_fraction"] > 0.05 and len(side["tracking_losses"]) == 1
+    assert min(side["checks"]["lateral_std"]) > 0.3                   # in motion: the lateral force moves
+    m = rec["variants"]["model"]
+    t = score.targets(side["noise_factor"])
+    print(f"{d.name} short: coverage {m['coverage']:.4f}, rmse {m['rmse']}, mean {m['mean']}, max {m['max']}, "
+          f"lag {m['lag_ms']} ms")
+    assert m["ok"] and all(m["pass"].values()), m["pass"]
+    assert m["matched"] >= 0.99 * (m["inputs"] - m["excepted_inputs"]) and m["coverage"] >= t["coverage"]
+    for k, limit in (("rmse", t["rmse"]), ("mean", t["mean"]), ("max", t["max"])):
+        bound = np.minimum(limit, 2 * np.abs(MOTION_MEASURED[k]))
+        assert np.all(np.abs(m[k]) <= bound), (k, m[k], bound)
+    assert len(m["lag_ms"]) == 2 and all(lag is not None and abs(lag) <= 1 for lag in m["lag_ms"]), m["lag_ms"]
+    assert not rec["variants"]["naive"]["ok"]
+
+
+def test_short_recording_generates_replays_and_scores(motion, tmp_path):
+    d, side, p, rec = motion
     assert json.loads(p["sidecar"].read_text()) == side and p["bag"].is_dir() and p["params"].exists()
     c = side["counts"]
     # truth at every F/T stamp, not thinned
-    assert c["/truth/contact_wrench"] == c["/flexmanip/input_wrench"] == side["n_ft"] == 1200
+    assert c["/truth/contact_wrench"] == c["/flexmanip/input_wrench"] == side["n_ft"] == 1500
     assert side["problems"] == [] and len(side["tracking_losses"]) == 1
     stamps = _header_stamps(p["bag"], ("/truth/contact_wrench", "/flexmanip/input_wrench"))
     assert stamps["/truth/contact_wrench"] == stamps["/flexmanip/input_wrench"]
-    assert family.generate(d, tmp_path)["generate_seconds"] == side["generate_seconds"]     # cached
-    rec = score.score_recording(p["bag"], p["params"], side, variants=("model", "naive"))
+    assert family.generate(d)["generate_seconds"] == side["generate_seconds"]     # cached
     assert "error" not in rec and rec["truth_at_every_ft_stamp"]
     for v in ("model", "naive"):
         m = rec["variants"][v]
-        assert m["inputs"] == 1200 and 0 <= m["coverage"] <= 1 and set(m["pass"]) == {
+        assert m["inputs"] == 1500 and m["estimates"] >= 0.98 * (1500 - m["excepted_inputs"]) and set(m["pass"]) == {
             "coverage", "rmse", "mean", "max", "lag"}
         assert m["excepted_inputs"] > 0                       # the 80 ms loss exceeds max_input_age
     assert rec["variants"]["naive"]["estimates"] > 0 and math.isfinite(rec["variants"]["naive"]["rmse"][2])
@@ -104,6 +139,7 @@ def test_short_recording_generates_replays_and_scores(tmp_path):
     d2 = dataclasses.replace(d2, sim=dataclasses.replace(d2.sim, duration=1.2))
     side2 = family.generate(d2, tmp_path)
     assert "/flexmanip/arm/markers" not in side2["counts"]
+    assert family.generate(d2, tmp_path)["generate_seconds"] == side2["generate_seconds"]   # cached
     rec2 = score.score_recording(family.paths(d2, tmp_path)["bag"], family.paths(d2, tmp_path)["params"], side2)
     assert "error" not in rec2 and rec2["variants"]["model"]["inputs"] == 600
     # regeneration from the seeds is identical, message for message
