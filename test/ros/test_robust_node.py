@@ -149,22 +149,23 @@ def test_live_fuzz_mixture(reliable):
     good = rig_stream(t0 - round(0.3 * NS), t0)
     events = fuzz_events(8, t0, 2.5, p_bad=0.25)
     # the same sequence through the pure core, for the expected reasons
+    tail = rig_stream(t0 + round(2.5 * NS), t0 + round(3.0 * NS))  # good input returns
     ref = fresh()
     ref_reasons: dict[str, int] = {}
-    ref_estimates = 0
-    for ev in good + events:
+    ref_stamps: set[int] = set()
+    for i, ev in enumerate(good + events + tail):
         r = deliver(ref, *ev)
-        if isinstance(r, Rejection):
+        if isinstance(r, Rejection) and i < len(good) + len(events):
             ref_reasons[r.reason] = ref_reasons.get(r.reason, 0) + 1
-        elif r is not None:
-            ref_estimates += 1
+        elif r is not None and not isinstance(r, Rejection):
+            ref_stamps.add(ev[0])
     wall0 = time.monotonic()
     n = player.play(good + events)
-    tail = rig_stream(t0 + round(2.5 * NS), t0 + round(3.0 * NS))  # good input returns
     wall_tail = time.monotonic()
     player.play(tail)
     ok = wait_for(lambda: player.estimates_after(wall_tail), 5.0)
-    time.sleep(0.8)
+    # every estimate the pure core makes, or the wait ends (reliable QoS: a loaded node is late, not lossy)
+    wait_for(lambda: ref_stamps <= {e[0] for e in player.estimates_after(wall0)}, 10.0)
     if os.environ.get("ROBUST_DEBUG"):
         Path(os.environ["ROBUST_DEBUG"]).write_text(repr(player.diag_after(0.0)) + "\n" + node.text())
     assert ok, "no estimate after good input returned"  # two diagnostics periods
@@ -181,8 +182,11 @@ def test_live_fuzz_mixture(reliable):
             if k.startswith("rejected."):
                 rejected[(kind, k[len("rejected."):])] = int(v)
     dropped = {k[len("dropped."):]: int(v) for k, v in est_status.items() if k.startswith("dropped.")}
+    live_stamps = {e[0] for e in ests}
+    missing, extra = ref_stamps - live_stamps, live_stamps - ref_stamps
     print(f"\nlive fuzz: {n + len(tail)} messages published, {len(ests)} estimates received "
-          f"(pure core on the same sequence without the tail: {ref_estimates}); "
+          f"(pure core on the same sequence: {len(ref_stamps)}; {len(missing)} of its stamps missing, "
+          f"{len(extra)} extra); "
           f"pure-core reference rejections {dict(sorted(ref_reasons.items()))}")
     print(f"live fuzz /diagnostics counters: { {r: counters.get(r) for r in REASONS if counters.get(r)} }")
     print(f"live fuzz /diagnostics per-input rejected: {rejected}; wrench dropped: {dropped}")
@@ -191,7 +195,10 @@ def test_live_fuzz_mixture(reliable):
         if cnt >= 3:
             assert counters.get(reason, 0) > 0, (reason, counters)
     assert sum(counters.get(r, 0) for r in REASONS) > 0.5 * sum(ref_reasons.values())
-    assert len(ests) > 0.8 * ref_estimates, (len(ests), ref_estimates, n_wrench_good)
+    # the node estimates where the pure core does (measured 2026-12-18: 2927 = 2927, none missing, none extra;
+    # 1 % allowed: over DDS the topics interleave differently from the sequence, which can move a staleness edge)
+    assert len(ref_stamps) > 2000 and len(missing) <= 0.01 * len(ref_stamps), (len(missing), n_wrench_good)
+    assert len(extra) <= 0.01 * len(ref_stamps), len(extra)
     assert "estimator raised" not in node.text(), node.text()
 
 
@@ -386,6 +393,9 @@ def test_burst_10x_sensor_rate(sensor):
     after = rig_stream(t2, t2 + round(0.5 * NS))
     wall_a = time.monotonic()
     player.play(after, rate_msgs=1720.0, chunk=4)
+    n_after = sum(1 for e in after if e[1] == "wrench")
+    # a node still working through the burst's backlog is late, not wrong: wait for its estimates (up to 10 s)
+    wait_for(lambda: len([e for e in player.estimates_after(wall_a) if e[0] >= t2]) > 0.5 * n_after, 10.0)
     time.sleep(0.8)
     assert node.alive(), node.text()
     ests_b = [e for e in player.estimates_after(wall_b) if t1 <= e[0] < t2]
@@ -398,7 +408,8 @@ def test_burst_10x_sensor_rate(sensor):
         r = deliver(ref, *ev)
         if ev[1] == "wrench" and hasattr(r, "lam"):
             ref_lam[ev[0]] = r.lam
-    err = max((abs(np.array(e[2]) - ref_lam[e[0]]).max() for e in ests_b + ests_a if e[0] in ref_lam), default=0)
+    matched = [e for e in ests_b + ests_a if e[0] in ref_lam]
+    err = max((abs(np.array(e[2]) - ref_lam[e[0]]).max() for e in matched), default=math.inf)
     d = player.recent_diag()
     w = d["input wrench"][2]
     est = d["estimator"][2]
@@ -412,8 +423,11 @@ def test_burst_10x_sensor_rate(sensor):
           f"estimates in the burst {len(ests_b)}, after {len(ests_a)} of {sum(1 for e in after if e[1] == 'wrench')}; "
           f"max |lam - pure core| {err:.2e} N")
     assert ests_b, "no estimate during the burst"
-    assert len(ests_a) > 0.5 * sum(1 for e in after if e[1] == "wrench")
-    assert err < 0.5
+    assert len(ests_a) > 0.5 * n_after
+    # every estimate is at a stamp the pure core estimates, and close to its λ: not equal, since best effort lost
+    # most of the burst before the node saw it (measured 2026-12-18, loaded machine: 25 mN; 4x for the load,
+    # which changes what is lost)
+    assert len(matched) == len(ests_b + ests_a) and err < 0.1, (len(matched), len(ests_b + ests_a), err)
     # nothing silent inside the node: every received wrench is published or counted as dropped by reason
     assert received == published + dropped, (received, published, dropped)
     # and what DDS dropped before the node saw it (keep-last overflow) is counted from the publisher's
