@@ -15,8 +15,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from flexmanip_estimator.estimation.state_filter import so3_exp
 from flexmanip_estimator.model import ContactModel
+from flexmanip_estimator.model.rotations import so3_exp
 from flexmanip_estimator.rig import RigParams
 
 T0 = 1_700_000_000_000_000_000

@@ -180,7 +180,7 @@ AXIS_SIGNALS = {
 @pytest.mark.parametrize("axis", AXIS_SIGNALS)
 def test_lag_recovers_known_delays_on_every_axis(axis):
     """Known lags of 1-10 ms (and fractional ones, sub-ms peak) with white noise of 2 % of the signal's std (the
-    state filter's error is 1.2 % of the lateral force's, test_estimation_state_filter.py), estimates at 1 kHz
+    state filter's error is 1.2 % of the lateral force's, test_estimation_accuracy.py), estimates at 1 kHz
     and at 500 Hz against a 1 kHz truth: each recovered within 1 ms (fractional ones within 0.5 ms)."""
     f = AXIS_SIGNALS[axis]
     t_ns = 1_700_000_000_000_000_000 + np.arange(0, 4_000_000_000, 1_000_000)   # 1 kHz, 4 s
