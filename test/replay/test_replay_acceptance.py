@@ -19,9 +19,14 @@ BAGS_DIR = Path(__file__).resolve().parents[2] / "bags"
 BAGS = sorted(p for p in BAGS_DIR.iterdir() if (p / "metadata.yaml").is_file()) if BAGS_DIR.is_dir() else []
 TARE_S = 0.5
 THROUGH_NODE_S = 3.0  # > tare window; keeps the through-node tests to a few seconds each
-RMSE_MAX = 0.15
-P99_Z_MAX = 0.5
-NAIVE_RATIO_MAX = 0.5
+# Measured 2026-12-18 (tare window 0.5 s), per bag: per-axis RMSE (N), RMSE / the naive baseline's, p99 |e_z| (N).
+# The reference is the bag's measured contact wrench (its own ~20 mN of sensor noise is in every RMSE), so the
+# bounds are 2x these (issue 23), not issue 12's targets, which are for the true force.
+MEASURED = {
+    "gentle": {"rmse": (0.0208, 0.0208, 0.0219), "naive_ratio": (0.058, 0.064, 0.045), "p99_z": 0.0564},
+    "occluded_noisy": {"rmse": (0.0617, 0.0622, 0.0624), "naive_ratio": (0.096, 0.104, 0.106), "p99_z": 0.1608},
+    "vigorous": {"rmse": (0.0207, 0.0209, 0.0217), "naive_ratio": (0.047, 0.033, 0.048), "p99_z": 0.0566},
+}
 # s, above the bags' transport delays (mocap 3-8 ms; the twist, stamped mid-window, up to 33 ms at 120 Hz)
 ALIGNMENT_LAGS = {"mocap_lag": 0.04}
 LIVE_VS_OFFLINE_MAX = 0.05  # N, with the default (measured) lag: issue 12's target
@@ -49,21 +54,24 @@ def test_offline_accuracy(offline):
     err = rep["error"]
     assert err is not None, f"{bag.name} has no measured contact wrench"
     naive = rep["baselines"]["naive"]["error"]
+    m = MEASURED[bag.name]
     fails = []
-    for ax in ("x", "y", "z"):
-        if not err[ax]["rmse"] <= RMSE_MAX:
-            fails.append(f"RMSE {ax} {err[ax]['rmse']:.4f} > {RMSE_MAX}")
-        if not err[ax]["rmse"] <= NAIVE_RATIO_MAX * naive[ax]["rmse"]:
-            fails.append(f"RMSE {ax} {err[ax]['rmse']:.4f} > {NAIVE_RATIO_MAX} x naive {naive[ax]['rmse']:.4f}")
-    if not err["z"]["p99_abs"] <= P99_Z_MAX:
-        fails.append(f"p99 |e_z| {err['z']['p99_abs']:.4f} > {P99_Z_MAX}")
+    for i, ax in enumerate(("x", "y", "z")):
+        rmse_max, ratio_max = 2 * m["rmse"][i], 2 * m["naive_ratio"][i]
+        if not err[ax]["rmse"] <= rmse_max:
+            fails.append(f"RMSE {ax} {err[ax]['rmse']:.4f} > {rmse_max:.4f}")
+        if not err[ax]["rmse"] <= ratio_max * naive[ax]["rmse"]:
+            fails.append(f"RMSE {ax} {err[ax]['rmse']:.4f} > {ratio_max:.3f} x naive {naive[ax]['rmse']:.4f}")
+    if not err["z"]["p99_abs"] <= 2 * m["p99_z"]:
+        fails.append(f"p99 |e_z| {err['z']['p99_abs']:.4f} > {2 * m['p99_z']:.4f}")
     assert not fails, f"{bag.name}: " + "; ".join(fails)
 
 
 def test_offline_coverage(offline):
-    """Errors over a few easy samples would mean little: most input wrenches must give an estimate."""
+    """Errors over a few easy samples would mean little: every input wrench but the start-up's gives an estimate
+    (measured 2026-12-18: 99.75-99.86 %; issue 12's target 99 %)."""
     bag, _, rep = offline
-    assert rep["estimates"] >= 0.95 * rep["inputs"], f"{bag.name}: {rep['estimates']} of {rep['inputs']}, " + str(
+    assert rep["estimates"] >= 0.99 * rep["inputs"], f"{bag.name}: {rep['estimates']} of {rep['inputs']}, " + str(
         rep["rejections"])
 
 
