@@ -8,7 +8,9 @@ starts (the node, the replay CLI): this script writes a ``sitecustomize.py`` int
 * ``freeze``: every estimate's λ is (0, 0, −(m + m_l) g), the hanging weight (``Estimator.on_wrench`` wrapped);
 * ``ab0``: every estimate's (a, b) and (ȧ, ḃ) are 0 (the link reported straight);
 * ``lag10``: λ delayed by 10 ms (each estimate carries the λ of the newest estimate at least 10 ms older);
-* ``nosmooth``: the F/T smoother off (``estimator.input_smoothing: false`` forced in ``EstimatorConfig``).
+* ``nosmooth``: the F/T smoother off (``estimator.input_smoothing: false`` forced in ``EstimatorConfig``);
+* ``none``: the control, nothing changed (``on_wrench`` wrapped and the result passed on): what fails here fails
+  for the mechanism's sake, not the mutant's.
 
 Usage: ``python scripts/mutants.py [--mutants freeze,ab0] [pytest args ...]`` (default: every mutant on the
 tests of issue 23). Prints a table: mutant, failed tests. Not collected by pytest (not under test/).
@@ -65,6 +67,8 @@ if _M:
             elif _M == "ab0":
                 r.ab = np.zeros(2)
                 r.ab_dot = np.zeros(2)
+            elif _M == "none":
+                pass
             elif _M == "lag10":
                 hist = self.__dict__.setdefault("_mutant_hist", collections.deque())
                 hist.append((r.stamp_ns, r.lam.copy()))
