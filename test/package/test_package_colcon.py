@@ -74,7 +74,7 @@ def test_colcon_install_layout(workspace: Path) -> None:
 
 def test_installed_launch_file_points_at_installed_files(workspace: Path) -> None:
     """``ros2 launch flexmanip_estimator contact_force_estimator.launch.py`` finds the installed file and params."""
-    from launch_stub import command_line, load
+    from helpers.launch_stub import command_line, load
 
     share = workspace / "install" / PKG / "share" / PKG
     launch_file = share / "launch" / "contact_force_estimator.launch.py"
