@@ -85,9 +85,11 @@ def fuzz_bag_events(seed: int, seconds: float, p_bad: float, loop: bool = True):
 
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):
+    """The module's folder (params file, bags), removed after its last test (a teardown, not a test: any order)."""
     d = tmp_path_factory.mktemp("robust_replay")
     (d / "p.yaml").write_text(PARAMS)
-    return d
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
 
 
 # ------------------------------------------------------------------------------------ bad bags
@@ -271,7 +273,3 @@ def test_bag_loop_resets_and_resumes(work, capsys):
     stamps = [int(r[0]) for r in rows]
     assert len([s for s in stamps if s < T0 + NS]) > 1900  # both passes produced estimates
     assert all(math.isfinite(float(x)) for r in rows for x in r[2:5])
-
-
-def test_cleanup(work):
-    shutil.rmtree(work, ignore_errors=True)
