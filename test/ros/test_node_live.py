@@ -318,7 +318,7 @@ def test_visualization_follows_a_bent_link(live) -> None:
         deadline = time.monotonic() + 8.0
         while True:
             t0 = time.time_ns()
-            views = _views_over_one_second(rig)
+            views = _views_over_one_second(rig, n=3)  # the shape needs few; a loaded node sends ~1/s
             with rig.lock:
                 diags = [d for rx, d in rig.diags if rx >= t0]
             assert diags
@@ -346,10 +346,21 @@ def test_visualization_follows_a_bent_link(live) -> None:
         rig.bias = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
 
-def test_sigint_exits_zero(live) -> None:
-    _, proc, output = live
-    proc.send_signal(signal.SIGINT)
-    assert proc.wait(15.0) == 0, "".join(output)
+def test_sigint_exits_zero(live, tmp_path: Path) -> None:
+    """SIGINT to a node that is estimating (a second one, on the rig's inputs: the module's node stays up for the
+    other tests, whatever their order): exit 0, no traceback."""
+    rig = live[0]
+    topic = "/flexmanip/contact_wrench/estimate"
+    n0 = rig.count_publishers(topic)
+    proc, output, _ = spawn_node(tmp_path / "params.yaml", "single")
+    try:
+        assert wait_for(lambda: rig.count_publishers(topic) > n0, timeout=30.0), "".join(output)
+        time.sleep(1.0)  # past start-up: it takes the rig's inputs
+        assert proc.poll() is None, "".join(output)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(15.0) == 0, "".join(output)
+    finally:
+        stop_process(proc)
     assert not any("Traceback" in line for line in output), "".join(output)
 
 
