@@ -10,7 +10,7 @@ little-endian, ``00 00``: big-endian), then the fields, each aligned to its size
 the byte after the header. ``std_msgs/Header``: int32 sec, uint32 nanosec, string frame_id
 (uint32 length including the NUL, the bytes, the NUL). Any other encapsulation, a truncated
 buffer or a missing NUL raises :class:`CdrError`; the caller then falls back to rclpy's own
-deserializer, which is the reference (``test/test_cdr.py`` checks both agree on every field).
+deserializer, which is the reference (``test/ros/test_cdr.py`` checks both agree on every field).
 """
 
 from __future__ import annotations

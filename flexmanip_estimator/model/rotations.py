@@ -2,7 +2,7 @@
 
 The quaternion helpers on plain floats (:func:`unit_quat_to_matrix`, :func:`slerp`, :func:`quat_mul`, ...)
 serve the per-sample hot path: for one sample at a time they are cheaper than ``scipy.spatial.transform``
-(``test/test_estimation_timeline.py`` asserts it), which matters at 1-7 kHz.
+(``test/estimation/test_estimation_timeline.py`` asserts it), which matters at 1-7 kHz.
 
 The Euler angles θ = (roll θ1, pitch θ2, yaw θ3) with ``R(θ) = Rz(θ3) Ry(θ2) Rx(θ1)`` (body -> world)
 exist for the paper's equations (21a, 21b) and for tests only: they are singular at pitch ±90° and

@@ -5,7 +5,7 @@ half + static) each rewrite their own section of ``docs/validation.md``, between
 ``<!-- validation:<section>:begin -->`` and ``<!-- validation:<section>:end -->``, with the commit and
 date the run measured. Each section opens with a headline table (``<!-- headline -->`` above it);
 the README's results table is the held-out and the bundled bags' headline rows, copied by
-:func:`with_readme_results` (``test/test_readme.py`` checks the copy). Nothing in these blocks is
+:func:`with_readme_results` (``test/package/test_readme.py`` checks the copy). Nothing in these blocks is
 edited by hand::
 
     python -m flexmanip_estimator.validation.record json out/validate_heldout.json [--doc docs/validation.md]
@@ -38,7 +38,7 @@ def provenance(commit: str | None) -> dict[str, Any]:
     """Commit and UTC date of a run, for its JSON.
 
     The commit comes from the caller (the Makefile passes ``git describe --always --dirty``): the
-    package starts no process but the node (test/test_robust_security.py).
+    package starts no process but the node (test/package/test_robust_security.py).
     """
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     return {"commit": commit or "unknown", "measured_at": now}

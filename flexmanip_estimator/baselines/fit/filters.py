@@ -21,7 +21,7 @@ interval; σ = 1 in normalised units since only Q/σ² matters). Hence
   σ_ẏ ≈ σ √(Δt ω_n³/(4ζ)).
 
 Being a Kalman filter it handles irregular Δt and missing samples (predict only)
-exactly. Measured numbers are asserted in ``test/test_estimation_filters.py``.
+exactly. Measured numbers are asserted in ``test/estimation/test_estimation_filters.py``.
 """
 
 from __future__ import annotations
