@@ -39,9 +39,9 @@ def _env(nojit: bool) -> dict[str, str]:
 
 
 def test_kernel_tests_pass_without_jit():
-    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "test/estimation/test_kernel_filter.py",
-                        "test/model/test_kernel_model.py"], cwd=REPO, env=_env(True), capture_output=True, text=True,
-                       timeout=600, check=False)
+    files = ["test/estimation/test_kernel_filter.py", "test/model/test_kernel_model.py"]
+    r = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *files], cwd=REPO,
+                       env=_env(True), capture_output=True, text=True, timeout=600, check=False)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     assert " passed" in r.stdout and "skipped" in r.stdout  # the NRT and compile-off tests skip without JIT
 
