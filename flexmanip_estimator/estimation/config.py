@@ -62,3 +62,19 @@ class EstimatorConfig:
         flat = flatten(values) if any(isinstance(v, Mapping) for v in values.values()) else dict(values)
         p = validate(flat, allow_unknown=True)
         return cls(**{f.name: p[_PARAM_NAME.get(f.name, "estimator." + f.name)] for f in fields(cls)})
+
+    @classmethod
+    def of(cls, config: EstimatorConfig | Mapping[str, Any] | None) -> EstimatorConfig:
+        """``config`` itself, the defaults for None, or :meth:`from_params` of a parameter mapping."""
+        if config is None:
+            return cls()
+        return config if isinstance(config, EstimatorConfig) else cls.from_params(config)
+
+
+def default_model(rig: Any, model: Any = None) -> Any:
+    """``model``, or the rig's :class:`~flexmanip_estimator.model.dynamics.ContactModel` when None."""
+    if model is not None:
+        return model
+    from flexmanip_estimator.model.dynamics import ContactModel  # the model imports the kernels: late
+
+    return ContactModel(rig)

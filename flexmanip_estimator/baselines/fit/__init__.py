@@ -28,7 +28,7 @@ import numpy as np
 from flexmanip_estimator.baselines.fit.filters import AccelTrackingFilter, NoiseEstimator, TrackingFilter
 from flexmanip_estimator.baselines.fit.markers import MarkerFitter
 from flexmanip_estimator.baselines.fit.timeline import Timeline
-from flexmanip_estimator.estimation.config import EstimatorConfig
+from flexmanip_estimator.estimation.config import EstimatorConfig, default_model
 from flexmanip_estimator.estimation.gate import REASONS, InputGate
 from flexmanip_estimator.estimation.interface import Estimate, FloatArray, Health, Rejection
 from flexmanip_estimator.estimation.wrench import WrenchMap
@@ -54,17 +54,10 @@ class FitEstimator:
 
     def __init__(self, rig: RigParams, config: EstimatorConfig | Mapping[str, Any] | None = None,
                  *, model: Any = None) -> None:
-        if config is None:
-            config = EstimatorConfig()
-        elif not isinstance(config, EstimatorConfig):
-            config = EstimatorConfig.from_params(config)
+        config = EstimatorConfig.of(config)
         self.rig = rig
         self.config = config
-        if model is None:
-            from flexmanip_estimator.model.dynamics import ContactModel
-
-            model = ContactModel(rig)
-        self.model = model
+        self.model = model = default_model(rig, model)
         link = model.link
         tension = getattr(link, "hanging_tension", None) if getattr(link, "tension_dependent", False) else None
         self.fitter = MarkerFitter(link, rig.marker_arclengths, rig.link_root, q_eps=config.q_eps,
