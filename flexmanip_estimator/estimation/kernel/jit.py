@@ -4,13 +4,21 @@ Every kernel is compiled from its explicit signature when its module is imported
 disk cache), then compilation is switched off: a call with other argument types raises a TypeError
 instead of compiling on the hot path.
 
-The cache directory is ``<base>/<hash>``, ``hash`` covering the source of every module of this package,
-numba's and Python's versions: numba itself keys a cached function only by the file that defines it, so
-an edit of a kernel called from another file would not invalidate it. ``<base>`` is, in this order:
-``$FLEXMANIP_NUMBA_CACHE``; ``$XDG_CACHE_HOME/flexmanip_estimator/numba`` (``~/.cache/...``); a
-per-user folder under the system's temporary directory. The first one that can be written is used,
-so an install into a read-only prefix still starts (it never writes next to the installed sources).
-When none can be written the kernels are compiled at every start (``CACHE_DIR`` is then None).
+The cache directory is ``<base>/<hash>``, ``hash`` covering the source of every kernel module of this
+package (all but :data:`NOT_KERNELS`), numba's and Python's versions: numba itself keys a cached function
+only by the file that defines it, so an edit of a kernel called from another file would not invalidate it.
+The cached files sit in that directory itself, with the hash as their source stamp (:class:`KernelLocator`),
+not in numba's per-source-folder subdirectory: a copy of the package at another path (a colcon or pip install,
+a read-only prefix, another checkout) loads the same cache.
+
+``<base>`` is the first of these that can be written (:func:`cache_bases`): ``$FLEXMANIP_NUMBA_CACHE``;
+``$XDG_CACHE_HOME/flexmanip_estimator/numba`` (``~/.cache/...`` when XDG_CACHE_HOME is unset; a relative
+value is ignored, as the XDG spec says); a per-user folder under the system's temporary directory, used
+only if it is this user's and no one else can write it (its pickled cache is loaded as code). So an install
+into a read-only prefix still starts (it never writes next to the installed sources), also with HOME unset
+or unwritable. When none can be written the kernels are compiled at every start (``CACHE_DIR`` is then
+None). :func:`load_info` says how the kernels were loaded (the node logs it; ``python -m
+flexmanip_estimator.estimation.kernel --warm`` fills the cache once before tests and parallel replays).
 
 ``NUMBA_DISABLE_JIT=1`` runs the kernels as plain Python (debugging, coverage): slow, same results.
 """
@@ -18,20 +26,29 @@ When none can be written the kernels are compiled at every start (``CACHE_DIR`` 
 from __future__ import annotations
 
 import hashlib
+import importlib
 import os
+import stat
 import sys
 import tempfile
+import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
 import numba
 from numba import types
+from numba.core import caching
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 KERNEL_DIR = Path(__file__).resolve().parent
 DISABLED: bool = bool(int(os.environ.get("NUMBA_DISABLE_JIT", "0") or "0"))
+#: files of this package that define no kernel (the Python side, the warm-up command): not in the hash
+NOT_KERNELS = frozenset({"api.py", "__main__.py"})
+#: every kernel module (imported by :func:`load_info`)
+MODULES = ("so3", "model", "noise", "smoother", "filter", "fusion")
 
 
 def source_hash() -> str:
@@ -39,6 +56,8 @@ def source_hash() -> str:
     h = hashlib.sha256()
     h.update(f"{numba.__version__} {sys.version_info[:3]}".encode())
     for p in sorted(KERNEL_DIR.glob("*.py")):
+        if p.name in NOT_KERNELS:
+            continue
         h.update(p.name.encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:16]
@@ -55,33 +74,102 @@ def _writable(d: Path) -> bool:
         return False
 
 
+def _private(d: Path) -> bool:
+    """``d`` is a directory (not a symlink) of this user that no one else can write (made so if missing)."""
+    if not hasattr(os, "getuid"):
+        return True
+    try:
+        d.mkdir(mode=0o700, exist_ok=True)
+        st = d.lstat()
+    except OSError:
+        return False
+    return stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid() and not st.st_mode & 0o022
+
+
+def _home_cache() -> Path | None:
+    """``~/.cache``, or None without a usable absolute home ('/' or none: a daemon's or nobody's)."""
+    try:
+        home = Path.home()
+    except (RuntimeError, KeyError):  # HOME unset and no passwd entry
+        return None
+    return home / ".cache" if home.is_absolute() and home != Path("/") else None
+
+
 def cache_bases() -> list[Path]:
-    """The candidate cache bases, in the order they are tried (see the module doc)."""
+    """The candidate cache bases, in the order they are tried (see the module doc), all absolute."""
     out = []
     env = os.environ.get("FLEXMANIP_NUMBA_CACHE")
     if env:
-        out.append(Path(env))
-    xdg = os.environ.get("XDG_CACHE_HOME") or (str(Path.home() / ".cache") if Path.home() != Path("/") else "")
-    if xdg:
-        out.append(Path(xdg) / "flexmanip_estimator" / "numba")
+        out.append(Path(env).absolute())
+    xdg = os.environ.get("XDG_CACHE_HOME", "")
+    root = Path(xdg) if xdg and Path(xdg).is_absolute() else _home_cache()
+    if root is not None:
+        out.append(root / "flexmanip_estimator" / "numba")
     uid = os.getuid() if hasattr(os, "getuid") else 0
     out.append(Path(tempfile.gettempdir()) / f"flexmanip_estimator-numba-{uid}")
     return out
 
 
-def _choose_cache_dir() -> Path | None:
-    key = source_hash()
-    for base in cache_bases():
+def _choose_cache_dir(key: str) -> Path | None:
+    bases = cache_bases()
+    for n, base in enumerate(bases):
+        if n == len(bases) - 1 and not _private(base):  # the shared temporary directory
+            continue
         d = base / key
         if _writable(d):
             return d
     return None
 
 
-CACHE_DIR: Path | None = None if DISABLED else _choose_cache_dir()
+SOURCE_HASH = source_hash()
+CACHE_DIR: Path | None = None if DISABLED else _choose_cache_dir(SOURCE_HASH)
+
+
+class KernelLocator(caching._CacheLocator):
+    """numba's cache locator for this package's kernels: :data:`CACHE_DIR` itself, stamped with the hash.
+
+    numba's own locators put a function's cache in a folder named after the absolute path of its source
+    folder and stamp it with the file's mtime (numba < 0.61) or content: a copy of the package elsewhere
+    would compile again. The hash in ``CACHE_DIR``'s name already covers every kernel source. Functions of
+    other files (numba users besides this package) are left to numba's locators.
+    """
+
+    def __init__(self, py_func: Any, py_file: str) -> None:
+        self._lineno = py_func.__code__.co_firstlineno
+
+    def get_cache_path(self) -> str:
+        """The directory of the cached files."""
+        return str(CACHE_DIR)
+
+    def get_source_stamp(self) -> str:
+        """What a cached index must have been written with."""
+        return SOURCE_HASH
+
+    def get_disambiguator(self) -> str:
+        """Two functions of one name in one module: the line."""
+        return str(self._lineno)
+
+    @classmethod
+    def from_function(cls, py_func: Any, py_file: str) -> KernelLocator | None:
+        """A locator for a function of this package's kernel modules (None for any other)."""
+        if CACHE_DIR is None or Path(py_file).resolve().parent != KERNEL_DIR:
+            return None
+        self = cls(py_func, py_file)
+        try:
+            self.ensure_cache_path()
+        except OSError:
+            return None
+        return self
+
+
 if CACHE_DIR is not None:
-    # read by numba when a cache=True function is decorated: set before any kernel module is imported
-    numba.config.CACHE_DIR = str(CACHE_DIR)  # type: ignore[attr-defined]
+    # first for the compiled functions' caches (dispatchers): a per-class list, not numba's shared one
+    _impl = caching.CompileResultCacheImpl
+    if KernelLocator not in _impl._locator_classes:
+        _impl._locator_classes = [KernelLocator, *_impl._locator_classes]
+
+KERNELS: list[Any] = []  # every dispatcher, in decoration order
+_seconds = [0.0]  # summed time of the decorations (compile or cache load)
 
 
 def kernel(signature: Any) -> Callable[[F], F]:
@@ -94,11 +182,52 @@ def kernel(signature: Any) -> Callable[[F], F]:
     def deco(fn: F) -> F:
         if DISABLED:
             return fn
+        t0 = time.perf_counter()
         d = numba.njit(signature, cache=CACHE_DIR is not None, error_model="numpy", nogil=True)(fn)
         d.disable_compile()
+        _seconds[0] += time.perf_counter() - t0
+        KERNELS.append(d)
         return d
 
     return deco
+
+
+@dataclass(frozen=True)
+class LoadInfo:
+    """How the kernels were loaded: :func:`load_info`."""
+
+    kernels: int  #: dispatchers (0 under NUMBA_DISABLE_JIT)
+    seconds: float  #: time spent compiling or loading them (their decorations, whoever imported them)
+    hits: int  #: signatures loaded from the disk cache
+    misses: int  #: signatures compiled (not in the cache, or no cache)
+    cache_dir: Path | None
+
+    @property
+    def warm(self) -> bool:
+        """Every kernel came from the disk cache."""
+        return self.kernels > 0 and self.misses == 0
+
+    def describe(self) -> str:
+        """One line for a log."""
+        if DISABLED:
+            return "kernels: NUMBA_DISABLE_JIT is set, the kernels run as plain Python (slow)"
+        where = f"cache {self.cache_dir}" if self.cache_dir else "no writable cache directory: every start compiles"
+        if self.warm:
+            state = "warm cache"
+        elif self.hits == 0:
+            state = "cold cache, compiled" if self.cache_dir else "compiled"
+        else:
+            state = f"cache partly warm ({self.hits} loaded, {self.misses} compiled)"
+        return f"kernels: {self.kernels} ready in {self.seconds:.2f} s ({state}; {where})"
+
+
+def load_info() -> LoadInfo:
+    """Import every kernel module (compiling or loading them now if not yet done) and say how it went."""
+    for m in MODULES:
+        importlib.import_module(f"{__package__}.{m}")
+    hits = sum(sum(d.stats.cache_hits.values()) for d in KERNELS)
+    misses = sum(sum(d.stats.cache_misses.values()) for d in KERNELS)
+    return LoadInfo(len(KERNELS), _seconds[0], hits, misses, CACHE_DIR)
 
 
 # common types of the signatures
