@@ -4,6 +4,10 @@ Executor: ``SingleThreadedExecutor``; the node's callbacks drain every input per
 (:mod:`.drain`). No MultiThreadedExecutor: the Estimator is sequential by nature (every input
 updates one state) and the GIL would serialise it anyway; one thread also needs no locks.
 The measurements behind the choice are in bench/ (``bench_live.py``) and the README.
+
+The compiled kernels are loaded (from numba's disk cache, or compiled: about a minute of CPU) before the
+node is built, so before it subscribes: one INFO line says how long it took, whether the cache was warm
+and where it is (:func:`flexmanip_estimator.estimation.kernel.jit.load_info`).
 """
 
 from __future__ import annotations
@@ -47,6 +51,13 @@ class StopOnSignal:
             signal.signal(sig, handler)
 
 
+def load_kernels() -> None:
+    """Compile or load the estimation kernels now, and log how (one INFO line)."""
+    from flexmanip_estimator.estimation.kernel.jit import load_info
+
+    rclpy.logging.get_logger(NODE_NAME).info(load_info().describe())
+
+
 def main(args: list[str] | None = None) -> int:
     """Exit 0 on SIGINT/SIGTERM, 1 with one line on a bad parameter, 2 if rclpy cannot start."""
     # the node module is imported here so that a test can swap its estimator factory before main() runs
@@ -60,6 +71,7 @@ def main(args: list[str] | None = None) -> int:
     stopper = StopOnSignal()
     node = None
     try:
+        load_kernels()  # before the node subscribes: no message waits for a compilation
         try:
             node = ContactForceEstimatorNode()
         except ParamError as exc:
