@@ -2,6 +2,9 @@
 # `make test`: ruff, mypy over the package ([mypy] in setup.cfg), pytest.
 # Each sets up .venv with what this machine is missing (scripts/setup.sh); a second run installs nothing.
 PY := .venv/bin/python
+# Compile the numba kernels into their disk cache once (about a minute of CPU; ~1 s when already warm), so that
+# pytest, the node processes the tests start and the --jobs workers load them instead of each compiling them.
+WARM := $(PY) -m flexmanip_estimator.estimation.kernel --warm
 BAG ?= bags/gentle
 PARAMS ?= config/paper_rig.yaml
 
@@ -10,16 +13,19 @@ PARAMS ?= config/paper_rig.yaml
 demo:
 	@scripts/setup.sh base
 	@mkdir -p out
+	@$(WARM)
 	$(PY) -m flexmanip_estimator.replay.cli $(BAG) --params $(PARAMS) --json out/demo.json --plot out/demo.png
 
 test:
 	@scripts/setup.sh test
 	$(PY) -m ruff check .
 	$(PY) -m mypy
+	@$(WARM)
 	$(PY) -m pytest -q
 
 bench:
 	@scripts/setup.sh test
+	@$(WARM)
 	$(PY) bench/run_all.py
 
 bags:
@@ -36,11 +42,13 @@ JOBS ?= 2
 .PHONY: validate validate-dev
 validate:
 	@scripts/setup.sh test
+	@$(WARM)
 	$(PY) -m flexmanip_estimator.validation heldout static --jobs $(JOBS) --variants model,naive,paper \
 		--json out/validate_heldout.json --markdown out/validate_heldout.md
 
 validate-dev:
 	@scripts/setup.sh test
+	@$(WARM)
 	$(PY) -m flexmanip_estimator.validation dev static --jobs $(JOBS) --variants model,naive,paper \
 		--json out/validate_dev.json --markdown out/validate_dev.md
 
@@ -55,9 +63,11 @@ REF_ALLOWED ?=
 .PHONY: reference-check reference-record
 reference-check:
 	@scripts/setup.sh test
+	@$(WARM)
 	$(PY) -m flexmanip_estimator.validation.reference check --ref $(REF_DIR) bundled dev \
 		$(if $(REF_ALLOWED),--allowed $(REF_ALLOWED))
 
 reference-record:
 	@scripts/setup.sh test
+	@$(WARM)
 	$(PY) -m flexmanip_estimator.validation.reference record --out $(REF_DIR) bundled dev
