@@ -314,6 +314,11 @@ def _run_many(args: argparse.Namespace, bags: list[tuple[Path, str]]) -> int:
 def _run_pool(tasks: list[Task], n_proc: int, done: Callable[[int, dict[str, Any]], None]) -> None:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    from flexmanip_estimator.estimation.kernel.jit import load_info
+
+    # the kernels once, here: the workers inherit them (fork) or load them from the cache this fills,
+    # instead of each compiling them (about a minute of CPU) when the cache is cold
+    load_info()
     ex = ProcessPoolExecutor(max_workers=n_proc, initializer=_worker_init)
     try:
         futs = {ex.submit(_bag_task, *t, False): i for i, t in enumerate(tasks)}
