@@ -23,6 +23,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- the compiled estimation kernel (estimation/kernel/): 0.59 is the first numba with Python 3.12, what
+       Ubuntu 24.04 ships; kept equal to setup.py's numba>= (test_package_xml.py) -->
+  <exec_depend version_gte="0.59">python3-numba</exec_depend>
   <!-- launch/contact_force_estimator.launch.py (`ros2 launch`) -->
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>

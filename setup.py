@@ -17,7 +17,10 @@ setup(
         ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/launch", glob("launch/*.launch.py")),
     ],
-    install_requires=["setuptools", "numpy", "scipy", "pyyaml"],
+    # numba >= 0.59: the first with Python 3.12 (Ubuntu 24.04, Jazzy's platform, ships python3-numba 0.59);
+    # the kernels use nothing newer (explicit signatures with tuples of arrays, cache, nogil, error_model,
+    # disable_compile). Kept equal to package.xml's python3-numba version_gte (test_package_xml.py).
+    install_requires=["setuptools", "numpy", "scipy", "pyyaml", "numba>=0.59"],
     extras_require={
         "replay": ["rosbags>=0.10", "matplotlib"],
         "sim": ["mujoco>=3.2", "rosbags>=0.10"],

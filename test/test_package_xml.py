@@ -15,7 +15,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 # Python modules -> rosdep keys (the ROS packages are their own keys).
 PY_KEYS = {"numpy": "python3-numpy", "scipy": "python3-scipy", "yaml": "python3-yaml",
-           "matplotlib": "python3-matplotlib"}
+           "matplotlib": "python3-matplotlib", "numba": "python3-numba"}
 # Imported by the installed code but without a rosdep key: documented in README and package.xml.
 NO_KEY = {"rosbags", "mujoco"}
 OPTIONAL = ("rosbags", "mujoco", "hypothesis", "matplotlib", "mcap", "mcap_ros2")
@@ -51,6 +51,16 @@ def test_exec_depends_cover_the_installed_code() -> None:
     ros_stdlib = {"flexmanip_estimator", "__future__"} | set(sys.stdlib_module_names)
     unknown = sorted(m for m in mods - ros_stdlib if not _is_ros(m) and m not in PY_KEYS and m not in NO_KEY)
     assert not unknown, f"imported third-party modules with no rosdep decision: {unknown}"
+
+
+def test_numba_minimum_is_one_version() -> None:
+    """package.xml's python3-numba version_gte is setup.py's numba>= (rosdep and pip ask for the same numba)."""
+    deps = [e for e in ET.parse(ROOT / "package.xml").getroot().iter("exec_depend") if e.text == "python3-numba"]
+    assert len(deps) == 1 and deps[0].get("version_gte")
+    tree = ast.parse((ROOT / "setup.py").read_text(encoding="utf-8"))
+    reqs = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
+            and n.value.replace(" ", "").startswith("numba>=")]
+    assert reqs == [f"numba>={deps[0].get('version_gte')}"], reqs
 
 
 def test_test_depends_cover_the_suite() -> None:
