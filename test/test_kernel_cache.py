@@ -52,8 +52,8 @@ def test_cache_bases_order(monkeypatch: pytest.MonkeyPatch, env: Path) -> None:
 
 def test_home_cache_without_xdg(monkeypatch: pytest.MonkeyPatch, env: Path) -> None:
     monkeypatch.delenv("XDG_CACHE_HOME")
-    monkeypatch.setenv("HOME", "/home/someone")
-    assert jit.cache_bases()[0] == Path("/home/someone/.cache/flexmanip_estimator/numba")
+    monkeypatch.setenv("HOME", "/users/someone")
+    assert jit.cache_bases()[0] == Path("/users/someone/.cache/flexmanip_estimator/numba")
 
 
 @pytest.mark.parametrize("xdg", ["", "relative/cache"])
