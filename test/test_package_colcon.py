@@ -9,6 +9,7 @@ environment ``install/setup.bash`` would give it.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -70,6 +71,11 @@ def test_colcon_install_layout(workspace: Path) -> None:
     assert (install / "share" / PKG / "config" / "paper_rig.yaml").is_file()
     for exe in ("contact_force_estimator", "flexmanip-replay"):
         assert os.access(install / "lib" / PKG / exe, os.X_OK), exe
+    # the numba kernels: every module, and the warm-up command (python -m ...estimation.kernel --warm)
+    site = install / "lib" / f"python{sys.version_info.major}.{sys.version_info.minor}" / "site-packages"
+    kernel = Path(PKG, "estimation", "kernel")
+    want = {p.name for p in (REPO / kernel).glob("*.py")}
+    assert "__main__.py" in want and want <= {p.name for p in (site / kernel).glob("*.py")}
 
 
 def test_installed_launch_file_points_at_installed_files(workspace: Path) -> None:
@@ -87,6 +93,11 @@ def test_installed_launch_file_points_at_installed_files(workspace: Path) -> Non
 
 def test_installed_executable_starts_and_stops_on_sigint(workspace: Path) -> None:
     env = _install_env(workspace)
+    # The kernels compiled into the cache by this tree (`make test` did; else here, once): the installed copy,
+    # the same sources at another path, must load them (a cold compile would outlast the waits below).
+    from flexmanip_estimator.estimation.kernel.jit import load_info
+
+    load_info()
     # Find the params file through the install share directory, as a launch file would.
     share = subprocess.run(
         [sys.executable, "-c",
@@ -122,6 +133,7 @@ def test_installed_executable_starts_and_stops_on_sigint(workspace: Path) -> Non
         out, _ = node_proc.communicate(timeout=20)
         assert node_proc.returncode == 0, out
         assert "Traceback" not in out, out
+        assert re.search(r"kernels: \d+ ready in [0-9.]+ s \(warm cache; cache ", out), out
         # The installed copy, not the source tree, ran.
         assert str(workspace / "install") in _imported_from(env), "executable did not import the installed package"
     finally:
