@@ -129,7 +129,7 @@ class KernelLocator(caching._CacheLocator):
     """numba's cache locator for this package's kernels: :data:`CACHE_DIR` itself, stamped with the hash.
 
     numba's own locators put a function's cache in a folder named after the absolute path of its source
-    folder and stamp it with the file's mtime (numba < 0.61) or content: a copy of the package elsewhere
+    folder and stamp it with the file's mtime (before numba 0.68) or content: a copy of the package elsewhere
     would compile again. The hash in ``CACHE_DIR``'s name already covers every kernel source. Functions of
     other files (numba users besides this package) are left to numba's locators.
     """
