@@ -106,6 +106,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             records[d.name] = _task(d, opts)
             _progress(records[d.name], t0)
     else:
+        if not a.generate_only:
+            from flexmanip_estimator.estimation.kernel.jit import load_info
+
+            load_info()  # once here: the workers inherit the kernels (fork) or load them, instead of each compiling
         with ProcessPoolExecutor(max_workers=jobs) as ex:
             futs = {ex.submit(_task, d, opts): d.name for d in draws}
             for f in as_completed(futs):
