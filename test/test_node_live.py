@@ -8,6 +8,7 @@ markers at 240 Hz, the input wrench at 1 kHz) and listens to the estimate and
 from __future__ import annotations
 
 import os
+import re
 import signal
 import statistics
 import subprocess
@@ -264,6 +265,16 @@ def live(request, tmp_path_factory: pytest.TempPathFactory):
         executor.shutdown()
         rig.destroy_node()
         rclpy.try_shutdown()
+
+
+def test_kernels_loaded_before_subscribing(live) -> None:
+    """One INFO line: the kernels' count, time, warm or cold cache and where, before the node's own start line."""
+    _, _, output = live
+    kernels = [i for i, line in enumerate(output) if "INFO" in line and " kernels: " in line]
+    start = [i for i, line in enumerate(output) if "INFO" in line and "estimating /" in line]
+    assert len(kernels) == 1 and start and kernels[0] < start[0], "".join(output)
+    assert re.search(r"kernels: \d+ ready in [0-9.]+ s \((warm cache|cold cache, compiled|cache partly warm)"
+                     r".*; (cache /|no writable cache directory)", output[kernels[0]]), output[kernels[0]]
 
 
 def test_one_estimate_per_wrench_at_rest(live) -> None:
