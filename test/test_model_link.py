@@ -79,7 +79,7 @@ def test_clamped_free_reference_values():
     lm = LinkModel(RIG, "clamped_free")
     s = np.linspace(0, L, 200001)
     p = lm.shape(s)[0]
-    int_phi2 = np.trapezoid(p * p, s)
+    int_phi2 = float(np.sum((p[1:] ** 2 + p[:-1] ** 2) * np.diff(s)) / 2)  # the trapezoid rule (numpy 1.x and 2)
     assert co.h1 == pytest.approx((BETA_L / L) ** 4 * int_phi2, rel=1e-8)
     assert co.c_tip * L == pytest.approx(1.1619445797, rel=1e-9)
 
