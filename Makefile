@@ -2,7 +2,7 @@
 # `make test`: ruff, mypy over the package ([mypy] in setup.cfg), pytest.
 # Each sets up .venv with what this machine is missing (scripts/setup.sh); a second run installs nothing.
 PY := .venv/bin/python
-# Compile the numba kernels into their disk cache once (about a minute of CPU; ~1 s when already warm), so that
+# Compile the numba kernels into their disk cache once (about a minute of CPU; a few seconds when warm), so that
 # pytest, the node processes the tests start and the --jobs workers load them instead of each compiling them.
 WARM := $(PY) -m flexmanip_estimator.estimation.kernel --warm
 BAG ?= bags/gentle
