@@ -1,4 +1,9 @@
-"""Console script ``contact_force_estimator``: the node spun by :func:`.spin.run` until SIGINT/SIGTERM."""
+"""Console script ``contact_force_estimator``: the node spun by :func:`.spin.run` until SIGINT/SIGTERM.
+
+:func:`.spin.run` loads the compiled kernels (from numba's disk cache, or compiled: about a minute of CPU)
+before the node is built, so before it subscribes, and logs how long that took, whether the cache was warm
+and where it is (:func:`flexmanip_estimator.estimation.kernel.jit.load_info`).
+"""
 
 from __future__ import annotations
 

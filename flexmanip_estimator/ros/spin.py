@@ -49,6 +49,13 @@ class StopOnSignal:
             signal.signal(sig, handler)
 
 
+def load_kernels() -> None:
+    """Compile or load the estimation kernels now, and log how (one INFO line: count, time, warm or cold, cache)."""
+    from flexmanip_estimator.estimation.kernel.jit import load_info
+
+    rclpy.logging.get_logger(NODE_NAME).info(load_info().describe())
+
+
 def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """Spin ``make_node()``; exit 0 on SIGINT/SIGTERM, 1 with one line on a bad parameter, 2 if rclpy cannot start."""
     try:
@@ -59,6 +66,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     stopper = StopOnSignal()
     node = None
     try:
+        load_kernels()  # before the node subscribes: no message waits for a compilation
         try:
             node = make_node()
         except ParamError as exc:
