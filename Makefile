@@ -78,4 +78,4 @@ reference-check:
 reference-record:
 	@scripts/setup.sh test
 	@$(WARM)
-	$(PY) -m flexmanip_estimator.validation.reference record --out $(REF_DIR) bundled dev
+	FLEXMANIP_COMMIT="$(COMMIT)" $(PY) -m flexmanip_estimator.validation.reference record --out $(REF_DIR) bundled dev

@@ -28,9 +28,9 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import platform
 import shlex
-import subprocess
 import sys
 import time
 from collections.abc import Iterable, Mapping, Sequence
@@ -403,15 +403,33 @@ def record_one(r: Recording) -> dict[str, np.ndarray]:
 
 
 def code_commit() -> str:
-    """``git describe``-like: HEAD's hash, ``+dirty`` if the package has uncommitted changes."""
+    """The commit of the code: ``$FLEXMANIP_COMMIT``, else HEAD's hash read from the repository's files.
+
+    The Makefile passes ``git describe --dirty``; the package starts no process but the node, so without it
+    there is no dirty flag.
+    """
+    env = os.environ.get("FLEXMANIP_COMMIT")
+    if env:
+        return env
     try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True,
-                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "flexmanip_estimator"], cwd=REPO,
-                               capture_output=True, text=True, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return head + ("+dirty" if dirty else "")
+        git = REPO / ".git"
+        if git.is_file():  # a worktree: "gitdir: <path>"
+            git = Path(git.read_text().split(":", 1)[1].strip())
+        head = (git / "HEAD").read_text().strip()
+        if not head.startswith("ref: "):
+            return head
+        ref = head[5:]
+        common = Path((git / "commondir").read_text().strip()) if (git / "commondir").exists() else git
+        common = common if common.is_absolute() else git / common
+        for base in (git, common):
+            if (base / ref).exists():
+                return (base / ref).read_text().strip()
+        for line in (common / "packed-refs").read_text().splitlines():
+            if line.endswith(" " + ref):
+                return line.split()[0]
+    except (OSError, IndexError):
+        pass
+    return "unknown"
 
 
 def _rel(path: Path) -> str:
