@@ -342,7 +342,11 @@ def test_publisher_killed_and_back(reliable):
               f"after the new publisher's first message; time_resets {resets}, future_stamp {future}; "
               f"{len(later)} estimates over {span:.2f} s of stamps; wrenches dropped so far {dropped}")
         assert rec_stamp < 0.1
-        assert len(later) > 0.5 * 1000 * span
+        # one estimate per input wrench at the publisher's 1 kHz: the stamps' median interval is 1 ms (a count
+        # against 1000 x span fails when a loaded publisher falls behind; this does not, a node that drops
+        # every other wrench does)
+        steps = np.diff(sorted(e[0] for e in later)) / NS
+        assert len(later) > 100 and float(np.median(steps)) <= 1.5e-3, (len(later), span)
     finally:
         b.send_signal(signal.SIGKILL)
         b.wait(5.0)
