@@ -11,6 +11,15 @@ node's executor choice can be justified by measurement::
 
 The topics are the contract's defaults; remap them with ``-r`` or set the
 parameters ``topics.input_wrench`` / ``topics.estimate``.
+
+``--raw`` is the node's own I/O without the estimator (issue 19's second floor): the node's four
+subscriptions taken as serialized bytes (``raw=True``), the three mocap ones in the node's
+:class:`~flexmanip_estimator.ros.drain.DrainedGroup` and every message handled through the node's
+:class:`~flexmanip_estimator.ros.drain.Drain` (receive-order merge), each input read with
+``feed.convert_any`` (:mod:`flexmanip_estimator.cdr`, rclpy's deserializer as the fallback), and each
+wrench republished as pre-serialized bytes from ``cdr.WrenchWriter`` (stamp and force of the input),
+with the node's 50 ms poll timer. Those are the node's modules, imported, not copies; what is left out
+is the Estimator (and the optional outputs and diagnostics, which publish nothing without subscribers).
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
 EXECUTORS = ("single", "events")
+POLL_PERIOD_S = 0.05  # flexmanip_estimator.ros.node.POLL_PERIOD_S (not imported: ros.node loads the estimator)
 
 
 def _node_default(name: str, fallback: int) -> int:
@@ -43,6 +53,7 @@ class PassThrough(Node):
     """Republish each input wrench unchanged on the estimate topic."""
 
     def __init__(self, *, raw: bool = False, mocap: bool = False) -> None:
+        """``raw``: the node's I/O path (implies the four inputs); ``mocap``: four inputs, message objects."""
         super().__init__("bench_passthrough")
         wrench_topic = self.declare_parameter("topics.input_wrench", "/flexmanip/input_wrench").value
         estimate_topic = self.declare_parameter("topics.estimate", "/flexmanip/contact_wrench/estimate").value
@@ -55,7 +66,11 @@ class PassThrough(Node):
         self._pub = self.create_publisher(WrenchStamped, estimate_topic, out_qos)
         self._publish = self._pub.publish
         self.count = 0
-        self.create_subscription(WrenchStamped, wrench_topic, self._on_wrench, in_qos, raw=raw)
+        if raw:
+            self._raw_io(wrench_topic, in_qos)
+            self.get_logger().info(f"ready: raw node I/O, {wrench_topic} -> {estimate_topic}")
+            return
+        self.create_subscription(WrenchStamped, wrench_topic, self._on_wrench, in_qos)
         if mocap:  # the node's other three inputs too, with a no-op callback (the rclpy cost of receiving them)
             from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
 
@@ -63,7 +78,59 @@ class PassThrough(Node):
                                            (TwistStamped, "body_twist", "/flexmanip/body/twist"),
                                            (PoseArray, "markers", "/flexmanip/arm/markers")):
                 topic = self.declare_parameter(f"topics.{key}", default).value
-                self.create_subscription(msg_type, topic, self._drop, in_qos, raw=raw)
+                self.create_subscription(msg_type, topic, self._drop, in_qos)
+        self.get_logger().info(f"ready: {wrench_topic} -> {estimate_topic}" + (" (+ mocap)" if mocap else ""))
+
+    def _raw_io(self, wrench_topic: str, in_qos: QoSProfile) -> None:
+        """The node's input and output path without the Estimator (see the module doc)."""
+        from geometry_msgs.msg import PoseArray, PoseStamped, TwistStamped
+        from rclpy.serialization import deserialize_message
+
+        from flexmanip_estimator import cdr, convert
+        from flexmanip_estimator.estimation.interface import Input
+        from flexmanip_estimator.feed import convert_any
+        from flexmanip_estimator.ros.drain import Drain, DrainedGroup
+
+        types = {Input.POSE: PoseStamped, Input.TWIST: TwistStamped, Input.MARKERS: PoseArray,
+                 Input.WRENCH: WrenchStamped}
+
+        def fallback(role: Input, data: bytes) -> Any:  # as ros/node.py's _deserialize
+            return deserialize_message(data, types[role])
+
+        self.bad = 0
+        out = cdr.WrenchWriter("world")
+        publish, pack, bad_message = self._publish, out.pack, convert.MessageError
+
+        def mocap(role: Input) -> Any:
+            def handle(data: Any) -> None:
+                try:
+                    convert_any(role, data, fallback)
+                except bad_message:
+                    self.bad += 1
+
+            return handle
+
+        def wrench(data: Any) -> None:
+            try:
+                c = convert_any(Input.WRENCH, data, fallback)
+            except bad_message:
+                self.bad += 1
+                return
+            sec, nsec = divmod(c[0], 1_000_000_000)
+            publish(pack(sec, nsec, c[2]))
+            self.count += 1
+
+        self._drain = Drain((mocap(Input.POSE), mocap(Input.TWIST), mocap(Input.MARKERS), wrench))
+        drained = DrainedGroup()
+        topics = [self.declare_parameter(f"topics.{key}", default).value for key, default in
+                  (("body_pose", "/flexmanip/body/pose"), ("body_twist", "/flexmanip/body/twist"),
+                   ("markers", "/flexmanip/arm/markers"))] + [wrench_topic]
+        subs = [self.create_subscription(types[inp], topic, self._drain.callback(kind), in_qos,
+                                         callback_group=None if inp is Input.WRENCH else drained, raw=True)
+                for kind, (inp, topic) in enumerate(zip((Input.POSE, Input.TWIST, Input.MARKERS, Input.WRENCH),
+                                                        topics, strict=True))]
+        self._drain.attach(subs)
+        self.create_timer(POLL_PERIOD_S, self._drain.poll)
 
     def _drop(self, msg: Any) -> None:
         pass
@@ -115,7 +182,8 @@ def main(argv: list[str] | None = None) -> int:
     ros_args = rclpy.utilities.remove_ros_args(argv)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--executor", choices=EXECUTORS, default="single")
-    parser.add_argument("--raw", action="store_true", help="republish the serialized bytes (no deserialization)")
+    parser.add_argument("--raw", action="store_true", help="the node's own I/O without estimating: four raw inputs, "
+                        "the node's drain, CDR reading and pre-serialized publish (see the module doc)")
     parser.add_argument("--mocap", action="store_true", help="also subscribe to pose/twist/markers (no-op callbacks)")
     args = parser.parse_args(ros_args[1:])
     rclpy.init(args=argv)
