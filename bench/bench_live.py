@@ -10,6 +10,12 @@ Targets:
 - ``pt_events``   ``passthrough_node.py --executor events``
 - ``ptm_single``, ``ptm_events``  the same plus the three mocap subscriptions with no-op callbacks
                   (``--mocap``): the rclpy cost of the node's four inputs without any of its work
+- ``ptr_single``  ``passthrough_node.py --raw``: the node's own I/O (raw takes, drain, CDR reading,
+                  pre-serialized publish, poll timer) without the Estimator
+
+After the ladder, the 1 kHz segments of ``node``, ``ptm_single`` and ``ptr_single`` run again with one
+CPU-bound process (``python3 -c 'while True: pass'``) that the load process starts and kills afterwards
+(segments with ``"load": "busy1"``). At the end, each target's VmRSS (``/proc/<pid>/status``).
 
 Run alone: ``python bench/bench_live.py [--quick]`` (prints the segments, writes out/bench_live.json).
 """
@@ -43,6 +49,8 @@ LADDER = (*(500.0 + 250.0 * k for k in range(23)), 8000.0, 10000.0)
 # targets that climb the ladder; the others run the standard rates only (the EventsExecutor variants are
 # there to show why the node does not use it, not as a floor)
 SWEEP_TARGETS = ("node", "pt_single", "ptm_single")
+# targets measured again at 1 kHz with one CPU-bound process beside them (issue 19)
+LOADED_TARGETS = ("node", "ptm_single", "ptr_single")
 
 
 def _topics(prefix: str | None) -> dict[str, str]:
@@ -93,7 +101,22 @@ def target_commands(include_node: bool) -> dict[str, dict[str, Any]]:
             out[name] = {"cmd": [py, str(BENCH / "passthrough_node.py"), "--executor", ex, *extra, "--ros-args",
                                  "-r", f"__node:=bench_{name}", *_topic_args(t)],
                          "topics": t, "wait_mocap": bool(extra)}
+    t = _topics("ptr_single")
+    out["ptr_single"] = {"cmd": [py, str(BENCH / "passthrough_node.py"), "--executor", "single", "--raw", "--ros-args",
+                                 "-r", "__node:=bench_ptr_single", *_topic_args(t)],
+                         "topics": t, "wait_mocap": True}
     return out
+
+
+def vm_rss_kib(pid: int) -> int | None:
+    """VmRSS of a process in KiB (/proc/<pid>/status), None if it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
 
 
 def _nice(nice: int) -> list[str]:
@@ -153,6 +176,9 @@ def run(*, quick: bool = False, include_node: bool | None = None, log_dir: Path 
             "standard_repeats": 1 if quick else repeats,
             "ready_timeout": 40.0,
             "budget_s": 60.0 if quick else 150.0,
+            "loaded_targets": [n for n in LOADED_TARGETS if n in specs],
+            "loaded_rate": 1000.0,
+            "loaded_repeats": 1 if quick else repeats,
         }
         with tempfile.TemporaryDirectory() as tmp:
             plan_path, out_path = Path(tmp) / "plan.json", Path(tmp) / "out.json"
@@ -165,6 +191,7 @@ def run(*, quick: bool = False, include_node: bool | None = None, log_dir: Path 
                 raise RuntimeError(f"live_publisher.py failed (exit {rc.returncode})")
             result = json.loads(out_path.read_text())
             result["seconds"] = time.monotonic() - t0
+        result["rss_kib"] = {name: vm_rss_kib(p.pid) for name, p in procs.items()}
         for name, p in procs.items():
             if p.poll() is not None:
                 logs[name].flush()

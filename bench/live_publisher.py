@@ -23,6 +23,11 @@ as "misses nothing" when one of the two runs missed nothing (a capacity, robust 
 burst of load from other processes). A target leaves the sweep after two failing rates in
 a row. Standard rates (1/2/5 kHz) run ``standard_repeats`` times for every target.
 
+Loaded phase (issue 19): after the ladder, the plan's ``loaded_targets`` run ``loaded_repeats`` times
+at ``loaded_rate`` (interleaved, order alternating) while one CPU-bound process started here
+(``python3 -c 'while True: pass'``) runs; it is killed right after. Those segments carry
+``"load": "busy1"`` and are neither standard nor sweep segments.
+
 Run by ``bench_live.py`` with a JSON plan; writes a JSON result. Not meant to be run by hand,
 but it can be: ``python bench/live_publisher.py --plan plan.json --out result.json``.
 """
@@ -32,7 +37,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import struct
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -274,6 +281,22 @@ def main(argv: list[str] | None = None) -> int:
                         stopped.add(name)
         if len(stopped) == len(active) and not any(s > rate for s in standard):
             break
+    loaded = [n for n in plan.get("loaded_targets", []) if n in active]
+    if loaded:
+        busy = subprocess.Popen([shutil.which("python3") or sys.executable, "-c", "while True: pass"])
+        try:
+            time.sleep(0.5)  # let the scheduler see it
+            for rep in range(plan.get("loaded_repeats", 1)):
+                for name in loaded if rep % 2 == 0 else loaded[::-1]:
+                    r = run_segment(targets[name], plan["loaded_rate"], window=seg["window"], warm=seg["warm"],
+                                    lead=seg["lead"], drain=seg["drain"], mocap_rate=plan["mocap_rate"])
+                    r["standard"], r["rep"], r["load"] = False, rep, "busy1"
+                    out["segments"].append(r)
+                    print("  (one busy process)", end="", file=sys.stderr)
+                    _log(r)
+        finally:
+            busy.kill()
+            busy.wait()
     Path(args.out).write_text(json.dumps(out, indent=1))
     node.destroy_node()
     rclpy.try_shutdown()
