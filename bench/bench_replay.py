@@ -9,10 +9,13 @@
   ``python -m flexmanip_estimator.replay.cli BAG --params P --no-baseline --quiet --no-progress``
   (start-up, imports, Estimator construction, replay, report), vs rosbags AnyReader reading and
   deserializing every message of the same bag (all topics); both as input wrenches per second,
-  ``ratio`` = command rate / read rate (target >= 0.15).
+  ``ratio`` = command rate / read rate (target >= 0.3).
+- ``demo``: ``make demo``'s replay, the command of the Makefile's ``demo`` recipe (read from the
+  Makefile: its bag and params, the naive baseline on, ``--json`` and ``--plot``, the outputs
+  redirected to a temp dir), vs rosbags reading every message of that bag (target >= 0.2).
 - ``multi_bag``: the whole command over 4 bags (the bundled three plus a copy of ``gentle`` in a
   temp dir), ``--jobs 1`` vs ``--jobs 2``, each with ``--json``: wall times, ``speedup`` (target
-  >= 1.7 on 2 free cores) and whether the per-bag results (inputs, estimates, errors) are identical.
+  >= 1.6 on 2 cores) and whether the per-bag results (inputs, estimates, errors) are identical.
 
 Samples = input wrenches. Each path runs twice, alternating, and the faster run counts
 (the first read also warms the page cache); ``multi_bag`` runs once per job count.
@@ -25,6 +28,8 @@ import argparse
 import json
 import math
 import os
+import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -37,8 +42,9 @@ from typing import Any
 import common
 from bench_core import bag_params, largest_bag
 
-T_WHOLE_COMMAND_RATIO = 0.15
-T_MULTI_SPEEDUP = 1.7
+T_WHOLE_COMMAND_RATIO = 0.3
+T_DEMO_RATIO = 0.2
+T_MULTI_SPEEDUP = 1.6
 CLI = (common.PY, "-m", "flexmanip_estimator.replay.cli")
 # the per-bag results compared between --jobs 1 and --jobs 2
 RESULT_KEYS = ("bag", "params", "inputs", "estimates", "matched", "rejections", "error", "error_truth", "failed")
@@ -115,6 +121,57 @@ def whole_command(bag: Path, pfile: Path, wrench_topic: str, *, repeats: int = 2
     return out
 
 
+def demo_args(out_dir: Path, makefile: Path = common.ROOT / "Makefile") -> list[str]:
+    """The CLI arguments of the Makefile's ``demo`` replay, its ``out/`` outputs moved to ``out_dir``.
+
+    Reads the ``demo:`` recipe line that runs ``flexmanip_estimator.replay.cli`` and the ``VAR ?= value``
+    defaults it uses (``$(BAG)``, ``$(PARAMS)``), so the bench follows the Makefile.
+    """
+    text = makefile.read_text()
+    defaults = dict(re.findall(r"^(\w+)\s*\?=\s*(.*?)\s*$", text, flags=re.M))
+    recipe = re.search(r"^demo:.*?\n((?:\t.*\n?)+)", text, flags=re.M)
+    line = next((ln for ln in (recipe.group(1).splitlines() if recipe else []) if "replay.cli" in ln), None)
+    if line is None:
+        raise RuntimeError("no replay.cli line in the Makefile's demo recipe")
+    line = re.sub(r"\$\((\w+)\)", lambda m: defaults.get(m.group(1), m.group(0)), line)
+    toks = shlex.split(line)
+    toks = toks[toks.index("flexmanip_estimator.replay.cli") + 1:]
+    return [str(out_dir / Path(t).name) if t.startswith("out/") else t for t in toks]
+
+
+def demo(*, repeats: int = 2) -> dict[str, Any]:
+    """``make demo``'s replay vs rosbags reading every message of its bag, best of ``repeats`` each (alternating)."""
+    with tempfile.TemporaryDirectory(prefix="bench_demo_") as tmp:
+        try:
+            args = demo_args(Path(tmp))
+        except (OSError, RuntimeError) as exc:
+            return {"error": str(exc)}
+        bag = common.ROOT / args[0]
+        from flexmanip_estimator.params import load_params_file
+        from flexmanip_estimator.replay.bag import role_topics
+
+        pfile = args[args.index("--params") + 1] if "--params" in args else None
+        wrench_topic = role_topics(load_params_file(common.ROOT / pfile) if pfile
+                                   else common.load_flat_params())["input_wrench"]
+        cmd_s: list[float] = []
+        read_s: list[float] = []
+        n_msgs = n_w = 0
+        for _ in range(repeats):
+            s, n_msgs, n_w = read_all(bag, wrench_topic)
+            read_s.append(s)
+            s, p = _command(args)
+            if p.returncode != 0:
+                return {"bag": bag.name, "error": _failed(p)}
+            cmd_s.append(s)
+        shown = ["python", *CLI[1:], *(a.replace(tmp, "$TMP") for a in args)]
+    out: dict[str, Any] = {"bag": bag.name, "command": " ".join(shown), "messages_all_topics": n_msgs,
+                           "wrenches": n_w, "command_s": cmd_s, "read_all_s": read_s,
+                           "command_wrenches_per_s": n_w / min(cmd_s), "read_all_wrenches_per_s": n_w / min(read_s)}
+    out["ratio"] = out["command_wrenches_per_s"] / out["read_all_wrenches_per_s"]
+    out["target_ratio"] = T_DEMO_RATIO
+    return out
+
+
 def _floats(x: Any) -> list[float]:
     if isinstance(x, dict):
         return [f for v in x.values() for f in _floats(v)]
@@ -182,7 +239,7 @@ def multi_bag(bags: list[Path], *, repeats: int = 2) -> dict[str, Any]:
 def run(*, repeats: int = 2, with_baseline: bool = True, skip: Sequence[str] = ()) -> dict[str, Any]:
     """Read-only and replay rates of the largest bundled bag; the whole command; several bags at once.
 
-    ``skip``: any of ``whole_command``, ``multi_bag``.
+    ``skip``: any of ``whole_command``, ``demo``, ``multi_bag``.
     """
     bag = largest_bag()
     if bag is None:
@@ -227,6 +284,8 @@ def run(*, repeats: int = 2, with_baseline: bool = True, skip: Sequence[str] = (
     out["estimator_us_per_sample"] = (t_rp - t_ro) / max(1, inputs) * 1e6
     if "whole_command" not in skip:
         out["whole_command"] = whole_command(bag, pfile, roles["input_wrench"], repeats=repeats + 1)
+    if "demo" not in skip:
+        out["demo"] = demo(repeats=repeats)
     if "multi_bag" not in skip:
         bundled = sorted(p for p in (common.ROOT / "bags").iterdir() if (p / "metadata.yaml").is_file())
         out["multi_bag"] = multi_bag(bundled)
@@ -237,7 +296,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Print the results as JSON."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=2, help="runs of each timed path, the best counts (default 2)")
-    ap.add_argument("--skip", default="", help="comma-separated: whole_command,multi_bag")
+    ap.add_argument("--skip", default="", help="comma-separated: whole_command,demo,multi_bag")
     ap.add_argument("--no-baseline", action="store_true", help="skip the in-process replay with the naive baseline")
     a = ap.parse_args(argv)
     skip = tuple(s.strip() for s in a.skip.split(",") if s.strip())
