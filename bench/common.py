@@ -72,6 +72,7 @@ def machine_info() -> dict[str, Any]:
         rclpy_version = "?"
     rmw = os.environ.get("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp (default)")
     return {
+        "host": platform.node(),
         "cpu": model,
         "cores": os.cpu_count(),
         "python": platform.python_version(),
