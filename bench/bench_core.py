@@ -8,7 +8,8 @@ Two streams, both 240 Hz pose/twist/markers and 1 kHz wrench, fed in time order:
 
 For each: on_wrench median/p99 µs (state update + solve of one F/T sample), each mocap
 callback's cost (pose, twist, markers), and the total estimator time per F/T sample (all
-callbacks / wrenches).
+callbacks / wrenches; beside it the process's CPU time over the loop per wrench, which leaves out
+the time the process was preempted on a busy machine).
 
 Baselines in the same run: the reference estimator, commit :data:`REFERENCE_COMMIT` (the
 pure-Python chain that the numba kernel replaced), extracted with ``git archive`` into a temporary
@@ -113,6 +114,7 @@ def run_stream(make: Any, stream: list[tuple[str, tuple]]) -> dict[str, Any]:
     calls = {"pose": est.on_pose, "twist": est.on_twist, "markers": est.on_markers, "wrench": est.on_wrench}
     per: dict[str, list[int]] = {k: [] for k in KINDS}
     n_est = 0
+    cpu0 = time.process_time_ns()
     for kind, args in stream:
         fn = calls[kind]
         t0 = _perf()
@@ -121,6 +123,7 @@ def run_stream(make: Any, stream: list[tuple[str, tuple]]) -> dict[str, Any]:
         per[kind].append(dt)
         if kind == "wrench":
             n_est += getattr(r, "lam", None) is not None
+    cpu = time.process_time_ns() - cpu0
     t_w = per["wrench"]
     t_m = per["pose"] + per["twist"] + per["markers"]
     n_w = max(1, len(t_w))
@@ -130,6 +133,8 @@ def run_stream(make: Any, stream: list[tuple[str, tuple]]) -> dict[str, Any]:
         "mocap_call_us": common.stats_us(t_m),
         "per_call_us": {k: common.stats_us(v) for k, v in per.items()},
         "total_per_wrench_us": (sum(t_w) + sum(t_m)) / n_w * 1e-3,
+        # the process's CPU time over the whole loop / wrenches: without the time this process was preempted
+        "cpu_per_wrench_us": cpu / n_w * 1e-3,
         "rejections": {k: v for k, v in getattr(est, "counters", {}).items() if v and not k.endswith("accepted")},
     }
 

@@ -29,6 +29,7 @@ import json
 import math
 import os
 import re
+import resource
 import shlex
 import shutil
 import subprocess
@@ -84,13 +85,20 @@ def read_all(bag: Path, wrench_topic: str) -> tuple[float, int, int]:
     return time.perf_counter() - t0, n, n_w
 
 
+_CPU: list[float] = []  # CPU seconds (user + system) of each command run, in order (children's rusage)
+
+
 def _command(args: Sequence[str | Path]) -> tuple[float, subprocess.CompletedProcess[str]]:
-    """Wall seconds of ``flexmanip-replay ARGS`` as a subprocess of this checkout."""
+    """Wall seconds of ``flexmanip-replay ARGS`` as a subprocess of this checkout (its CPU seconds -> _CPU)."""
     env = {**os.environ, "PYTHONPATH": str(common.ROOT)}
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run([*CLI, *map(str, args)], cwd=common.ROOT, env=env, capture_output=True, text=True,
                        check=False)
-    return time.perf_counter() - t0, p
+    dt = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    _CPU.append(r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime)
+    return dt, p
 
 
 def _failed(p: subprocess.CompletedProcess[str]) -> str:
@@ -101,6 +109,7 @@ def whole_command(bag: Path, pfile: Path, wrench_topic: str, *, repeats: int = 2
     """The whole command vs reading every message of the bag, best of ``repeats`` each (alternating)."""
     args: list[str | Path] = [bag, "--params", pfile, "--no-baseline", "--quiet", "--no-progress"]
     cmd_s: list[float] = []
+    cpu_s: list[float] = []
     read_s: list[float] = []
     n_msgs = n_w = 0
     for _ in range(repeats):
@@ -110,8 +119,9 @@ def whole_command(bag: Path, pfile: Path, wrench_topic: str, *, repeats: int = 2
         if p.returncode != 0:
             return {"bag": bag.name, "error": _failed(p)}
         cmd_s.append(s)
+        cpu_s.append(_CPU[-1])
     out: dict[str, Any] = {
-        "bag": bag.name, "command": " ".join(["python", *CLI[1:], *map(str, args)]),
+        "bag": bag.name, "command": " ".join(["python", *CLI[1:], *map(str, args)]), "command_cpu_s": cpu_s,
         "messages_all_topics": n_msgs, "wrenches": n_w, "command_s": cmd_s, "read_all_s": read_s,
         "command_wrenches_per_s": n_w / min(cmd_s), "read_all_wrenches_per_s": n_w / min(read_s),
     }
@@ -154,6 +164,7 @@ def demo(*, repeats: int = 2) -> dict[str, Any]:
         wrench_topic = role_topics(load_params_file(common.ROOT / pfile) if pfile
                                    else common.load_flat_params())["input_wrench"]
         cmd_s: list[float] = []
+        cpu_s: list[float] = []
         read_s: list[float] = []
         n_msgs = n_w = 0
         for _ in range(repeats):
@@ -163,8 +174,10 @@ def demo(*, repeats: int = 2) -> dict[str, Any]:
             if p.returncode != 0:
                 return {"bag": bag.name, "error": _failed(p)}
             cmd_s.append(s)
+            cpu_s.append(_CPU[-1])
         shown = ["python", *CLI[1:], *(a.replace(tmp, "$TMP") for a in args)]
-    out: dict[str, Any] = {"bag": bag.name, "command": " ".join(shown), "messages_all_topics": n_msgs,
+    out: dict[str, Any] = {"bag": bag.name, "command": " ".join(shown), "command_cpu_s": cpu_s,
+                           "messages_all_topics": n_msgs,
                            "wrenches": n_w, "command_s": cmd_s, "read_all_s": read_s,
                            "command_wrenches_per_s": n_w / min(cmd_s), "read_all_wrenches_per_s": n_w / min(read_s)}
     out["ratio"] = out["command_wrenches_per_s"] / out["read_all_wrenches_per_s"]
@@ -209,11 +222,13 @@ def multi_bag(bags: list[Path], *, repeats: int = 2) -> dict[str, Any]:
                                "loadavg_before": os.getloadavg()}
         docs: dict[int, Any] = {}
         times: dict[int, list[float]] = {1: [], 2: []}
+        cpu: dict[int, list[float]] = {1: [], 2: []}
         for _ in range(repeats):
             for jobs in (1, 2):
                 js = Path(tmp) / f"jobs{jobs}.json"
                 s, p = _command([*args, "--jobs", str(jobs), "--json", js])
                 times[jobs].append(s)
+                cpu[jobs].append(_CPU[-1])
                 out[f"jobs{jobs}_exit"] = p.returncode
                 if p.returncode != 0 or not js.exists():
                     out["error"] = f"--jobs {jobs}: {_failed(p)}"
@@ -226,6 +241,7 @@ def multi_bag(bags: list[Path], *, repeats: int = 2) -> dict[str, Any]:
         for jobs in (1, 2):
             out[f"jobs{jobs}_s"] = min(times[jobs])
             out[f"jobs{jobs}_runs_s"] = times[jobs]
+            out[f"jobs{jobs}_cpu_s"] = cpu[jobs]
         out["loadavg_after"] = os.getloadavg()
     out["inputs"] = docs[1]["summary"]["inputs"]
     out["speedup"] = out["jobs1_s"] / out["jobs2_s"]

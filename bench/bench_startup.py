@@ -5,7 +5,9 @@ The node logs one INFO line, ``estimating <estimate topic> from <inputs> ...``, 
 ``~/tare`` service exist (ros/node.py): that line is "ready". Start-up = the line's own rcutils
 timestamp (system clock) minus the system time just before ``Popen``: interpreter start, imports
 (numba and the kernels: compiled, or loaded from the disk cache), parameters, the Estimator,
-the ROS entities. ``VmRSS`` is read from ``/proc/<pid>/status`` right after the line.
+the ROS entities. ``VmRSS`` is read from ``/proc/<pid>/status`` right after the line, and the
+process's CPU time so far (``cpu_s``, utime + stime): on a shared machine the wall time is the
+target, the CPU time says how much of it was the node's own work.
 
 - ``warm``: the kernels' disk cache as the bench left it (the core benchmark imported them before);
   ``repeats`` runs, the best and all of them reported;
@@ -70,6 +72,10 @@ def time_to_ready(cmd: list[str], marker: str, *, env: dict[str, str] | None = N
                 out["seconds"] = float(m.group(1)) - t0_wall if m else t_read
                 out["seconds_read"] = t_read
                 out["rss_kib"] = _vm_rss_kib(p.pid)
+                try:  # CPU of the process until then: start-up's own cost, less sensitive to the machine's load
+                    out["cpu_s"] = common.cpu_ticks(p.pid) / common.CLK_TCK
+                except OSError:
+                    pass
                 break
             if time.monotonic() - t0 > timeout:
                 break

@@ -109,6 +109,11 @@ def highest_no_miss(live: dict[str, Any], target: str, fails_to_stop: int = 2,
     return best
 
 
+def _fl(xs: Any) -> str:
+    """A list of seconds as '1.2, 3.4' ('-' if absent)."""
+    return ", ".join(f"{x:.1f}" for x in xs) if xs else "-"
+
+
 def _ratio(a: Any, b: Any) -> float:
     try:
         return float(a) / float(b)
@@ -151,7 +156,8 @@ def table(res: dict[str, Any]) -> str:
             L += ["", f"   vs the reference estimator (commit {vs['reference_commit']}, pure Python), same pickled "
                   f"streams, {vs['repeats']} alternations in subprocesses ({' '.join(vs['order'])}), best run each; "
                   "µs per F/T sample = all Estimator calls / wrenches",
-                  f"   {'stream':28s} {'current':>9s} {'reference':>9s} {'ratio':>6s}   all runs current | reference"]
+                  f"   {'stream':28s} {'current':>9s} {'reference':>9s} {'ratio':>6s}   all runs current | reference"
+                  "   [process CPU per F/T sample: current / reference = ratio]"]
             for key in ("bag", "rest"):
                 v = vs.get(key)
                 if not v:
@@ -162,6 +168,9 @@ def table(res: dict[str, Any]) -> str:
                          f"{v['reference']['total_per_wrench_us']:9.1f} {v['ratio']:6.3f}   "
                          f"{' '.join(f'{x:.0f}' for x in v['all_current_us'])} | "
                          f"{' '.join(f'{x:.0f}' for x in v['all_reference_us'])}"
+                         + (f"   [{v['current']['cpu_per_wrench_us']:.0f} / {v['reference']['cpu_per_wrench_us']:.0f}"
+                            f" = {_ratio(v['current']['cpu_per_wrench_us'], v['reference']['cpu_per_wrench_us']):.3f}]"
+                            if "cpu_per_wrench_us" in v["current"] else "")
                          + ("" if v.get("same_estimates") else "   <- estimate counts differ"))
             L += ["", "   per-message budget, µs per call (p50 / p99 / mean), current | reference:"]
             for key in ("bag", "rest"):
@@ -294,7 +303,9 @@ def table(res: dict[str, Any]) -> str:
             wc = rp.get("whole_command")
             if wc and "error" not in wc:
                 L.append(f"   whole command ({wc['command']}): {wc['command_wrenches_per_s']:.0f} wrenches/s, best of "
-                         f"{', '.join(f'{x:.2f}' for x in wc['command_s'])} s; rosbags reading every message "
+                         f"{', '.join(f'{x:.2f}' for x in wc['command_s'])} s (CPU "
+                         f"{', '.join(f'{x:.1f}' for x in wc.get('command_cpu_s', []))} s); "
+                         f"rosbags reading every message "
                          f"({wc['messages_all_topics']}) {wc['read_all_wrenches_per_s']:.0f} wrenches/s; "
                          f"ratio {wc['ratio']:.3f}")
             elif wc:
@@ -302,15 +313,20 @@ def table(res: dict[str, Any]) -> str:
             dm = rp.get("demo")
             if dm and "error" not in dm:
                 L.append(f"   make demo's replay ({dm['command']}): {dm['command_wrenches_per_s']:.0f} wrenches/s, "
-                         f"best of {', '.join(f'{x:.2f}' for x in dm['command_s'])} s; rosbags reading every message "
+                         f"best of {', '.join(f'{x:.2f}' for x in dm['command_s'])} s (CPU "
+                         f"{', '.join(f'{x:.1f}' for x in dm.get('command_cpu_s', []))} s); "
+                         f"rosbags reading every message "
                          f"({dm['messages_all_topics']}) {dm['read_all_wrenches_per_s']:.0f} wrenches/s; "
                          f"ratio {dm['ratio']:.3f}")
             elif dm:
                 L.append(f"   make demo's replay: {dm['error']}")
             mb = rp.get("multi_bag")
             if mb and "error" not in mb:
-                L.append(f"   {len(mb['bags'])} bags: --jobs 1 {mb['jobs1_s']:.1f} s, --jobs 2 {mb['jobs2_s']:.1f} s, "
-                         f"speed-up {mb['speedup']:.2f}; per-bag results identical: {mb['identical']}")
+                L.append(f"   {len(mb['bags'])} bags: --jobs 1 {mb['jobs1_s']:.1f} s, --jobs 2 {mb['jobs2_s']:.1f} s "
+                         f"(runs {_fl(mb.get('jobs1_runs_s'))} / {_fl(mb.get('jobs2_runs_s'))} s, CPU "
+                         f"{_fl(mb.get('jobs1_cpu_s'))} / {_fl(mb.get('jobs2_cpu_s'))} s), "
+                         f"speed-up {mb['speedup']:.2f}; "
+                         f"per-bag results identical: {mb['identical']}")
             elif mb:
                 L.append(f"   several bags: {mb['error']}")
     st = res.get("startup")
@@ -326,7 +342,8 @@ def table(res: dict[str, Any]) -> str:
             if "error" in r:
                 L.append(f"   {label:48s} {r['error']}")
             else:
-                L.append(f"   {label:48s} {r['seconds']:7.2f} s   VmRSS {_f((r.get('rss_kib') or 0) / 1024)} MiB")
+                L.append(f"   {label:48s} {r['seconds']:7.2f} s  (CPU {_f(r.get('cpu_s'), '.2f')} s)   "
+                         f"VmRSS {_f((r.get('rss_kib') or 0) / 1024)} MiB")
     prev = res.get("previous")
     before = headline(prev) if prev else {}
     now = headline(res)
@@ -456,7 +473,7 @@ def headline(res: dict[str, Any]) -> dict[str, tuple[float | None, str]]:
     for key in ("warm", "cold"):
         r = st.get(key) or {}
         if "seconds" in r:
-            out[f"start_{key}"] = (r["seconds"], f"{r['seconds']:.2f} s")
+            out[f"start_{key}"] = (r["seconds"], f"{r['seconds']:.2f} s (CPU {_f(r.get('cpu_s'), '.1f')} s)")
     if (st.get("warm") or {}).get("rss_kib"):
         pt = (st.get("ptm_single") or {}).get("rss_kib")
         out["rss"] = (None, f"{st['warm']['rss_kib'] / 1024:.0f} / " + (f"{pt / 1024:.0f}" if pt else "-") + " MiB")
