@@ -1,6 +1,7 @@
-"""Markdown table of the issue-15 targets from out/bench.json (this run and the run kept in it), for the README.
+"""Markdown table of the issue-19 targets from out/bench.json (this run and the run kept in it), for the README.
 
-``python bench/readme_table.py [out/bench.json]``
+``python bench/readme_table.py [out/bench.json]``: the machine (host, CPU, cores, versions, load average at
+the start and end of each run), then one row per target: this run, the target, the verdict, the run before.
 """
 
 from __future__ import annotations
@@ -8,8 +9,18 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import run_all
+
+
+def _machine(res: dict[str, Any]) -> str:
+    m = res.get("machine") or {}
+    load = "/".join(f"{x:.1f}" for x in (m.get("loadavg_start") or [])[:1] + (m.get("loadavg_end") or [])[:1])
+    return (f"{res.get('started', '?')}{' (--quick)' if res.get('quick') else ''} on {m.get('host', '?')}: "
+            f"{m.get('cpu', '?')}, {m.get('cores', '?')} cores, Python {m.get('python', '?')}, "
+            f"rclpy {m.get('rclpy', '?')} ({m.get('rmw', '?')}), numpy {m.get('numpy', '?')}; "
+            f"1-min load average at start/end {load or '?'}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -17,11 +28,9 @@ def main(argv: list[str] | None = None) -> int:
     res = json.loads(Path(argv[0] if argv else run_all.common.ROOT / "out" / "bench.json").read_text())
     prev = res.get("previous") or {}
     now, before = run_all.headline(res), run_all.headline(prev) if prev else {}
-    m = res["machine"]
-    print(f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, rclpy {m['rclpy']} ({m['rmw']}), "
-          f"numpy {m['numpy']}; load average at start {m['loadavg_start'][0]:.2f}; run {res.get('started', '?')}, "
-          f"run before {prev.get('started', '?')}.\n")
-    print("| target (issue 15) | this run | target | verdict | run before |")
+    print(f"This run: {_machine(res)}.  ")
+    print(f"Run before: {_machine(prev) if prev else 'none'}.\n")
+    print("| target (issue 19) | this run | target | verdict | run before |")
     print("|---|---|---|---|---|")
     for key, (label, want, ok_fn) in run_all.HEADLINE.items():
         got, text = now.get(key, (None, "-"))
