@@ -185,7 +185,7 @@ def run(*, quick: bool = False, include_node: bool | None = None, log_dir: Path 
             plan_path.write_text(json.dumps(plan))
             t0 = time.monotonic()
             rc = subprocess.run([*_nice(nice), common.PY, str(BENCH / "live_publisher.py"), "--plan", str(plan_path),
-                                 "--out", str(out_path)], cwd=common.ROOT, env=env, timeout=300, check=False,
+                                 "--out", str(out_path)], cwd=common.ROOT, env=env, timeout=420, check=False,
                                 )
             if rc.returncode != 0 or not out_path.exists():
                 raise RuntimeError(f"live_publisher.py failed (exit {rc.returncode})")
