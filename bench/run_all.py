@@ -417,10 +417,15 @@ def headline(res: dict[str, Any]) -> dict[str, tuple[float | None, str]]:
                 c = _cpu_per_est(r1)
                 r = _ratio(a, c)
                 out["cpu_raw"] = (r, f"{r:.2f} ({a:.0f} / {c:.0f} µs)")
+            # a latency ratio needs a pass-through that kept up in those windows (the rule of the "missing"
+            # target): one that dropped samples was queueing, and any node would look fast beside it
+            valid = p1["missing"] == 0
+            why = "" if valid else f"; n/a: ptm missed {p1['missing']}"
             a, b = n1["latency_us"]["p50"], p1["latency_us"]["p50"]
-            out["p50"] = ((a - T_P50_SLACK_US) / b if b else None, f"{_ratio(a, b):.2f} ({a:.0f} / {b:.0f} µs)")
+            out["p50"] = ((a - T_P50_SLACK_US) / b if b and valid else None,
+                          f"{_ratio(a, b):.2f} ({a:.0f} / {b:.0f} µs{why})")
             a, b = n1["latency_us"]["p99"], p1["latency_us"]["p99"]
-            out["p99"] = (_ratio(a, b), f"{_ratio(a, b):.2f} ({a:.0f} / {b:.0f} µs)")
+            out["p99"] = (_ratio(a, b) if valid else None, f"{_ratio(a, b):.2f} ({a:.0f} / {b:.0f} µs{why})")
         worst = 0
         rates = []
         for rate in STANDARD:
@@ -430,6 +435,8 @@ def headline(res: dict[str, Any]) -> dict[str, tuple[float | None, str]]:
                 rates.append(f"{rate / 1000:g}")
         if rates:
             out["missing"] = (float(worst), f"{worst} (at {'/'.join(rates)} kHz)")
+        elif _pair(live, 1000.0)[0]:
+            out["missing"] = (None, "n/a: ptm missed samples at every standard rate")
         # beside one busy process: per repeat (the same interleaved round), node vs ptm
         ex = live.get("node_executor") or "single"
         busy = [s for s in live["segments"] if s.get("load") == "busy1"]
@@ -446,7 +453,8 @@ def headline(res: dict[str, Any]) -> dict[str, tuple[float | None, str]]:
             nb, pb = _pair(live, 1000.0, kind="busy1")
             if nb and pb:
                 a, b = nb["latency_us"]["p50"], pb["latency_us"]["p50"]
-                out["busy_p50"] = (_ratio(a, b), f"{_ratio(a, b):.2f} ({a:.0f} / {b:.0f} µs)")
+                why = "" if pb["missing"] == 0 else f"; n/a: ptm missed {pb['missing']}"
+                out["busy_p50"] = (_ratio(a, b) if not why else None, f"{_ratio(a, b):.2f} ({a:.0f} / {b:.0f} µs{why})")
         lad = ladder_check(live)
         if lad and lad["worst"]:
             w = lad["worst"]
@@ -520,7 +528,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--skip", default="", help="comma-separated: core,live,replay,startup,cold")
     ap.add_argument("--nice", type=int, default=0, help="niceness of the live processes (e.g. -10 on a busy box)")
-    ap.add_argument("--repeats", type=int, default=2, help="repeats of each standard-rate live segment")
+    ap.add_argument("--repeats", type=int, default=3, help="repeats of each standard-rate live segment and of the "
+                    "busy-process windows, alternations of the core's current/reference runs")
     ap.add_argument("--out", default=str(common.ROOT / "out" / "bench.json"))
     args = ap.parse_args(argv)
     skip = set(filter(None, args.skip.split(",")))
