@@ -1,4 +1,4 @@
-"""Markdown table of the issue-15 targets from out/bench.json (this run and the run kept in it), for docs/benchmark.md.
+"""Markdown table of the issue-19 targets from out/bench.json (this run and the run kept in it), for docs/benchmark.md.
 
 ``python bench/readme_table.py [out/bench.json]`` prints it; ``--write docs/benchmark.md`` adds it, dated, as
 the first entry under that file's "## History" (newest first; the entries below are kept as they are).
@@ -10,21 +10,28 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import run_all
 
 HISTORY = "## History\n"
 
 
+def _machine(res: dict[str, Any]) -> str:
+    m = res.get("machine") or {}
+    load = "/".join(f"{x:.1f}" for x in (m.get("loadavg_start") or [])[:1] + (m.get("loadavg_end") or [])[:1])
+    return (f"{res.get('started', '?')}{' (--quick)' if res.get('quick') else ''} on {m.get('host', '?')}: "
+            f"{m.get('cpu', '?')}, {m.get('cores', '?')} cores, Python {m.get('python', '?')}, "
+            f"rclpy {m.get('rclpy', '?')} ({m.get('rmw', '?')}), numpy {m.get('numpy', '?')}; "
+            f"1-min load average at start/end {load or '?'}")
+
+
 def table(res: dict) -> str:
     """The machine line and the targets table of one ``run_all`` result (with its ``previous``)."""
     prev = res.get("previous") or {}
     now, before = run_all.headline(res), run_all.headline(prev) if prev else {}
-    m = res["machine"]
-    lines = [f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, rclpy {m['rclpy']} ({m['rmw']}), "
-             f"numpy {m['numpy']}; load average at start {m['loadavg_start'][0]:.2f}; run {res.get('started', '?')}, "
-             f"run before {prev.get('started', '?')}.", "",
-             "| target (issue 15) | this run | target | verdict | run before |", "|---|---|---|---|---|"]
+    lines = [f"This run: {_machine(res)}.  ", f"Run before: {_machine(prev) if prev else 'none'}.", "",
+             "| target (issue 19) | this run | target | verdict | run before |", "|---|---|---|---|---|"]
     for key, (label, want, ok_fn) in run_all.HEADLINE.items():
         got, text = now.get(key, (None, "-"))
         ok = None if got is None else ok_fn(got, now)

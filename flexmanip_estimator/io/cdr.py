@@ -1,7 +1,7 @@
 """The node's four input messages read straight from their serialized CDR bytes, and the estimate written as CDR.
 
 rclpy's deserialization builds a Python message object field by field (~35 µs for a WrenchStamped
-on a 2-core vehicle computer, bench/README.md); the node needs eight numbers of it. With ``raw=True``
+on a 2-core vehicle computer, docs/benchmark.md); the node needs eight numbers of it. With ``raw=True``
 subscriptions rclpy hands over the bytes, and ``struct`` reads them in a few µs. No ROS import:
 the replay reads the same bytes from a bag (rosbag2 stores the CDR as received).
 

@@ -2,7 +2,7 @@
 
 rclpy's executor costs several times an estimate per callback (wait set, task, coroutine), so
 one callback per message keeps up with fewer messages per second than the F/T sensor sends
-(bench/README.md has the numbers). Each subscription callback therefore also takes what the
+(docs/benchmark.md has the numbers). Each subscription callback therefore also takes what the
 four subscriptions already hold (at most :data:`DRAIN_MAX` each) and hands the batch to the
 handlers merged by the time the messages reached this process (rmw ``received_timestamp``):
 the log-time order in which a bag recorded here would replay them, instead of one topic's

@@ -31,7 +31,7 @@ executor: the three mocap subscriptions are in a :class:`~.drain.DrainedGroup`, 
 wrench or by a 20 Hz poll timer (which also bounds how long a stop request waits). Every input is
 taken as its serialized bytes (``raw=True``) and read with :mod:`flexmanip_estimator.io.cdr`
 (rclpy's deserializer is the fallback for anything that is not plain CDR); the estimate is
-published as pre-serialized bytes. bench/README.md has the measurements behind these choices.
+published as pre-serialized bytes. docs/benchmark.md has the measurements behind these choices.
 """
 
 from __future__ import annotations

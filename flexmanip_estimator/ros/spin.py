@@ -76,7 +76,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         executor.add_node(node)
         stopper.executor = executor
         # spin_once in a loop, not spin(): the loop is where the stop flag is seen. No timeout: rclpy builds
-        # a timer for every wait with one (measured, bench/README.md); the node's poll timer wakes the loop
+        # a timer for every wait with one (measured, docs/benchmark.md); the node's poll timer wakes the loop
         # at least every POLL_PERIOD_S, and a signal wakes it at once (executor.wake()).
         while not stopper.stop and rclpy.ok():
             executor.spin_once()

@@ -13,7 +13,7 @@ class Gate:
     """Per-key log throttle costing one dict lookup per suppressed call.
 
     rclpy's ``throttle_duration_sec`` inspects the caller's stack on *every* call, logged or
-    not, which is far too slow for a 1-7 kHz callback (bench/README.md). The logger is called
+    not, which is far too slow for a 1-7 kHz callback (docs/benchmark.md). The logger is called
     only when due (still with ``throttle_duration_sec`` as a backstop, on a per-key child logger).
     """
 
