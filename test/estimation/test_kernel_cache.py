@@ -22,7 +22,7 @@ import pytest
 
 from flexmanip_estimator.estimation.kernel import jit
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 BAG = REPO / "bags" / "gentle"
 UNWRITABLE = "/proc/flexmanip-no-such-dir"  # not even root can make a folder in /proc
 
