@@ -212,6 +212,23 @@ def symmetrise(P):
         P[i, i] = 0.5 * (P[i, i] + P[i, i])
 
 
+@kernel(types.void(f8_2, f8_2, f8_2, f8_2))
+def sandwich(A, P, T, out):
+    """``out`` = A P Aᵀ (13 x 13) through ``T`` = A P; ``out`` may be ``P`` (it is read only in the first product)."""
+    for i in range(NX):
+        for k in range(NX):
+            s = 0.0
+            for j in range(NX):
+                s += A[i, j] * P[j, k]
+            T[i, k] = s
+    for i in range(NX):
+        for k in range(NX):
+            s = 0.0
+            for j in range(NX):
+                s += T[i, j] * A[k, j]
+            out[i, k] = s
+
+
 @kernel(types.void(STATE_T, f8, f8, f8, f8))
 def propagate_cov(S, dt, wx, wy, wz):
     """Covariance over ``dt`` (s): constant-velocity transition, white accelerations."""
@@ -229,19 +246,7 @@ def propagate_cov(S, dt, wx, wy, wz):
             Ft[i, k] = E[3 * i + k]
     Ft[0, 5] = Ft[1, 6] = Ft[2, 7] = dt  # δθ += δω dt
     Ft[3, 8] = Ft[4, 9] = dt  # δ(a, b) += δ(ȧ, ḃ) dt
-    # A = F P, then P = A Fᵀ
-    for i in range(NX):
-        for k in range(NX):
-            s = 0.0
-            for j in range(NX):
-                s += Ft[i, j] * P[j, k]
-            A[i, k] = s
-    for i in range(NX):
-        for k in range(NX):
-            s = 0.0
-            for j in range(NX):
-                s += A[i, j] * Ft[k, j]
-            P[i, k] = s
+    sandwich(Ft, P, A, P)  # P = F P Fᵀ
     qs = F[F_QSCALE]
     qa, qw = Q_AB0 * qs, Q_W0 * qs
     d3, d2 = dt**3.0 / 3.0, dt * dt / 2.0
@@ -381,22 +386,14 @@ def kalman(M, S, T, Hm, m, nu, rn, PHt, Si):
             for c in range(m):
                 s += K[i, c] * Hm[c, k]
             A[i, k] = (1.0 if i == k else 0.0) - s
-    # B = A P; P = B Aᵀ + (K rn) Kᵀ
+    # P = A P Aᵀ + (K rn) Kᵀ
+    sandwich(A, P, B, C)
     for i in range(NX):
         for k in range(NX):
-            s = 0.0
-            for j in range(NX):
-                s += A[i, j] * P[j, k]
-            B[i, k] = s
-    for i in range(NX):
-        for k in range(NX):
-            s = 0.0
-            for j in range(NX):
-                s += B[i, j] * A[k, j]
             t = 0.0
             for c in range(m):
                 t += (K[i, c] * rn[c]) * K[k, c]
-            C[i, k] = s + t
+            C[i, k] = C[i, k] + t
     for i in range(NX):
         for k in range(NX):
             P[i, k] = C[i, k]
