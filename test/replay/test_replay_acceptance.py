@@ -29,6 +29,23 @@ MEASURED = {
 }
 # s, above the bags' transport delays (mocap 3-8 ms; the twist, stamped mid-window, up to 33 ms at 120 Hz)
 ALIGNMENT_LAGS = {"mocap_lag": 0.04}
+# These tests compare the node's processing with the offline replay, message for message, so the transport
+# must not lose any: with the default best-effort sensor QoS a CI machine beside a busy process lost 59 of
+# 2947 wrenches in DDS (the node's own count), and every lost mocap sample changes later estimates. Reliable
+# inputs, deep enough for 10 s at 1 kHz; the player copies the QoS from the node's subscriptions. The
+# best-effort default is exercised by the live tests of test/ros/.
+LOSSLESS_QOS = {"inputs": "reliable", "depth": 10000, "estimate_depth": 10000}
+
+
+def lossless_params_file(bag: Path, directory: Path, estimator: dict | None = None) -> Path:
+    """The bag's params file with LOSSLESS_QOS (and ``estimator`` overrides), written to ``directory``."""
+    doc = yaml.safe_load(params_of(bag).read_text(encoding="utf-8"))
+    section = params_section(doc)
+    section.setdefault("qos", {}).update(LOSSLESS_QOS)
+    section.setdefault("estimator", {}).update(estimator or {})
+    pfile = directory / f"{bag.name}.lossless.yaml"
+    pfile.write_text(yaml.safe_dump(doc), encoding="utf-8")
+    return pfile
 LIVE_VS_OFFLINE_MAX = 0.05  # N, with the default (measured) lag: issue 12's target
 
 pytestmark = pytest.mark.skipif(not BAGS, reason="no bundled bags in bags/ yet (sim/ writes them)")
@@ -83,10 +100,7 @@ def through_node(request, tmp_path_factory):
     # Live, topics interleave differently from the recording (mocap is 3-8 ms late, the tracker's
     # twist another half window); a fixed mocap lag above those delays makes every estimate use the same
     # samples whatever the arrival order, so node and replay must agree to the last bit.
-    pfile = tmp_path_factory.mktemp("params") / f"{bag.name}.lagged.yaml"
-    doc = yaml.safe_load(params_of(bag).read_text(encoding="utf-8"))
-    params_section(doc).setdefault("estimator", {}).update(ALIGNMENT_LAGS)
-    pfile.write_text(yaml.safe_dump(doc), encoding="utf-8")
+    pfile = lossless_params_file(bag, tmp_path_factory.mktemp("params"), ALIGNMENT_LAGS)
     params = load_params_file(pfile)
     data = core.run_replay(bag, params, tare_window_s=TARE_S, until_s=THROUGH_NODE_S, baseline=False)
     rep = run_through_node(bag, pfile, params, data, rate=1.0, tare_window_s=TARE_S, until_s=THROUGH_NODE_S,
@@ -135,14 +149,16 @@ def test_through_node_waits_for_a_publisher_on_each_input() -> None:
 
 
 @pytest.mark.skipif(not (BAGS_DIR / "gentle").is_dir(), reason="bundled bag gentle missing")
-def test_through_node_default_lag_close_to_offline():
-    """The shipped defaults (mocap lag measured online, 5 ms steps): live estimates within 50 mN of offline."""
+def test_through_node_default_lag_close_to_offline(tmp_path):
+    """The estimator's defaults (mocap lag measured online, 5 ms steps): live estimates within 50 mN of offline.
+    The transport is made lossless (LOSSLESS_QOS) for the same reason as above."""
     from flexmanip_estimator.replay.through_node import run_through_node
 
     bag = BAGS_DIR / "gentle"
-    params = load_params_file(params_of(bag))
+    pfile = lossless_params_file(bag, tmp_path)
+    params = load_params_file(pfile)
     data = core.run_replay(bag, params, tare_window_s=TARE_S, until_s=THROUGH_NODE_S, baseline=False)
-    rep = run_through_node(bag, params_of(bag), params, data, rate=1.0, tare_window_s=TARE_S,
+    rep = run_through_node(bag, pfile, params, data, rate=1.0, tare_window_s=TARE_S,
                            until_s=THROUGH_NODE_S, timeout_s=30.0)
     print(f"\nlive vs offline, default lag: max |difference| {rep['max_abs_diff_vs_offline'] * 1e3:.2f} mN over "
           f"{rep['common']} common estimates, {rep['missing']} missing")
