@@ -9,7 +9,7 @@ faulted run's by up to 0.05 N long after a large spike, which would otherwise be
 Bounds are issue 20's: mocap faults (today's behaviour, kept) < 0.05 N; a single-sample F/T fault ≤ 0.1 N, a
 burst of up to 3 ms ≤ 0.2 N, an estimate at every faulted stamp and none lost after it. The F/T faults that
 today's code fails are xfail(strict) until the F/T fault gate is in, each reason naming what was measured
-(2025-06, the suite's table: `python -m flexmanip_estimator.validation.faults bags/vigorous`).
+(2026-12-18, the suite's table: `python -m flexmanip_estimator.validation.faults bags/vigorous`).
 """
 
 from __future__ import annotations
@@ -131,7 +131,7 @@ def test_measured_noise_is_the_sensors() -> None:
 
 # ------------------------------------------------------------------------------------------------ mocap faults
 @pytest.mark.parametrize(("kind", "n"), [
-    ("pose_jump", 1),         # 1, 2, 3, 5 cm (measured 2025-06: max 0.018 N)
+    ("pose_jump", 1),         # 1, 2, 3, 5 cm (measured 2026-12-18: max 0.018 N)
     ("quat_flip", 1),         # 0 N (the gate normalises the sign)
     ("marker_swap", 1),       # 0.005 N (rejected: out_of_reach)
     ("marker_swap", 240),     # a second of swapped markers: 0.010 N
@@ -153,7 +153,7 @@ def test_stamp_faults_are_refused(suite: F.SuiteResult) -> None:
 
 
 # ------------------------------------------------------------------------------------------------ F/T faults
-_SPIKE_TODAY = {  # max |Δλ| measured today (2025-06) where a channel misses 0.1 N
+_SPIKE_TODAY = {  # max |Δλ| measured 2026-12-18 where a channel misses 0.1 N
     0: "fx 100 N: 0.35 N, warming_up after 30 and 100 N",
     1: "fy 10 N: 0.58 N, 100 N: 1.11 N",
     2: "fz 1 N: 0.11 N ... 100 N: 58.6 N",
@@ -223,8 +223,10 @@ def test_true_step_is_followed_within_the_delay(suite: F.SuiteResult) -> None:
 
     The reference is the estimator without the F/T gate (``helpers.fault_suite.UNGATED``) fed the same stepped
     stream: the step's effect through the model and the smoother (λ_z rises 0.6 N at the first sample, 5.9 N at
-    20 ms, measured 2025-06) is what a gate must let through after its confirmation delay. It is checked to be
+    20 ms, measured 2026-12-18) is what a gate must let through after its confirmation delay. It is checked to be
     ungated (it follows the step at once) and the step to move λ by several N, so that the bound means something.
+    (Checked 2026-12-18: an estimator fed the step's first 3 samples as the previous packet, a gate holding them
+    without handing them to the smoother afterwards, is 1.6 N off after 5 ms; 5 samples, 3.0 N; 1 sample passes.)
     """
     ex = FS.excerpt()
     t = F.suite_start_ns(ex) - 300 * F.MS
