@@ -189,6 +189,9 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _p("diagnostics.reject_warn", 0.05, "float", "",
        "WARN when more than this fraction of an input's messages in a diagnostics period was rejected",
        low=0.0, high=1.0, read_only=False),
+    _p("diagnostics.ft_fault_warn", 0.01, "float", "",
+       "WARN when more than this fraction of the F/T samples in a diagnostics period was held by the F/T fault "
+       "gate (estimator.ft_gate)", low=0.0, high=1.0, read_only=False),
     _p("log.throttle", 2.0, "float", "s", "minimum interval between repeated warnings of the same kind",
        low=0.0, high=3600.0, read_only=False),
     # --- estimator (estimation/: validation, filters, alignment; issue 4) ---------
@@ -265,6 +268,31 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _p("estimator.input_smoothing", True, "bool", "",
        "filter: smooth the input F/T with self-tuning constant-velocity Kalman filters (noise measured "
        "online); the link cannot stretch, so F/T noise would otherwise land in lambda_z", read_only=False),
+    # the F/T fault gate (issue 20; kernel/smoother.py): spikes, dropped (zero), frozen (repeated), non-finite
+    # and out-of-range packets are predicted across instead of reaching lambda
+    _p("estimator.ft_gate", True, "bool", "",
+       "F/T fault gate: a sample the smoother's prediction and the measured noise cannot explain is not used "
+       "(lambda is predicted across it and the sample counted in /diagnostics); needs input_smoothing",
+       read_only=False),
+    _p("estimator.ft_gate_k", 6.0, "float", "sigma",
+       "F/T gate: a channel is held when its innovation exceeds k sigma of the smoother's innovation (measured "
+       "noise + the filter's own uncertainty) plus the rate allowance; >= 5: a sample within 5 sigma of the "
+       "noise is always used", low=5.0, high=100.0, read_only=False),
+    _p("estimator.ft_gate_force_rate", 100.0, "float", "N/s",
+       "F/T gate: the force change per second a sample may add beyond the prediction without being held "
+       "(0.1 N at 1 kHz); faster changes are held and accepted once they persist for ft_gate_burst",
+       low=0.0, high=1.0e6, read_only=False),
+    _p("estimator.ft_gate_torque_rate", 10.0, "float", "N m/s",
+       "F/T gate: the same for the torque channels", low=0.0, high=1.0e5, read_only=False),
+    _p("estimator.ft_gate_burst", 0.003, "float", "s",
+       "F/T gate: the longest run of held samples rejected as a fault; a change that lasts longer is a real "
+       "step and is accepted (the confirmation delay at a true step)", low=0.0, high=0.05, read_only=False),
+    _p("estimator.ft_force_range", 0.0, "float", "N",
+       "F/T gate: the sensor's force range per channel; a channel at or beyond it is saturated and held "
+       "(0: unknown, estimator.force_max is used)", low=0.0, read_only=False),
+    _p("estimator.ft_torque_range", 0.0, "float", "N m",
+       "F/T gate: the sensor's torque range per channel (0: unknown, estimator.torque_max is used)", low=0.0,
+       read_only=False),
     _p("estimator.buffer_size", 512, "int", "samples", "ring-buffer length per mocap stream", low=4,
        high=1000000),
     # --- contact state and visualization (ros/outputs.py; nothing in the estimator) -----------

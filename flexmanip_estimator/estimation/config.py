@@ -55,6 +55,13 @@ class EstimatorConfig:
     warmup_contact_sigma: float = _default("warmup_contact_sigma")
     input_smoothing: bool = _default("input_smoothing")
     contact_point_sigma: float = _default("contact_point_sigma")
+    ft_gate: bool = _default("ft_gate")
+    ft_gate_k: float = _default("ft_gate_k")
+    ft_gate_force_rate: float = _default("ft_gate_force_rate")
+    ft_gate_torque_rate: float = _default("ft_gate_torque_rate")
+    ft_gate_burst: float = _default("ft_gate_burst")
+    ft_force_range: float = _default("ft_force_range")
+    ft_torque_range: float = _default("ft_torque_range")
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any]) -> EstimatorConfig:

@@ -19,7 +19,10 @@ the stream's last; dropped), ``future_stamp`` (> estimator.future_tolerance ahea
 seen, 20 in a row are taken as a forward time jump; or ahead of its own stream's last, 3 in a row are
 a gap in it), ``time_reset`` (a stamp more than estimator.time_reset_threshold behind its stream's
 last: buffers and filters reset, the sample kept), ``out_of_reach`` (a marker beyond the
-inextensible link's reach from P_C), ``ill_conditioned`` (the model refused the state, or cond > estimator.cond_max).
+inextensible link's reach from P_C), ``ill_conditioned`` (the model refused the state, or cond > estimator.cond_max),
+``ft_fault`` (the F/T sensor delivered non-finite, zero, frozen or saturated packets for longer than
+estimator.ft_gate_burst; shorter faults and spikes are predicted across by the kernel's F/T gate, the estimate
+published with ``Estimate.ft_held`` set: docs/interfaces.md).
 The per-sample marker fit is the baseline :class:`flexmanip_estimator.baselines.fit.FitEstimator`.
 """
 
@@ -66,7 +69,7 @@ class Estimator:
         tension = getattr(link, "hanging_tension", None) if getattr(link, "tension_dependent", False) else None
         self._co = link.coeffs() if tension is None else link.coeffs(tension)  # the link at rest, for health
         self.wrench_map = WrenchMap(rig.input_ft_position, rig.input_ft_quat)
-        self.gate = InputGate(rig, config, self._on_time_reset)
+        self.gate = InputGate(rig, config, self._on_time_reset, predicts_ft_faults=True)
         self.counters = self.gate.counters
         self._kernel = FilterKernel(model, rig, config)
         self._clear_state()
@@ -133,9 +136,13 @@ class Estimator:
         if g.reset:
             return self.gate.reset_rejection(t, "wrench")
         wm = self.wrench_map
-        if wm.tare_state in ("armed", "running"):
-            wm.accumulate(t, g.force, g.torque)
-        return self._estimate(t, g.floats)
+        fed = False
+        if wm.tare_state in ("armed", "running") and not g.fault:
+            fed = not wm.accumulate(t, g.force, g.torque) and wm.tare_state == "running"
+        out = self._estimate(t, g.floats)
+        if fed and self._kernel.ft_held:
+            wm.retract(g.force, g.torque)
+        return out
 
     def _estimate(self, t: int, raw: list[float]) -> Estimate | Rejection:
         """The state filter at the F/T stamp: one kernel call (``kernel/fusion.py: k_wrench``).
@@ -167,7 +174,7 @@ class Estimator:
         self.counters["estimates"] += 1
         return Estimate(t, F[KL.F_OUT_LAM:KL.F_OUT_LAM + 3].copy(), q, self._alpha_last, defined, cond, res, ab,
                         F[x0 + KL.M_ABD:x0 + KL.M_ABD + 2].copy(), F[KL.F_OUT_TAU:KL.F_OUT_TAU + 6].copy(), used,
-                        body_rotation=R, body_position=pos)
+                        body_rotation=R, body_position=pos, ft_held=kn.ft_held)
 
     def reset(self) -> None:
         """Drop every buffered sample and filter state (e.g. on a clock jump seen by the node); keeps the tare."""

@@ -73,6 +73,7 @@ class WrenchIn:
     torque: FloatArray
     floats: list[float]
     reset: bool
+    fault: bool = False  # non-finite or beyond force_max/torque_max: for the kernel's F/T gate to predict across
 
 
 class InputGate:
@@ -84,8 +85,10 @@ class InputGate:
         on_reset: called on a time reset (after the gate cleared its own stamps), to clear the owner's state.
     """
 
-    def __init__(self, rig: RigParams, config: EstimatorConfig, on_reset: Callable[[], None]) -> None:
+    def __init__(self, rig: RigParams, config: EstimatorConfig, on_reset: Callable[[], None], *,
+                 predicts_ft_faults: bool = False) -> None:
         self.on_reset = on_reset
+        self._predicts_ft_faults = predicts_ft_faults  # its owner's kernel runs the F/T fault gate
         self.n_markers = int(rig.marker_arclengths.size)
         # the tip is pinned at P_C: a marker at arclength s is at most L - s from it (any pose)
         self._reach: list[float] = (rig.link_length - np.asarray(rig.marker_arclengths, dtype=float)).tolist()
@@ -107,6 +110,8 @@ class InputGate:
     def configure(self, config: EstimatorConfig) -> None:
         """New limits and tolerances, from the next sample."""
         self.config = config
+        # the kernel's F/T gate predicts across bad wrenches (it needs the smoother's prediction)
+        self.ft_faults_predicted = bool(self._predicts_ft_faults and config.ft_gate and config.input_smoothing)
         self._future_ns = round(config.future_tolerance * 1e9)
         self._reset_ns = round(config.time_reset_threshold * 1e9)
 
@@ -316,13 +321,20 @@ class InputGate:
         mx, my, mz = m.tolist()
         ff = fx * fx + fy * fy + fz * fz
         mm = mx * mx + my * my + mz * mz
+        fault = False
         if not (math.isfinite(fx + fy + fz + mx + my + mz) and math.isfinite(ff + mm)):
-            if not (np.isfinite(f).all() and np.isfinite(m).all()):
-                return self.reject(t, "non_finite", "wrench", "wrench")
-            return self.reject(t, "too_large", "wrench overflows", "wrench")
-        if ff > cfg.force_max**2 or mm > cfg.torque_max**2:
-            return self.reject(t, "too_large", f"|F| {math.sqrt(ff):.3g} N, |M| {math.sqrt(mm):.3g} N m", "wrench")
+            fault = True
+            if not self.ft_faults_predicted:
+                if not (np.isfinite(f).all() and np.isfinite(m).all()):
+                    return self.reject(t, "non_finite", "wrench", "wrench")
+                return self.reject(t, "too_large", "wrench overflows", "wrench")
+        elif ff > cfg.force_max**2 or mm > cfg.torque_max**2:
+            fault = True
+            if not self.ft_faults_predicted:
+                return self.reject(t, "too_large", f"|F| {math.sqrt(ff):.3g} N, |M| {math.sqrt(mm):.3g} N m",
+                                   "wrench")
         s = self.stamp("wrench", t)
         if isinstance(s, Rejection):
             return s
-        return WrenchIn(t, f, m, [fx, fy, fz, mx, my, mz], s)
+        # with the F/T gate on, a non-finite or too large sample goes on to the kernel, which predicts across it
+        return WrenchIn(t, f, m, [fx, fy, fz, mx, my, mz], s, fault)

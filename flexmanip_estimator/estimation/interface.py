@@ -56,6 +56,7 @@ class Reason(StrEnum):
     TIME_RESET = "time_reset"
     WARMING_UP = "warming_up"  # the state filter's covariance is not yet below its thresholds
     INTERNAL_ERROR = "internal_error"
+    FT_FAULT = "ft_fault"  # the F/T sensor kept failing (non-finite, zero, frozen, out of range) beyond a burst
     # the naive baseline's own
     TOO_FEW_SAMPLES = "too_few_samples"
     BAD_INPUT = "bad_input"
@@ -109,6 +110,7 @@ class Estimate:
     markers_used: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, bool))
     body_rotation: FloatArray | None = None  # body -> world (3, 3) the estimate used (state filter)
     body_position: FloatArray | None = None  # and its position R_o (3,) world, m
+    ft_held: int = 0  # F/T channels predicted across a sensor fault (bits 0-5: fx fy fz mx my mz); 0: measured
 
 
 class ForceEstimate(Protocol):

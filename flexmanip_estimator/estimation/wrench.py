@@ -67,6 +67,13 @@ class WrenchMap:
         self._tare_n += 1
         return False
 
+    def retract(self, force: np.ndarray, torque: np.ndarray) -> None:
+        """Take back the last sample fed to a running tare (the F/T gate held it: a fault, not the bias)."""
+        if self.tare_state == "running" and self._tare_n > 0:
+            self._tare_sum[:3] -= force - self._tare_ref[:3]
+            self._tare_sum[3:] -= torque - self._tare_ref[3:]
+            self._tare_n -= 1
+
     def running_mean(self) -> np.ndarray | None:
         """Mean raw wrench (6,) of the tare in progress so far, or None (no tare running)."""
         if self.tare_state != "running":

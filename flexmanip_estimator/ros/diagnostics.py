@@ -80,6 +80,7 @@ class Mark:
     stale: Mapping[Input, int] = field(default_factory=dict)
     published: int = 0
     wrench_rejected: Mapping[str, int] = field(default_factory=dict)
+    ft_faults: int = 0  # F/T samples the fault gate held (health().filter["ft_faults.*"], summed)
 
 
 @dataclass(frozen=True)
@@ -94,6 +95,7 @@ class Settings:
     topics: Mapping[Input, str]  # input -> topic name
     estimate_topic: str
     optional: frozenset[Input] = frozenset()  # inputs the estimator runs without (state filter: twist, markers)
+    ft_fault_warn: float = 0.01
 
     @classmethod
     def from_values(cls, v: Mapping[str, Any]) -> Settings:
@@ -103,7 +105,7 @@ class Settings:
             reject_warn=float(v["diagnostics.reject_warn"]), residual_warn=float(v["diagnostics.residual_warn"]),
             cond_warn=float(v["diagnostics.cond_warn"]),
             topics={k: str(v[e.param]) for k, e in INPUTS.items()}, estimate_topic=str(v["topics.estimate"]),
-            optional=frozenset({Input.TWIST, Input.MARKERS}))
+            optional=frozenset({Input.TWIST, Input.MARKERS}), ft_fault_warn=float(v["diagnostics.ft_fault_warn"]))
 
 
 def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Health | None,
@@ -166,8 +168,18 @@ def build(now: float, stamp: Time, c: NodeCounters, since: Mark, *, health: Heal
         arr.status.append(_status(f"{NODE_NAME}: {endpoint.human}", s.hardware_id, level, msg, values))
     arr.status.append(_estimator_status(c, since, dt, wrenches_period, health=health, counters=counters, s=s,
                                         contact=contact))
-    mark = Mark(now, received, rejected, stale, c.published, dict(c.wrench_rejected))
+    mark = Mark(now, received, rejected, stale, c.published, dict(c.wrench_rejected), ft_fault_count(health))
     return arr, mark
+
+
+FT_FAULT_KINDS = ("spike_samples", "zero_packets", "repeated_packets", "non_finite_packets", "out_of_range_packets")
+
+
+def ft_fault_count(health: Health | None) -> int:
+    """F/T samples held by the fault gate so far (0 without health)."""
+    if health is None:
+        return 0
+    return sum(int(health.filter.get(f"ft_faults.{k}", 0)) for k in FT_FAULT_KINDS)
 
 
 def _input_health(h: Health, inp: Input) -> list[tuple[str, str]]:
@@ -210,6 +222,10 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
         levels.append((ERROR, f"no estimates: all {wrenches_period} input wrenches rejected ({_why(by_reason)})"))
     elif drop_period > s.reject_warn * wrenches_period:
         levels.append((WARN, f"{drop_period} of {wrenches_period} input wrenches rejected ({_why(by_reason)})"))
+    ft_period = ft_fault_count(health) - since.ft_faults
+    if wrenches_period and ft_period > s.ft_fault_warn * wrenches_period:
+        levels.append((WARN, f"{ft_period} of {wrenches_period} F/T samples held as sensor faults "
+                             "(spikes, dropped, frozen or out-of-range packets: see filter.ft_faults.*)"))
     if math.isfinite(rms) and rms > s.residual_warn:
         levels.append((WARN, f"high marker-fit residual {rms * 1e3:.1f} mm"))
     if math.isfinite(cond) and cond > s.cond_warn:

@@ -353,7 +353,9 @@ def compare(ref: Mapping[str, Any], new: Mapping[str, Any], *, tol_n: float = TO
                   strict=True))
     nc = dict(zip(np.asarray(new["counter_names"]).tolist(), np.asarray(new["counter_values"]).tolist(),
                   strict=True))
-    rep.counters = {k: (rc.get(k), nc.get(k)) for k in sorted(set(rc) | set(nc)) if rc.get(k) != nc.get(k)}
+    # a counter added after the reference was made (a new rejection reason) must be 0 there: absent = 0
+    rep.counters = {k: (rc.get(k), nc.get(k)) for k in sorted(set(rc) | set(nc))
+                    if rc.get(k, 0) != nc.get(k, 0)}
     ru, nu = np.asarray(ref["unreadable"]).tolist(), np.asarray(new["unreadable"]).tolist()
     if ru != nu:
         rep.unreadable = (ru, nu)

@@ -25,7 +25,7 @@ def test_reasons_are_the_strings_they_were() -> None:
         "no_pose", "stale_pose", "no_twist", "stale_twist", "no_markers", "stale_markers", "too_old",
         "bad_frame", "non_finite", "bad_quaternion", "bad_markers", "out_of_order", "duplicate", "out_of_reach",
         "ill_conditioned", "future_stamp", "too_large", "awaiting_contact_point", "time_reset", "warming_up",
-        "internal_error"]
+        "internal_error", "ft_fault"]
     assert f"{Reason.STALE_POSE}" == "stale_pose" and json.dumps({Reason.NO_POSE: 1}) == '{"no_pose": 1}'
     assert Rejection(1, "duplicate").reason is Reason.DUPLICATE
     with pytest.raises(ValueError):

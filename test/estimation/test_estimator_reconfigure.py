@@ -49,7 +49,11 @@ def test_limits_apply_in_place_keeping_filters_buffers_and_tare(cls: type) -> No
     # the next sample is estimated at once, and the new limit is in force
     assert isinstance(feed_rest(est, rig, 400, 401)[-1], Estimate)
     r = est.on_wrench(402 * MS, FRAME, np.array([60.0, 0, 0]), np.zeros(3))
-    assert isinstance(r, Rejection) and r.reason == "too_large"
+    if fit:
+        assert isinstance(r, Rejection) and r.reason == "too_large"
+    else:  # the F/T fault gate predicts across a channel beyond the (new) range: fx held
+        assert isinstance(r, Estimate) and r.ft_held == 0b1
+        assert est.health().filter["ft_faults.out_of_range_packets"] == 1
     feed_rest(est, rig, 403, 1000)
     assert est.wrench_map.tare_state == "done"
 

@@ -7,9 +7,9 @@ without it: the fault's own effect, whatever the faults before it left (the clea
 faulted run's by up to 0.05 N long after a large spike, which would otherwise be charged to the next fault).
 
 Bounds are issue 20's: mocap faults (today's behaviour, kept) < 0.05 N; a single-sample F/T fault ≤ 0.1 N, a
-burst of up to 3 ms ≤ 0.2 N, an estimate at every faulted stamp and none lost after it. The F/T faults that
-today's code fails are xfail(strict) until the F/T fault gate is in, each reason naming what was measured
-(2026-12-18, the suite's table: `python -m flexmanip_estimator.validation.faults bags/vigorous`).
+burst of up to 3 ms ≤ 0.2 N, an estimate at every faulted stamp and none lost after it. Before the F/T fault
+gate (estimator.ft_gate) these missed by up to 58.6 N (a 100 N spike on fz); the before/after table is in
+docs/faults.md (`python -m flexmanip_estimator.validation.faults bags/vigorous`).
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ from flexmanip_estimator.params import load_params_file
 from flexmanip_estimator.replay.core import run_replay
 from flexmanip_estimator.validation import faults as F
 
-GATE = "F/T fault gate (issue 20) not in yet"
 MOCAP_N = F.TARGET_MOCAP_N
 SINGLE_N = F.TARGET_SINGLE_N
 BURST_N = F.TARGET_BURST_N
@@ -153,19 +152,9 @@ def test_stamp_faults_are_refused(suite: F.SuiteResult) -> None:
 
 
 # ------------------------------------------------------------------------------------------------ F/T faults
-_SPIKE_TODAY = {  # max |Δλ| measured 2026-12-18 where a channel misses 0.1 N
-    0: "fx 100 N: 0.35 N, warming_up after 30 and 100 N",
-    1: "fy 10 N: 0.58 N, 100 N: 1.11 N",
-    2: "fz 1 N: 0.11 N ... 100 N: 58.6 N",
-    3: "tx 1 N m: 0.21 N",
-    4: "ty 0.3 N m: 0.14 N, 1 N m: 0.76 N",
-}
 
 
-@pytest.mark.parametrize("channel", [
-    pytest.param(ch, marks=pytest.mark.xfail(strict=True, reason=f"{GATE}; {_SPIKE_TODAY[ch]}"))
-    if ch in _SPIKE_TODAY else ch
-    for ch in range(6)], ids=F.CHANNELS)
+@pytest.mark.parametrize("channel", range(6), ids=F.CHANNELS)
 def test_single_sample_spikes(suite: F.SuiteResult, channel: int) -> None:
     """A spike of 1-100 N (0.01-1 N m) on one sample: ≤ 0.1 N, published, no estimate lost (tz meets it today)."""
     rs = FS.results("ft_spike", channel=channel, n=1, label=False)
@@ -173,7 +162,6 @@ def test_single_sample_spikes(suite: F.SuiteResult, channel: int) -> None:
     assert not _fails(rs, SINGLE_N)
 
 
-@pytest.mark.xfail(strict=True, reason=f"{GATE}; 3 ms of 10 N on fz: 3.97 N, on fy: 0.73 N")
 def test_three_ms_bursts(suite: F.SuiteResult) -> None:
     """A 3-sample burst (10 N, 0.1 N m) on each channel: ≤ 0.2 N, published, no estimate lost."""
     rs = FS.results("ft_spike", n=3)
@@ -181,7 +169,6 @@ def test_three_ms_bursts(suite: F.SuiteResult) -> None:
     assert not _fails(rs, BURST_N)
 
 
-@pytest.mark.xfail(strict=True, reason=f"{GATE}; NaN packets are rejected (non_finite), a 3 ms zero burst 0.20 N")
 def test_zero_repeated_and_nan_packets(suite: F.SuiteResult) -> None:
     """Zero and repeated packets (1 and 3 samples), a NaN on each channel: within the targets, all published."""
     rs = FS.results("ft_zero") + FS.results("ft_repeat") + FS.results("ft_nan")
@@ -189,7 +176,6 @@ def test_zero_repeated_and_nan_packets(suite: F.SuiteResult) -> None:
     assert not _fails([r for r in rs if r.n == 1], SINGLE_N) + _fails([r for r in rs if r.n > 1], BURST_N)
 
 
-@pytest.mark.xfail(strict=True, reason=f"{GATE}; fz at 40 N for 3 ms: 34.3 N, tx at 2 N m: 1.24 N")
 def test_saturation(suite: F.SuiteResult) -> None:
     """A channel at its rail for 3 ms: ≤ 0.2 N, published, no estimate lost."""
     rs = FS.results("ft_saturation")
@@ -219,18 +205,18 @@ def test_noise_spike_is_used_as_ungated(suite: F.SuiteResult, channel: int) -> N
 
 
 def test_true_step_is_followed_within_the_delay(suite: F.SuiteResult) -> None:
-    """+5 N on fz, persisting: from 5 ms after it on, λ within 0.5 N of the ungated estimator's λ for the same input.
+    """+5 N on fz, persisting: from 5 ms after it on, λ within 0.5 N of the unsmoothed estimator's λ for the same input.
 
-    The reference is the estimator without the F/T gate (``helpers.fault_suite.UNGATED``) fed the same stepped
-    stream: the step's effect through the model and the smoother (λ_z rises 0.6 N at the first sample, 5.9 N at
-    20 ms, measured 2026-12-18) is what a gate must let through after its confirmation delay. It is checked to be
-    ungated (it follows the step at once) and the step to move λ by several N, so that the bound means something.
-    (Checked 2026-12-18: an estimator fed the step's first 3 samples as the previous packet, a gate holding them
-    without handing them to the smoother afterwards, is 1.6 N off after 5 ms; 5 samples, 3.0 N; 1 sample passes.)
+    The reference is the estimator without input smoothing (``helpers.fault_suite.UNSMOOTHED``) fed the same
+    stepped stream: the model's answer to the raw wrench, at once. It is checked to follow the step at its first
+    sample and the step to move λ by several N, so that the bound means something. The gate holds the step's
+    first samples (3 ms, ``estimator.ft_gate_burst``), then restarts the channel at the new level. (Checked
+    2026-12-18: a gate holding 3 samples without restarting the channel is 1.6 N off after 5 ms; the smoother
+    without the gate lags the step by 2.2 N at 5 ms, rising to a 5.9 N overshoot at 20 ms.)
     """
     ex = FS.excerpt()
     t = F.suite_start_ns(ex) - 300 * F.MS
-    r = F.run_step(ex, t, 2, 5.0, hold_s=0.1, reference=FS.UNGATED)
+    r = F.run_step(ex, t, 2, 5.0, hold_s=0.1, reference=FS.UNSMOOTHED)
     resp = np.linalg.norm(r.lam_ref - r.lam_clean, axis=1)
     assert np.isfinite(r.lam_ref).all() and np.isfinite(r.lam_clean).all()
     assert resp[0] >= 0.25, "the reference does not follow the step at its first sample: is its gate off?"
@@ -238,11 +224,10 @@ def test_true_step_is_followed_within_the_delay(suite: F.SuiteResult) -> None:
     after = r.after(DELAY_S)
     assert np.isfinite(r.lam[after]).all(), "no estimate after the confirmation delay"
     off = np.linalg.norm(r.lam[after] - r.lam_ref[after], axis=1)
-    assert off.max() <= 0.5, f"{off.max():.3f} N off the ungated response after {DELAY_S * 1e3:.0f} ms"
+    assert off.max() <= 0.5, f"{off.max():.3f} N off the unsmoothed response after {DELAY_S * 1e3:.0f} ms"
 
 
 # ------------------------------------------------------------------------------------------------ the recording
-@pytest.mark.xfail(strict=True, reason=f"{GATE}; measured (seed 0): RMSE 0.84 N vs 0.011 N clean, max |e| 41 N")
 def test_recording_with_a_fault_every_half_second(suite: F.SuiteResult) -> None:
     """One F/T fault every 0.5 s (log-uniform 1-100 N) plus the mocap faults: issue 20's recording targets."""
     sc = FS.scenario()

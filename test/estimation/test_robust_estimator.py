@@ -111,7 +111,9 @@ def test_twist_validation():
 
 
 def test_wrench_validation():
-    e = fresh()
+    """Without the F/T fault gate a non-finite or too large wrench is refused; with it (the default) see
+    test_wrench_faults_are_predicted_across."""
+    e = Estimator(RIG, {"estimator.ft_gate": False})
     z = np.zeros(3)
     assert e.on_wrench(T0, "world", z, z).reason == "bad_frame"
     for bad in NONFINITE:

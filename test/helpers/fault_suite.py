@@ -19,11 +19,12 @@ ROOT = Path(__file__).resolve().parents[2]
 BAG = ROOT / "bags" / "vigorous"
 SPACING_S = 0.15
 SEED = 0
-#: The params that switch the F/T fault gate off (dotted names): the reference of the step and noise tests is
-#: the same estimator with these applied. There is no gate today, so none. The gate's author puts its switch
-#: here (e.g. {"estimator.ft_gate": False}); test_fault_injection.py checks the reference really is ungated
-#: (it follows a step at its first sample) so that a gate left on in the reference cannot pass unnoticed.
-UNGATED: dict[str, Any] = {}
+#: The params that switch the F/T fault gate off (dotted names): the reference of the noise-spike test is the
+#: same estimator with these applied (a sample within 5σ must be used exactly as without the gate).
+UNGATED: dict[str, Any] = {"estimator.ft_gate": False}
+#: The reference of the true-step test: the estimator with no input smoothing (so no gate either), which answers
+#: a step of the input wrench at its first sample: what the model makes of the raw wrench, with no lag.
+UNSMOOTHED: dict[str, Any] = {"estimator.input_smoothing": False}
 
 
 @functools.cache

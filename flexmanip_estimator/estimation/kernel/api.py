@@ -36,6 +36,15 @@ class KernelSettings:
     contact_point_sigma: float
     cond_max: float
     input_smoothing: bool
+    force_max: float
+    torque_max: float
+    ft_gate: bool
+    ft_gate_k: float
+    ft_gate_force_rate: float
+    ft_gate_torque_rate: float
+    ft_gate_burst: float
+    ft_force_range: float
+    ft_torque_range: float
 
     @classmethod
     def of(cls, config: Any) -> KernelSettings:
@@ -111,6 +120,16 @@ class FilterKernel:
         CI[L.CI_LAG0] = round(s.mocap_lag * 1e9) if s.mocap_lag >= 0 else 0
         if s.mocap_lag >= 0:
             self.I[L.I_LAG] = CI[L.CI_LAG0]
+        CI[L.CI_FG_ON] = 1 if s.ft_gate else 0
+        CI[L.CI_FG_BURST] = round(s.ft_gate_burst * 1e9)
+        CF[L.CF_FG_K] = s.ft_gate_k
+        frange = s.ft_force_range if s.ft_force_range > 0 else s.force_max
+        trange = s.ft_torque_range if s.ft_torque_range > 0 else s.torque_max
+        for i in range(3):
+            CF[L.CF_FG_RATE + i] = s.ft_gate_force_rate
+            CF[L.CF_FG_RATE + 3 + i] = s.ft_gate_torque_rate
+            CF[L.CF_FG_RANGE + i] = frange
+            CF[L.CF_FG_RANGE + 3 + i] = trange
         self.settings = s
 
     def reset(self) -> None:
@@ -143,6 +162,11 @@ class FilterKernel:
         return int(e_wrench(self.MF, self.MI, self.SF, self.SI, t, fx, fy, fz, mx, my, mz))
 
     # ---------------------------------------------------------------- outputs
+    @property
+    def ft_held(self) -> int:
+        """Bit mask of the F/T channels (fx fy fz mx my mz = bits 0-5) predicted across at the last sample."""
+        return int(self.I[L.I_FG_HELD])
+
     def out(self, off: int, size: int) -> np.ndarray:
         """A copy of ``F[off:off + size]`` (the F_OUT_* outputs of the last wrench)."""
         return self.F[off:off + size].copy()
@@ -187,6 +211,15 @@ class FilterKernel:
             "reinitialisations": int(I[L.I_REINIT]),
             "gap_restarts": int(I[L.I_GAP_RESTARTS]),
             "infeasible_poses": int(I[L.I_INFEASIBLE]),
+            "ft_faults.spike_samples": int(I[L.I_FC_SPIKE]),
+            "ft_faults.zero_packets": int(I[L.I_FC_ZERO]),
+            "ft_faults.repeated_packets": int(I[L.I_FC_REPEAT]),
+            "ft_faults.non_finite_packets": int(I[L.I_FC_NAN]),
+            "ft_faults.out_of_range_packets": int(I[L.I_FC_SAT]),
+            "ft_faults.steps_confirmed": int(I[L.I_FC_STEPS]),
+            "ft_faults.estimates_predicted": int(I[L.I_FC_PREDICTED]),
+            "ft_faults.no_estimate": int(I[L.I_FC_LOST]),
+            "ft_faults.longest_held_s": int(I[L.I_FC_LONGEST]) * 1e-9,
             "contact_point_sigma_m": self.sigma(L.PC, L.PC + 3) if (has_x and I[L.I_PC_FREE]) else 0.0,
         }
         if has_x:

@@ -69,6 +69,11 @@ CHI2_POSE = 36.0  # 6 dof: p ≈ 1e-5 outside for a consistent filter; a pose be
 CHI2_MARKER = 25.0  # 3 dof, p ≈ 1.5e-5
 Q_AB0, Q_W0, Q_PC = 1e-2, 0.2, 1e-12  # prior white-acceleration intensities (adapted with one factor)
 ADAPT_ALPHA, ADAPT_GAIN = 0.02, 0.2
+# The scale's floor (issue 20): the body's rotation filter never gets slower than TAU_MAX. A constant-velocity
+# filter of white acceleration q with measurements of noise σ² every T has the time constant
+# T / √Λ, Λ = √(q T³) / σ (the tracking index), so TAU_MAX bounds q ≥ T σ² / TAU_MAX⁴, with σ the pose's
+# measured rotation noise: a long rest cannot adapt it away from what the next motion needs.
+TAU_MAX = 0.1  # s: a vehicle changes its rotation rate within this (attitude bandwidth >= 10 rad/s)
 SV0, SW0 = 0.5, 2.0  # m/s, rad/s: the velocities' σ at initialisation (unknown)
 
 # scratch memory WK (the dynamic part after W_DYN is sized by the number of markers n)
@@ -668,6 +673,27 @@ def initialise(M, S, T, Y, yo, pc, po, sig_p, sig_r, pc_sigma, pc_free):
     I[I_POSE_REJECT_RUN] = 0
     I[I_UPDATES] = 0
     return mismatch
+
+
+@kernel(types.void(STATE_T, f8, f8))
+def floor_adaptation(S, T, sig_r):
+    """Keep the process-noise scale above the TAU_MAX floor for poses every ``T`` s of rotation noise ``sig_r``."""
+    F = S[S_F]
+    if T > 0.0:
+        F[F_QSCALE] = max(F[F_QSCALE], T * sig_r * sig_r / (Q_W0 * TAU_MAX**4.0))
+
+
+@kernel(types.void(STATE_T))
+def reset_adaptation(S):
+    """The process-noise scale and its whiteness statistics back to their start.
+
+    At a re-initialisation after the pose gate kept rejecting: the scale that let the filter diverge is not kept.
+    """
+    F, I = S[S_F], S[S_I]
+    F[F_QSCALE] = 1.0
+    F[F_C0] = 6.0
+    F[F_C1] = 0.0
+    I[I_HAS_EPREV] = 0
 
 
 @kernel(types.void(STATE_T, f8))

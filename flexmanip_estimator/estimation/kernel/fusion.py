@@ -25,9 +25,11 @@ import math
 from numba import types
 
 from flexmanip_estimator.estimation.kernel.filter import (
+    floor_adaptation,
     free_contact_point,
     initialise,
     propagate_cov,
+    reset_adaptation,
     sigma,
     step_mean,
     update_markers,
@@ -83,6 +85,9 @@ from flexmanip_estimator.estimation.kernel.layout import (
     I_ACC_LEN,
     I_DL_HEAD,
     I_DL_LEN,
+    I_FC_LOST,
+    I_FC_PREDICTED,
+    I_FG_HELD,
     I_GAP_RESTARTS,
     I_HAS_ANCHOR,
     I_HAS_CP,
@@ -139,6 +144,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     PK_T,
     PQ_KEEP,
     R_AWAITING_CP,
+    R_FT_FAULT,
     R_ILL,
     R_NO_POSE,
     R_NON_FINITE,
@@ -739,9 +745,11 @@ def apply_sample(M, S, t, row):
             return False
         if accepted:
             I[I_POSE_UPDATES] += 1
+            floor_adaptation(S, gap * 1e-9, sr)
         elif I[I_POSE_REJECT_RUN] >= REINIT_RUN:
             I[I_REINIT] += 1
             I[I_HAS_X] = 0
+            reset_adaptation(S)
             return initialise_at(M, S, t, row)[0]
     else:
         if I[I_PC_FREE] == 0:
@@ -845,11 +853,15 @@ def k_wrench(M, S, t, fx, fy, fz, mx, my, mz):
     """
     F, CF, CI, WK = S[S_F], S[S_CF], S[S_CI], S[S_WK]
     z = WK[56:62]
-    raw = (fx, fy, fz, mx, my, mz)
+    raw = WK[62:68]
+    raw[0], raw[1], raw[2], raw[3], raw[4], raw[5] = fx, fy, fz, mx, my, mz
     for i in range(6):
         z[i] = raw[i] - CF[CF_REF + i]
+    S[S_I][I_FG_HELD] = 0
     if CI[CI_SMOOTHING]:
-        sm_update(F, S[S_I], S[S_NTF], S[S_NTI], t, z)
+        if sm_update(F, S[S_I], S[S_NTF], S[S_NTI], CF, CI, t, z, raw) != 0:
+            S[S_I][I_FC_LOST] += 1
+            return R_FT_FAULT
         for i in range(6):
             z[i] = F[F_SM_OUT + i]
     for i in range(6):  # the map below subtracts the bias again
@@ -882,6 +894,8 @@ def k_wrench(M, S, t, fx, fy, fz, mx, my, mz):
     a, b, ez = X[M_AB], X[M_AB + 1], F[F_OUT_EZ]
     for i in range(3):
         F[F_OUT_POS + i] = X[M_PC + i] - (X[M_R + 3 * i] * a + X[M_R + 3 * i + 1] * b + X[M_R + 3 * i + 2] * ez)
+    if S[S_I][I_FG_HELD] != 0:
+        S[S_I][I_FC_PREDICTED] += 1
     return R_OK
 
 

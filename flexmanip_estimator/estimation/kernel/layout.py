@@ -59,7 +59,10 @@ F_OUT_EZ = F_OUT_COND + 1
 F_OUT_TAU = F_OUT_EZ + 1
 F_OUT_POS = F_OUT_TAU + 6
 F_OUT_X = F_OUT_POS + 3  # the mean of the estimate (19)
-F_SIZE = F_OUT_X + M_SIZE
+# the F/T fault gate (smoother.py): the previous raw packet (6), each channel's first held value (6)
+F_FG_RAW = F_OUT_X + M_SIZE
+F_FG_Z0 = F_FG_RAW + 6
+F_SIZE = F_FG_Z0 + 6
 
 # ---- I: ints (flags are 0/1; stamps in ns)
 I_HAS_X = 0  # the filter has a state
@@ -101,7 +104,27 @@ I_RP_HEAD = 35  # recent poses ring: next slot, number kept
 I_RP_LEN = 36
 I_SM_HAS_T = 37  # the smoother has a last stamp
 I_SM_T = 38
-I_SIZE = 39
+# the F/T fault gate: per channel the stamp its held run started (0: none), its length, 1 if structural
+I_FG_RUN_T = 39
+I_FG_RUN_N = I_FG_RUN_T + 6
+I_FG_RUN_S = I_FG_RUN_N + 6
+I_FG_HAS_RAW = I_FG_RUN_S + 6
+I_FG_DIFFRUN = I_FG_HAS_RAW + 1  # consecutive packets that differed from the one before on every channel
+I_FG_STALE = I_FG_DIFFRUN + 1  # inside a run of exact repeats
+I_FG_HELD = I_FG_STALE + 1  # bit mask of the channels held (predicted) at the last sample
+# its counters (/diagnostics): channel samples rejected as spikes, packets all zero / exact repeats /
+# with a non-finite channel / with a channel at the sensor's range, real steps confirmed, estimates predicted
+# across held channels, the longest rejected run (ns), structural runs longer than the burst (no estimate)
+I_FC_SPIKE = I_FG_HELD + 1
+I_FC_ZERO = I_FC_SPIKE + 1
+I_FC_REPEAT = I_FC_ZERO + 1
+I_FC_NAN = I_FC_REPEAT + 1
+I_FC_SAT = I_FC_NAN + 1
+I_FC_STEPS = I_FC_SAT + 1
+I_FC_PREDICTED = I_FC_STEPS + 1
+I_FC_LONGEST = I_FC_PREDICTED + 1
+I_FC_LOST = I_FC_LONGEST + 1
+I_SIZE = I_FC_LOST + 1
 
 # ---- CF / CI: settings (EstimatorConfig and the rig), written by api.py, read by the kernels
 CF_LINK_LENGTH = 0  # rig.link_length (the reach rule of initialise)
@@ -119,7 +142,10 @@ CF_BIAS = 23  # the tare bias (6), sensor frame
 CF_REF = 29  # what the model's input is taken relative to (6): the bias, or a running tare's mean
 CF_ROOT_Z = 35  # the link root's body z (contact_point.auto's reach check)
 CF_HANG_T = 36  # the rig's hanging weight, N (the tension the filter starts from)
-CF_SIZE = 37
+CF_FG_K = 37  # the F/T gate: k (sigmas of the smoother's innovation)
+CF_FG_RATE = 38  # per channel: the fastest change a sample may add beyond the prediction, per s (6)
+CF_FG_RANGE = 44  # per channel: |raw| at or above this is out of the sensor's range (6)
+CF_SIZE = 50
 
 CI_MAX_AGE = 0  # max_input_age, ns
 CI_LAG_CAP = 1  # round(mocap_lag_max * 1e9)
@@ -129,7 +155,9 @@ CI_N_MARKERS = 4
 CI_TIP_INDEX = 5  # the marker with the largest arclength (contact_point.auto)
 CI_LAG_FIXED = 6  # 1: mocap_lag >= 0 (given), 0: measured online
 CI_LAG0 = 7  # the lag at start, ns (round(mocap_lag * 1e9), or 0)
-CI_SIZE = 8
+CI_FG_ON = 8  # the F/T fault gate is on
+CI_FG_BURST = 9  # the longest run of held samples rejected as a fault, ns (a longer one is a real step)
+CI_SIZE = 10
 
 # ---- capacities
 PQ_CAP = 4098  # pending mocap samples
@@ -157,8 +185,9 @@ R_TOO_OLD = 4
 R_STALE_POSE = 5
 R_ILL = 6  # the model refused the state (ModelError) or cond > cond_max
 R_NON_FINITE = 7
+R_FT_FAULT = 8  # the F/T sensor kept failing (non-finite, zero, frozen or out of range) for longer than a burst
 REASON_NAMES = ("", "awaiting_contact_point", "no_pose", "warming_up", "too_old", "stale_pose",
-                "ill_conditioned", "non_finite")
+                "ill_conditioned", "non_finite", "ft_fault")
 
 STATE_T = types.Tuple((
     f8_1, i8_1, f8_2,  # F, I, P
