@@ -206,10 +206,14 @@ class Rig(Node):
         return None
 
 
-def spawn_node(params: Path, executor: str) -> tuple[subprocess.Popen, list[str], threading.Thread]:
-    """Start the node subprocess with ``params`` written from PARAMS_YAML; its output lines collect in a list."""
+def spawn_node(params: Path, executor: str, domain_id: int | None = None,
+               ) -> tuple[subprocess.Popen, list[str], threading.Thread]:
+    """Start the node subprocess with ``params`` written from PARAMS_YAML (on the DDS domain ``domain_id``, else
+    the session's); its output lines collect in a list."""
     params.write_text(PARAMS_YAML)
     env = dict(os.environ)
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     env.setdefault("PYTHONUNBUFFERED", "1")
     proc = subprocess.Popen(

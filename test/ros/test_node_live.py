@@ -7,6 +7,7 @@ markers at 240 Hz, the input wrench at 1 kHz) and listens to the estimate and
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import signal
@@ -35,12 +36,14 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 from flexmanip_estimator.centreline import distance_to_polyline  # noqa: E402
 
 
-@pytest.fixture(scope="module", params=["single"])
-def live(request, tmp_path_factory: pytest.TempPathFactory):
-    proc, output, _ = spawn_node(tmp_path_factory.mktemp("node") / "params.yaml", request.param)
-    rclpy.init()
-    rig = Rig()
-    executor = SingleThreadedExecutor()
+@contextlib.contextmanager
+def _running(params: Path, executor_kind: str, domain_id: int | None = None):
+    """The node subprocess and the rig publishing at rest, on the session's DDS domain or on ``domain_id``."""
+    proc, output, _ = spawn_node(params, executor_kind, domain_id=domain_id)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    rig = Rig(context=context)
+    executor = SingleThreadedExecutor(context=context)
     executor.add_node(rig)
     spin = threading.Thread(target=executor.spin, daemon=True)
     spin.start()
@@ -61,8 +64,71 @@ def live(request, tmp_path_factory: pytest.TempPathFactory):
         rig.stop()
         stop_process(proc)
         executor.shutdown()
+        spin.join(5.0)  # before the rig's handles go: a spin still running raised InvalidHandle in its thread
         rig.destroy_node()
-        rclpy.try_shutdown()
+        rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture(scope="module", params=["single"])
+def live_node(request, tmp_path_factory: pytest.TempPathFactory):
+    """The node and the rig, shared by the module's tests (each takes it through ``live``, at rest)."""
+    with _running(tmp_path_factory.mktemp("node") / "params.yaml", request.param) as running:
+        yield running
+
+
+@pytest.fixture
+def own_live(tmp_path: Path):
+    """A node and rig of the test's own, on a DDS domain of their own (the shared node never sees what this test
+    does to its inputs; see test_visualization_follows_a_bent_link)."""
+    domain = int(os.environ["ROS_DOMAIN_ID"]) + 101  # conftest.py: the session's is 1..100; DDS allows up to 232
+    with _running(tmp_path / "params.yaml", "single", domain_id=domain) as running:
+        yield running
+
+
+def _vector(text: str) -> np.ndarray:
+    """A /diagnostics vector value ("[a, b, c]"; empty when unset) as an array."""
+    return np.array([float(x) for x in text.strip("[]").split(",") if x.strip()])
+
+
+def _settled_at_rest(rig: Rig, after_ns: int) -> bool:
+    """The node estimates the rest state again: untared, its last 100 estimates at rest (the weight, within the
+    tests' 0.05 N) and a marker fit residual of the straight link (within CHORD_TOL)."""
+    d = rig.latest_diag(after_ns)
+    if d is None:
+        return False
+    values = {kv.key: kv.value for kv in d["contact_force_estimator: estimator"].values}
+    bias = _vector(values.get("tare.bias", ""))
+    resid = values.get("marker_residual_rms_m", "")
+    recent = rig.estimates_since(after_ns)[-100:]
+    return (len(recent) == 100 and not np.any(np.abs(bias) > 0.0) and resid != "" and float(resid) < CHORD_TOL
+            and all(abs(fx) < 0.05 and abs(fy) < 0.05 and abs(fz - LAM_Z) < 0.05 for _, _, (fx, fy, fz), _ in recent))
+
+
+@pytest.fixture
+def live(live_node):
+    """The module's node and rig, back at rest for each test whatever ran before (issue 23: no test depends on
+    another's state): the rig's inputs reset to the body hanging at rest, a tare a previous test left undone
+    with the handle unloaded, and the node's filter settled on the rest state again (a previous test may have
+    bent the link: its filter then takes ~2 s alone, longer under load, to come back)."""
+    rig, _, output = live_node
+    rig.publish_pose = True
+    rig.marker_points = None
+    rig.body_position = None
+    rig.bias = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    t0 = time.time_ns()
+    d = wait_for(lambda: rig.latest_diag(t0 + int(0.3 * NS)), timeout=15.0)
+    assert d is not None, "no /diagnostics:\n" + "".join(output[-20:])
+    bias = _vector({kv.key: kv.value for kv in d["contact_force_estimator: estimator"].values}.get("tare.bias", ""))
+    if np.any(np.abs(bias) > 0.0):  # a previous test tared a biased input: tare again, the handle unloaded
+        fut = rig.tare.call_async(Trigger.Request())
+        assert wait_for(fut.done, timeout=15.0) and fut.result().success, "~/tare did not answer"
+    t1 = time.time_ns()
+    if not wait_for(lambda: _settled_at_rest(rig, t1), timeout=30.0):
+        d = rig.latest_diag(t1)
+        values = None if d is None else {kv.key: kv.value for kv in d["contact_force_estimator: estimator"].values}
+        pytest.fail(f"the node did not settle back at rest in 30 s: last estimates {rig.estimates_since(t1)[-3:]}, "
+                    f"estimator diagnostics {values}\n" + "".join(output[-20:]))
+    return live_node
 
 
 def _recent_coverage(rig: Rig) -> float:
@@ -319,12 +385,15 @@ CHORD_TOL = 1e-4  # m
 TIP_TOL = 1e-4  # m
 
 
-def test_visualization_follows_a_bent_link(live) -> None:
+def test_visualization_follows_a_bent_link(own_live) -> None:
     """Markers of a bent link (the model's own shape): the centreline bends with them and passes them within the
-    fit residual plus CHORD_TOL, its tip at the shape's within TIP_TOL (both loose for the load: see there)."""
+    fit residual plus CHORD_TOL, its tip at the shape's within TIP_TOL (both loose for the load: see there).
+
+    On a node of its own: stepped back to the straight link afterwards, the module's node stayed at a 16.9 mm
+    marker residual (markers all outliers, 30 s and more, seen 2027-01), which failed the next at-rest test."""
     from flexmanip_estimator.model.link import LinkModel
 
-    rig, _, _ = live
+    rig, _, _ = own_live
     link = LinkModel(RIG)
     ab = np.array([0.03, -0.02])
     co = link.coeffs(link.hanging_tension)
