@@ -27,7 +27,7 @@ from helpers.ros import wait_for
 
 rclpy = pytest.importorskip("rclpy")
 
-from helpers.player import EST_TOPIC, REL, REL_HW, STATUS, TOPICS, LiveNode, Player  # noqa: E402
+from helpers.player import EST_TOPIC, REL, REL_HW, STATUS, TOPICS, TYPES, LiveNode, Player  # noqa: E402
 from helpers.robust_stream import (  # noqa: E402
     CORRUPTIONS,
     KINDS,
@@ -311,9 +311,29 @@ def _publisher(tag: str):
     return p, int(line.split()[1])
 
 
-def test_publisher_killed_and_back(reliable):
+def test_publisher_killed_and_back(ros, reliable):
     """SIGKILL the publishing process mid-stream; a new one starts 1 s later: estimates resume."""
     node, player = reliable
+    # what the publishers send, heard as the node hears it (reliable): the wrenches each need an estimate
+    listener = rclpy.create_node(f"wrench_listener{os.getpid()}")
+    sent: list[int] = []
+    lock = threading.Lock()
+
+    def on_wrench(m) -> None:
+        with lock:
+            sent.append(m.header.stamp.sec * NS + m.header.stamp.nanosec)
+
+    listener.create_subscription(TYPES["wrench"], REL + TOPICS["wrench"], on_wrench,
+                                 QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+    ros.add_node(listener)
+    try:
+        _killed_and_back(node, player, sent, lock)
+    finally:
+        ros.remove_node(listener)
+        listener.destroy_node()
+
+
+def _killed_and_back(node, player, sent: list[int], lock: threading.Lock) -> None:
     a, _ = _publisher("a")
     try:
         assert wait_for(lambda: player.estimates_after(time.monotonic() - 0.2), 10.0), node.text()
@@ -342,11 +362,21 @@ def test_publisher_killed_and_back(reliable):
               f"after the new publisher's first message; time_resets {resets}, future_stamp {future}; "
               f"{len(later)} estimates over {span:.2f} s of stamps; wrenches dropped so far {dropped}")
         assert rec_stamp < 0.1
-        # one estimate per input wrench at the publisher's 1 kHz: the stamps' median interval is 1 ms (a count
-        # against 1000 x span fails when a loaded publisher falls behind; this does not, a node that drops
-        # every other wrench does)
-        steps = np.diff(sorted(e[0] for e in later)) / NS
-        assert len(later) > 100 and float(np.median(steps)) <= 1.5e-3, (len(later), span)
+        # one estimate per input wrench the new publisher sent, from 0.1 s after its first (the recovery bound
+        # above) to 0.1 s before the newest estimate: against the wrenches heard here, not against 1 kHz x span
+        # (a loaded publisher falls behind its 1 kHz: seen 400/s, a median stamp step of 1.9 ms, beside two busy
+        # processes). On a loaded machine a mocap sample can reach the node more than max_input_age after the
+        # wrenches that follow it (rightly refused as stale_pose): 2 % allowed for that, as in test_node_live.py;
+        # a node that drops every other wrench misses 50 %.
+        lo, hi = first_ns + round(0.1 * NS), later[-1][0] - round(0.1 * NS)
+        with lock:
+            window = {t for t in sent if lo <= t <= hi}
+        have = {e[0] for e in later}
+        missed = window - have
+        print(f"{len(missed)} of the {len(window)} wrenches sent in [0.1 s, {(hi - first_ns) / NS:.2f} s] after "
+              f"the new publisher's first without an estimate")
+        assert len(later) > 100 and len(window) > 100, (len(later), len(window), span)
+        assert len(missed) <= 0.02 * len(window), (len(missed), len(window))
     finally:
         b.send_signal(signal.SIGKILL)
         b.wait(5.0)
