@@ -42,22 +42,39 @@ class State:
     abd: np.ndarray | None = None
 
 
-def rig_state(t: float, *, swing: float = 0.3, bend: float = 0.01, R_base: np.ndarray | None = None,
-              rig: RigParams = RIG) -> State:
-    """Body swinging about P_C (angle ``swing`` rad at 0.7 Hz) with the link bent by ``bend`` m (1.3 Hz)."""
+def _motion(t: float, swing: float, bend: float) -> tuple[float, float, np.ndarray, np.ndarray]:
+    """The swing angle and rate and the link's (a, b) and (ȧ, ḃ) at ``t`` (the analytic motion of rig_state)."""
     f1, f2 = 0.7, 1.3
     th = swing * math.sin(2 * math.pi * f1 * t)
     thd = swing * 2 * math.pi * f1 * math.cos(2 * math.pi * f1 * t)
     ab = np.array([bend * math.sin(2 * math.pi * f2 * t), 0.5 * bend * math.cos(2 * math.pi * f2 * t)])
     abd = np.array([bend * 2 * math.pi * f2 * math.cos(2 * math.pi * f2 * t),
                     -0.5 * bend * 2 * math.pi * f2 * math.sin(2 * math.pi * f2 * t)])
-    Rx = Rotation.from_rotvec([th, 0.0, 0.0]).as_matrix()
-    R = Rx if R_base is None else R_base @ Rx
+    return th, thd, ab, abd
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b of two 3-vectors: np.cross's products and differences (the same floats), without its axis handling
+    (which was most of the time of a stream's states)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _body_velocity(thd: float, ab: np.ndarray, abd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(V, w, tip) in body axes: w = thd e_x, V = Rᵀ Ṙ_o with the tip pinned at P_C (independent of R)."""
     w = np.array([thd, 0.0, 0.0])  # body axes: R = R_base Rx(th) -> Rᵀ Ṙ = skew(thd e_x)
     tip = MODEL.link.tip_position(CO, ab)
     tipd = MODEL.link.tip_jacobian(CO, ab) @ abd
+    return -(_cross(w, tip) + tipd), w, tip
+
+
+def rig_state(t: float, *, swing: float = 0.3, bend: float = 0.01, R_base: np.ndarray | None = None,
+              rig: RigParams = RIG) -> State:
+    """Body swinging about P_C (angle ``swing`` rad at 0.7 Hz) with the link bent by ``bend`` m (1.3 Hz)."""
+    th, thd, ab, abd = _motion(t, swing, bend)
+    Rx = Rotation.from_rotvec([th, 0.0, 0.0]).as_matrix()
+    R = Rx if R_base is None else R_base @ Rx
+    V, w, tip = _body_velocity(thd, ab, abd)
     Ro = np.asarray(rig.contact_point) - R @ tip
-    V = -(np.cross(w, tip) + tipd)  # Rᵀ Ṙ_o
     markers = MODEL.link.marker_positions(CO, ab) @ R.T + Ro
     return State(Ro, Rotation.from_matrix(R).as_quat(), R, V, w, markers, ab, abd)
 
@@ -71,7 +88,7 @@ def _inverse_dynamics(s: State, mu_dot: np.ndarray) -> tuple[np.ndarray, np.ndar
     A = np.vstack((F[6:8], s.R[:, 2]))
     lam = np.linalg.solve(A, np.concatenate((-(M[6:8] @ mu_dot + N[6:8]), [-(RIG.body_mass + RIG.link_mass) * G])))
     tau = M[:6] @ mu_dot + N[:6] + F[:6] @ lam
-    return _RS.T @ tau[:3], _RS.T @ (tau[3:] - np.cross(_RFT, tau[:3]))
+    return _RS.T @ tau[:3], _RS.T @ (tau[3:] - _cross(_RFT, tau[:3]))
 
 
 def hold_wrench(R: np.ndarray, ab: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -87,9 +104,22 @@ def consistent_wrench(t: float, **kw) -> tuple[np.ndarray, np.ndarray]:
     fix λ's lateral part for a chosen axial part (the hanging weight); the body rows then give τ.
     """
     h = 1e-5
-    s, sp, sm = rig_state(t, **kw), rig_state(t + h, **kw), rig_state(t - h, **kw)
-    mu_dot = np.concatenate(((sp.V - sm.V) / (2 * h), (sp.w - sm.w) / (2 * h), (sp.abd - sm.abd) / (2 * h)))
-    return _inverse_dynamics(s, mu_dot)
+    swing, bend, R_base = kw.get("swing", 0.3), kw.get("bend", 0.01), kw.get("R_base")
+    unknown = set(kw) - {"swing", "bend", "R_base", "rig"}  # rig: only R_o, which this does not use
+    assert not unknown, unknown
+    # what the inverse dynamics takes of rig_state at t (R, V, w, (a, b), (ȧ, ḃ)) and of its V, w, (ȧ, ḃ) at
+    # t ± h: the same floats, without the pose's quaternion, the markers and R at t ± h (not used)
+    th, thd, ab, abd = _motion(t, swing, bend)
+    Rx = Rotation.from_rotvec([th, 0.0, 0.0]).as_matrix()
+    R = Rx if R_base is None else R_base @ Rx
+    V, w, _ = _body_velocity(thd, ab, abd)
+    _, thd_p, ab_p, abd_p = _motion(t + h, swing, bend)
+    _, thd_m, ab_m, abd_m = _motion(t - h, swing, bend)
+    Vp, wp, _ = _body_velocity(thd_p, ab_p, abd_p)
+    Vm, wm, _ = _body_velocity(thd_m, ab_m, abd_m)
+    mu_dot = np.concatenate(((Vp - Vm) / (2 * h), (wp - wm) / (2 * h), (abd_p - abd_m) / (2 * h)))
+    z = np.zeros(3)
+    return _inverse_dynamics(State(z, z, R, V, w, z, ab, abd), mu_dot)
 
 
 def rig_stream(t0_ns: int, t1_ns: int, *, mocap_hz: float = 240.0, ft_hz: float = 1000.0, **kw):
