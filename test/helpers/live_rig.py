@@ -77,9 +77,13 @@ def _ns(t: Time) -> int:
 class Rig(Node):
     """Publishes the hanging-at-rest inputs from a thread; records estimates and diagnostics."""
 
-    def __init__(self, context: rclpy.context.Context | None = None, ft_hz: float = FT_HZ) -> None:
+    def __init__(self, context: rclpy.context.Context | None = None, ft_hz: float = FT_HZ,
+                 idle_unheard: bool = False) -> None:
         super().__init__("fake_rig", context=context)
         self.ft_hz = ft_hz
+        # publish only while a node subscribes to the input wrench (checked every 50 ms), the streams restarting
+        # from then on: a flood nobody hears would only take the CPU from the node that is starting
+        self.idle_unheard = idle_unheard
         qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE)
         self.pub_pose = self.create_publisher(PoseStamped, "/flexmanip/body/pose", qos)
         self.pub_twist = self.create_publisher(TwistStamped, "/flexmanip/body/twist", qos)
@@ -157,8 +161,15 @@ class Rig(Node):
         t0 = time.monotonic()
         k_ft = 0
         k_mocap = 0
+        next_check = 0.0
         while not self._stop.is_set():
             now = time.monotonic()
+            if self.idle_unheard and now >= next_check:
+                next_check = now + 0.05
+                if self.pub_wrench.get_subscription_count() == 0:
+                    time.sleep(0.01)
+                    t0, k_ft, k_mocap, next_check = time.monotonic(), 0, 0, 0.0
+                    continue
             due_ft = t0 + k_ft / self.ft_hz
             due_mocap = t0 + k_mocap / MOCAP_HZ
             due = min(due_ft, due_mocap)

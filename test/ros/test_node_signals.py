@@ -30,7 +30,7 @@ def flood():
     """A rig publishing the at-rest inputs with a 5 kHz input wrench, in its own rclpy context."""
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
-    rig = Rig(context=ctx, ft_hz=5000.0)
+    rig = Rig(context=ctx, ft_hz=5000.0, idle_unheard=True)  # flooding only a node that is up
     executor = SingleThreadedExecutor(context=ctx)
     executor.add_node(rig)
     spin = threading.Thread(target=executor.spin, daemon=True)
@@ -41,6 +41,7 @@ def flood():
     finally:
         rig.stop()
         executor.shutdown()
+        spin.join(5.0)
         rig.destroy_node()
         rclpy.try_shutdown(context=ctx)
 
