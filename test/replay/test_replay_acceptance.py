@@ -27,8 +27,12 @@ MEASURED = {
     "occluded_noisy": {"rmse": (0.0617, 0.0622, 0.0624), "naive_ratio": (0.096, 0.104, 0.106), "p99_z": 0.1608},
     "vigorous": {"rmse": (0.0207, 0.0209, 0.0217), "naive_ratio": (0.047, 0.033, 0.048), "p99_z": 0.0566},
 }
-# s, above the bags' transport delays (mocap 3-8 ms; the twist, stamped mid-window, up to 33 ms at 120 Hz)
-ALIGNMENT_LAGS = {"mocap_lag": 0.04}
+# s, above the bags' transport delays (mocap 3-8 ms; the twist, stamped mid-window, up to 33 ms at 120 Hz) and
+# above what a loaded machine adds: beside a busy process and a second test run (load ~4 on 2 cores) the node's
+# wrench latency reached p99 188 ms, and with a 40 ms lag 887 of 2937 estimates used other samples than offline.
+# max_input_age likewise, or a pose that arrives 50 ms after its wrench makes a stale_pose offline never sees.
+ALIGNMENT_LAGS = {"mocap_lag": 0.25}
+ALIGNMENT_AGE = {"max_input_age": 0.5}
 # These tests compare the node's processing with the offline replay, message for message, so the transport
 # must not lose any: with the default best-effort sensor QoS a CI machine beside a busy process lost 59 of
 # 2947 wrenches in DDS (the node's own count), and every lost mocap sample changes later estimates. Reliable
@@ -37,12 +41,14 @@ ALIGNMENT_LAGS = {"mocap_lag": 0.04}
 LOSSLESS_QOS = {"inputs": "reliable", "depth": 10000, "estimate_depth": 10000}
 
 
-def lossless_params_file(bag: Path, directory: Path, estimator: dict | None = None) -> Path:
-    """The bag's params file with LOSSLESS_QOS (and ``estimator`` overrides), written to ``directory``."""
+def lossless_params_file(bag: Path, directory: Path, estimator: dict | None = None,
+                         top: dict | None = None) -> Path:
+    """The bag's params file with LOSSLESS_QOS (and ``estimator`` / top-level overrides), written to ``directory``."""
     doc = yaml.safe_load(params_of(bag).read_text(encoding="utf-8"))
     section = params_section(doc)
     section.setdefault("qos", {}).update(LOSSLESS_QOS)
     section.setdefault("estimator", {}).update(estimator or {})
+    section.update(top or {})
     pfile = directory / f"{bag.name}.lossless.yaml"
     pfile.write_text(yaml.safe_dump(doc), encoding="utf-8")
     return pfile
@@ -100,7 +106,7 @@ def through_node(request, tmp_path_factory):
     # Live, topics interleave differently from the recording (mocap is 3-8 ms late, the tracker's
     # twist another half window); a fixed mocap lag above those delays makes every estimate use the same
     # samples whatever the arrival order, so node and replay must agree to the last bit.
-    pfile = lossless_params_file(bag, tmp_path_factory.mktemp("params"), ALIGNMENT_LAGS)
+    pfile = lossless_params_file(bag, tmp_path_factory.mktemp("params"), ALIGNMENT_LAGS, ALIGNMENT_AGE)
     params = load_params_file(pfile)
     data = core.run_replay(bag, params, tare_window_s=TARE_S, until_s=THROUGH_NODE_S, baseline=False)
     rep = run_through_node(bag, pfile, params, data, rate=1.0, tare_window_s=TARE_S, until_s=THROUGH_NODE_S,

@@ -142,7 +142,10 @@ def _changed(spec: ParamSpec):
         return spec.default + "_other"
     if spec.kind == "bool":
         return not spec.default
-    return spec.default * 0.5 if spec.default else 0.01
+    v = spec.default * 0.5 if spec.default else 0.01
+    if spec.low is not None and v < spec.low:  # e.g. estimator.ft_gate_k (>= 5, default 6)
+        v = 0.5 * (spec.low + spec.default)
+    return v
 
 
 ESTIMATOR_LIVE = [p.name for p in PARAMETERS
