@@ -3,6 +3,7 @@ node that publishes the hanging-at-rest inputs in real time and records what the
 
 from __future__ import annotations
 
+import bisect
 import os
 import subprocess
 import sys
@@ -66,6 +67,15 @@ contact_force_estimator:
 """
 
 
+def received_since(items: list, since_ns: int, rx: int = 1) -> list:
+    """The tail of a list appended in order of receipt (``item[rx]``, this process's time.time_ns()) received at
+    ``since_ns`` or later, found from the end (the lists grow at 1 kHz for as long as a module's node runs)."""
+    i = len(items)
+    while i > 0 and items[i - 1][rx] >= since_ns:
+        i -= 1
+    return items[i:]
+
+
 def _time(ns: int) -> Time:
     return Time(sec=ns // NS, nanosec=ns % NS)
 
@@ -100,6 +110,7 @@ class Rig(Node):
         self.tare = self.create_client(Trigger, "/contact_force_estimator/tare")
         self.set_params = self.create_client(SetParameters, "/contact_force_estimator/set_parameters")
         self.contact: list[tuple[int, tuple[float, float, float], str]] = []  # stamp, (F_n, F_t, margin), frame
+        self._contact_rx: list[int] = []  # time.time_ns() each of self.contact was received at
         self.views: list[tuple[int, MarkerArray]] = []
         self._watching = False
         self.publish_pose = True
@@ -129,6 +140,13 @@ class Rig(Node):
         v = msg.vector
         with self.lock:
             self.contact.append((_ns(msg.header.stamp), (v.x, v.y, v.z), msg.header.frame_id))
+            self._contact_rx.append(time.time_ns())
+
+    def contact_since(self, stamp_ns: int) -> list[tuple[int, tuple[float, float, float], str]]:
+        """The ~/contact_state messages stamped ``stamp_ns`` or later (from the list's tail: see estimates_since)."""
+        with self.lock:
+            i = bisect.bisect_left(self._contact_rx, stamp_ns)
+            return [c for c in self.contact[i:] if c[0] >= stamp_ns]
 
     def _on_view(self, msg: MarkerArray) -> None:
         with self.lock:
@@ -206,8 +224,19 @@ class Rig(Node):
                     self.sent_wrench.append(stamp)
 
     def estimates_since(self, stamp_ns: int) -> list[tuple[int, int, tuple[float, float, float], str]]:
+        """The estimates stamped ``stamp_ns`` or later, in arrival order. Only the list's tail is read: the rig
+        stamps with this process's clock, so such an estimate was received at ``stamp_ns`` or later. (Reading the
+        whole list, under the lock, every 20 ms of a wait_for took longer the longer the module's node had run:
+        after ~2 min, 2-3 x 10^5 entries stalled the publishing thread ~1 s, the node reset on the jump, and the
+        test that came late in a random order saw no estimate at all.)"""
         with self.lock:
-            return [e for e in self.estimates if e[0] >= stamp_ns]
+            return [e for e in received_since(self.estimates, stamp_ns) if e[0] >= stamp_ns]
+
+    def sent_wrench_between(self, lo_ns: int, hi_ns: int) -> list[int]:
+        """The input wrench stamps in [lo_ns, hi_ns) (the list is in stamp order: bisected, not read whole)."""
+        with self.lock:
+            return self.sent_wrench[bisect.bisect_left(self.sent_wrench, lo_ns):
+                                    bisect.bisect_left(self.sent_wrench, hi_ns)]
 
     def latest_diag(self, after_ns: int) -> dict[str, DiagnosticStatus] | None:
         with self.lock:

@@ -135,9 +135,8 @@ def _recent_coverage(rig: Rig) -> float:
     """Estimates / input wrenches over the wall second that ended 0.5 s ago (the node's latency under load)."""
     now = time.time_ns()
     lo, hi = now - int(1.5 * NS), now - int(0.5 * NS)
-    with rig.lock:
-        sent = sum(1 for s in rig.sent_wrench if lo <= s < hi)
-        got = sum(1 for e in rig.estimates if lo <= e[0] < hi)
+    sent = len(rig.sent_wrench_between(lo, hi))
+    got = sum(1 for e in rig.estimates_since(lo) if e[0] < hi)
     return got / sent if sent else 0.0
 
 
@@ -160,9 +159,8 @@ def test_one_estimate_per_wrench_at_rest(live) -> None:
     t_end = time.time_ns()
     # let the tail arrive (the node may be behind on a loaded machine)
     wait_for(lambda: rig.estimates_since(t_end), timeout=15.0)
-    with rig.lock:
-        sent = [s for s in rig.sent_wrench if t_start <= s < t_end]
-        est = [e for e in rig.estimates if t_start <= e[0] < t_end]
+    sent = rig.sent_wrench_between(t_start, t_end)
+    est = [e for e in rig.estimates_since(t_start) if e[0] < t_end]
     stamps = [e[0] for e in est]
     assert len(set(stamps)) == len(stamps), "duplicate estimates for one input wrench"
     assert set(stamps) <= set(sent), "an estimate carries a stamp that no input wrench had"
@@ -267,9 +265,8 @@ def test_contact_state_beside_every_estimate(live) -> None:
     t1 = time.time_ns()
     wait_for(lambda: rig.estimates_since(t1), timeout=15.0)
     time.sleep(0.2)
-    with rig.lock:
-        est = {e[0]: e[2] for e in rig.estimates if t0 <= e[0] < t1}
-        cs = {c[0]: c for c in rig.contact if t0 <= c[0] < t1}
+    est = {e[0]: e[2] for e in rig.estimates_since(t0) if e[0] < t1}
+    cs = {c[0]: c for c in rig.contact_since(t0) if c[0] < t1}
     print(f"\n{len(cs)} contact states for {len(est)} estimates")
     assert est and set(cs) == set(est)
     for stamp, (_, (fn, ft, margin), frame) in cs.items():
@@ -307,11 +304,7 @@ def test_friction_margin_warns_for_a_pulling_contact(live) -> None:
         assert st is not None, "no WARN for the friction margin"
         assert "attachment" in st.message
         values = {kv.key: kv.value for kv in st.values}
-        def since_change():
-            with rig.lock:
-                return [c for c in rig.contact if c[0] >= t0]
-
-        cs = wait_for(since_change, timeout=10.0)
+        cs = wait_for(lambda: rig.contact_since(t0), timeout=10.0)
         assert cs, "no ~/contact_state after the parameter change"
         fn, ft, margin = cs[-1][1]
         print(f"\nF_n {fn:.3f} N, F_t {ft:.4f} N, margin {margin:.3f} N (min in period "
