@@ -107,8 +107,14 @@ class Player(Node):
             self.count_publishers(self.prefix + EST_TOPIC) > 0
 
     def estimates_after(self, wall: float):
+        """The estimates received at ``wall`` (time.monotonic()) or later: the list's tail, found from its end
+        (it is in order of receipt; tests poll this every 20 ms, and reading the whole list under the lock
+        took the longer the longer the node had run)."""
         with self.lock:
-            return [e for e in self.estimates if e[1] >= wall]
+            i = len(self.estimates)
+            while i > 0 and self.estimates[i - 1][1] >= wall:
+                i -= 1
+            return self.estimates[i:]
 
     def diag_after(self, wall: float) -> dict | None:
         with self.lock:

@@ -27,7 +27,7 @@ from helpers.ros import wait_for
 
 rclpy = pytest.importorskip("rclpy")
 
-from helpers.player import EST_TOPIC, REL, REL_HW, STATUS, TOPICS, TYPES, LiveNode, Player  # noqa: E402
+from helpers.player import EST_TOPIC, REL, REL_HW, STATUS, TOPICS, LiveNode, Player  # noqa: E402
 from helpers.robust_stream import (  # noqa: E402
     CORRUPTIONS,
     KINDS,
@@ -278,6 +278,7 @@ rclpy.init()
 p = Player("robust_publisher_" + sys.argv[2], QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE),
            sys.argv[3], sys.argv[4])
 assert wait_for(lambda: all(x.get_subscription_count() > 0 for x in p.pubs.values()), 30.0)
+log = open(sys.argv[5], "w", buffering=1, encoding="ascii")  # line-buffered: each stamp written as it is sent
 print("FIRST", time.time_ns(), flush=True)
 k_ft = k_mc = 0
 w0 = time.monotonic()
@@ -298,43 +299,25 @@ while True:
     else:
         k_ft += 1
         p.pubs["wrench"].publish(to_msg(t, "wrench", (FT, np.zeros(3), np.zeros(3))))
+        log.write(f"{t}\n")
 """
 
 
-def _publisher(tag: str):
+def _publisher(tag: str, stamps: Path):
+    """The publishing process; it writes each input wrench's stamp to ``stamps`` as it sends it."""
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    p = subprocess.Popen([sys.executable, "-c", PUBLISHER_CODE, str(ROOT / "test"), tag, REL, REL_HW], cwd=ROOT,
-                         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    p = subprocess.Popen([sys.executable, "-c", PUBLISHER_CODE, str(ROOT / "test"), tag, REL, REL_HW, str(stamps)],
+                         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     line = p.stdout.readline()
     assert line.startswith("FIRST"), line + p.stdout.read() if p.poll() is not None else line
     return p, int(line.split()[1])
 
 
-def test_publisher_killed_and_back(ros, reliable):
+def test_publisher_killed_and_back(reliable, tmp_path):
     """SIGKILL the publishing process mid-stream; a new one starts 1 s later: estimates resume."""
     node, player = reliable
-    # what the publishers send, heard as the node hears it (reliable): the wrenches each need an estimate
-    listener = rclpy.create_node(f"wrench_listener{os.getpid()}")
-    sent: list[int] = []
-    lock = threading.Lock()
-
-    def on_wrench(m) -> None:
-        with lock:
-            sent.append(m.header.stamp.sec * NS + m.header.stamp.nanosec)
-
-    listener.create_subscription(TYPES["wrench"], REL + TOPICS["wrench"], on_wrench,
-                                 QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
-    ros.add_node(listener)
-    try:
-        _killed_and_back(node, player, sent, lock)
-    finally:
-        ros.remove_node(listener)
-        listener.destroy_node()
-
-
-def _killed_and_back(node, player, sent: list[int], lock: threading.Lock) -> None:
-    a, _ = _publisher("a")
+    a, _ = _publisher("a", tmp_path / "a.stamps")
     try:
         assert wait_for(lambda: player.estimates_after(time.monotonic() - 0.2), 10.0), node.text()
         time.sleep(0.5)
@@ -344,7 +327,7 @@ def _killed_and_back(node, player, sent: list[int], lock: threading.Lock) -> Non
     t_kill = time.monotonic()
     time.sleep(1.0)
     assert not player.estimates_after(t_kill + 0.3), "estimates without input"
-    b, first_ns = _publisher("b")
+    b, first_ns = _publisher("b", tmp_path / "b.stamps")
     t_back = time.monotonic()
     try:
         got = wait_for(lambda: [e for e in player.estimates_after(t_back - 1.0) if e[0] >= first_ns], 10.0)
@@ -363,14 +346,15 @@ def _killed_and_back(node, player, sent: list[int], lock: threading.Lock) -> Non
               f"{len(later)} estimates over {span:.2f} s of stamps; wrenches dropped so far {dropped}")
         assert rec_stamp < 0.1
         # one estimate per input wrench the new publisher sent, from 0.1 s after its first (the recovery bound
-        # above) to 0.1 s before the newest estimate: against the wrenches heard here, not against 1 kHz x span
+        # above) to 0.1 s before the newest estimate: against the stamps it wrote, not against 1 kHz x span
         # (a loaded publisher falls behind its 1 kHz: seen 400/s, a median stamp step of 1.9 ms, beside two busy
         # processes). On a loaded machine a mocap sample can reach the node more than max_input_age after the
         # wrenches that follow it (rightly refused as stale_pose): 2 % allowed for that, as in test_node_live.py;
         # a node that drops every other wrench misses 50 %.
         lo, hi = first_ns + round(0.1 * NS), later[-1][0] - round(0.1 * NS)
-        with lock:
-            window = {t for t in sent if lo <= t <= hi}
+        with open(tmp_path / "b.stamps", encoding="ascii") as f:  # the new publisher's wrenches, as it sent them
+            sent = [int(line) for line in f.read().split("\n")[:-1]]  # complete lines only: it is still writing
+        window = {t for t in sent if lo <= t <= hi}
         have = {e[0] for e in later}
         missed = window - have
         print(f"{len(missed)} of the {len(window)} wrenches sent in [0.1 s, {(hi - first_ns) / NS:.2f} s] after "
