@@ -60,6 +60,16 @@ validate-dev:
 		--commit "$(COMMIT)" --json out/validate_dev.json --markdown out/validate_dev.md; rc=$$?; \
 	[ $$rc -le 1 ] && $(RECORD) json out/validate_dev.json && exit $$rc
 
+# Sensor faults (issue 20): the long rest then motion (two 70 s MuJoCo recordings, cached in out/family/) and the
+# fault-injection table on the bundled vigorous bag (docs/faults.md); each exits 1 when a target is missed.
+.PHONY: validate-faults
+validate-faults:
+	@scripts/setup.sh test
+	@$(WARM)
+	$(PY) -m flexmanip_estimator.validation.longrest --json out/validate_longrest.json
+	$(PY) -m flexmanip_estimator.validation.faults bags/vigorous --json out/validate_faults.json \
+		--markdown out/validate_faults.md
+
 # Reference outputs (flexmanip_estimator/validation/reference.py, test/data/reference/): every input message's
 # outcome and every estimate's λ, (a, b), (ȧ, ḃ), cond of the bundled bags and the 12 dev recordings.
 # `reference-check`: the current code against them (λ to 1e-9 N, (a, b) to 1e-9 m, outcomes and counters exact;

@@ -904,7 +904,30 @@ def main(argv: Sequence[str] | None = None) -> int:
         if "scenario" in out:
             md += "\n\n" + _scenario_text(out["scenario"]) + "\n"
         Path(a.markdown).write_text(md + "\n", encoding="utf-8")
-    return 0
+    misses = misses_of(suite.results, out.get("scenario"))
+    for m in misses:
+        print("MISS", m)
+    print("all targets met" if not misses else f"{len(misses)} target(s) missed")
+    return 1 if misses else 0
+
+
+def target_of(r: FaultResult) -> float:
+    """Issue 20's bound on a fault's max |Δλ| (N): mocap and stamp faults, a single F/T sample, a burst."""
+    if not r.kind.startswith("ft_"):
+        return TARGET_MOCAP_N
+    return TARGET_SINGLE_N if r.n <= 1 else TARGET_BURST_N
+
+
+def misses_of(results: Sequence[FaultResult], scenario: Mapping[str, Any] | None) -> list[str]:
+    """One line per missed target: a fault beyond its bound, not published or costing estimates; the scenario."""
+    out = [f"{r.name} {r.size:g}: max |Δλ| {max(r.max_dlam):.4f} N > {target_of(r)} N"
+           for r in results if not max(r.max_dlam) <= target_of(r)]
+    out += [f"{r.name} {r.size:g}: not published at every faulted stamp" for r in results
+            if not r.published and not r.kind.startswith(("stamp_", "duplicate"))]
+    out += [f"{r.name} {r.size:g}: {r.missing} estimates lost" for r in results if r.missing]
+    if scenario is not None:
+        out += [f"scenario: {k} missed" for k, ok in dict(scenario.get("meets", {})).items() if not ok]
+    return out
 
 
 if __name__ == "__main__":

@@ -176,11 +176,20 @@ def test_a_long_rest_cannot_adapt_the_process_noise_away() -> None:
     target is 0.1x: TAU_MAX = 0.05 s meets it (0.3x) but costs 5 % RMSE on the family's development half (sum of
     per-axis RMSE 464 -> 488 mN), TAU_MAX = 0.1 s costs nothing there (466 mN); the shipped floor is the latter.
     """
+    from flexmanip_estimator.estimation.kernel import layout as KL
+    from flexmanip_estimator.estimation.kernel.smoother import TAU_FT
+
     ends = []
     for seed in (3, 4):
-        s5, s60 = _scale_at(Estimator(RIG), _rest_events(60.0, seed), (5.0,))
+        est = Estimator(RIG)
+        s5, s60 = _scale_at(est, _rest_events(60.0, seed), (5.0,))
         assert s60 >= 0.04 * s5, (seed, s5, s60)
         ends.append(s60)
+        # the F/T smoother's q too: at its TAU_FT floor, not the 1e-4 clamp the whiteness test drove fz to
+        kn = est._kernel
+        r = kn.S[KL.S_NTF][KL.NT_FT, KL.NT_VAR:KL.NT_VAR + 6]
+        q = kn.F[KL.F_SM_Q:KL.F_SM_Q + 6]
+        assert (q >= 0.99 * r * 4e-3 / TAU_FT**4).all(), (q, r)
     assert max(ends) <= 3.0 * min(ends), ends
 
 

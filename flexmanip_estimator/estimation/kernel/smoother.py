@@ -84,6 +84,10 @@ NOISE_ALPHA = 0.002
 NIS_ALPHA = 0.01
 GAIN = 0.05
 GAP_NS = 50_000_000  # a longer gap (or a stamp going back) restarts the smoother at the sample
+# The smoother's q never falls below what keeps its time constant at TAU_FT (issue 20): a hand or the vehicle's
+# thrust changes the wrench within tens of ms, and during a long rest the whiteness test alone drove q of the
+# axial channel from ~1e3 to its 1e-4 clamp, so the first second of motion after it lagged (λ_z 0.13 N RMSE).
+TAU_FT = 0.02  # s
 NOISY_PACKETS = 8  # an exact repeat is a frozen sensor only after this many packets with noise on every channel
 
 
@@ -292,6 +296,8 @@ def sm_update(F, I, NTF, NTI, CF, CI, t, z, raw):
         F[F_SM_C1 + i] += NIS_ALPHA * (e * F[F_SM_E + i] - F[F_SM_C1 + i])
         F[F_SM_E + i] = e
         rho = F[F_SM_C1 + i] / max(F[F_SM_C0 + i], 1e-12)
-        F[F_SM_Q + i] = min(max(q * math.exp(GAIN * rho), F[F_SM_QMIN + i]), F[F_SM_QMAX + i])
+        # floor: never slower than TAU_FT (a CV filter's time constant is dt / √Λ, Λ = √(q dt³ / r))
+        qmin = max(F[F_SM_QMIN + i], r * dt / TAU_FT**4.0)
+        F[F_SM_Q + i] = min(max(q * math.exp(GAIN * rho), qmin), F[F_SM_QMAX + i])
         F[F_SM_OUT + i] = F[F_SM_X + i]
     return lost
