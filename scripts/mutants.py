@@ -9,6 +9,7 @@ starts (the node, the replay CLI): this script writes a ``sitecustomize.py`` int
 * ``ab0``: every estimate's (a, b) and (ȧ, ḃ) are 0 (the link reported straight);
 * ``lag10``: λ delayed by 10 ms (each estimate carries the λ of the newest estimate at least 10 ms older);
 * ``nosmooth``: the F/T smoother off (``estimator.input_smoothing: false`` forced in ``EstimatorConfig``);
+* ``nogate``: the F/T fault gate off (``estimator.ft_gate: false`` forced; issue 20);
 * ``none``: the control, nothing changed (``on_wrench`` wrapped and the result passed on): what fails here fails
   for the mechanism's sake, not the mutant's.
 
@@ -28,12 +29,14 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-MUTANTS = ("freeze", "ab0", "lag10", "nosmooth")
+MUTANTS = ("freeze", "ab0", "lag10", "nosmooth", "nogate")
 SELECTION = [
     "test/estimation/test_estimation_accuracy.py",
     "test/validation/test_validation_family.py",
     "test/replay/test_replay_acceptance.py",
     "test/ros/test_node_live.py",
+    "test/estimation/test_fault_injection.py",
+    "test/estimation/test_ft_faults.py",
 ]
 
 SITECUSTOMIZE = r'''
@@ -48,13 +51,20 @@ if _M:
 
     from flexmanip_estimator.estimation import estimator as _e
 
-    if _M == "nosmooth":
+    if _M in ("nosmooth", "nogate"):
         _from = _e.EstimatorConfig.from_params.__func__
+        _off = {"input_smoothing": False} if _M == "nosmooth" else {"ft_gate": False}
 
-        def _no_smoothing(cls, values):
-            return dataclasses.replace(_from(cls, values), input_smoothing=False)
+        def _switched_off(cls, values):
+            return dataclasses.replace(_from(cls, values), **_off)
 
-        _e.EstimatorConfig.from_params = classmethod(_no_smoothing)
+        _e.EstimatorConfig.from_params = classmethod(_switched_off)
+        _init = _e.Estimator.__init__
+
+        def _init_off(self, rig, config=None, **kw):  # Estimator(rig) and Estimator(rig, EstimatorConfig()) too
+            _init(self, rig, dataclasses.replace(_e.EstimatorConfig.of(config), **_off), **kw)
+
+        _e.Estimator.__init__ = _init_off
     else:
         _on_wrench = _e.Estimator.on_wrench
 
