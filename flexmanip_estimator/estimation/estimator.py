@@ -46,6 +46,10 @@ __all__ = ["REASONS", "Estimate", "Estimator", "EstimatorConfig", "Rejection"]
 
 # Settings the filters' state depends on: a change needs a new Estimator (the node then rebuilds it).
 # twist_cutoff, ab_* are the fit baseline's filters; refused here too, as before it moved out.
+# the kernel's outputs of one wrench, contiguous in F (layout.py): copied once per estimate
+_OUT0, _OUT1 = KL.F_OUT_LAM, KL.F_OUT_X + KL.M_SIZE
+_POS, _COND, _TAU = KL.F_OUT_POS - _OUT0, KL.F_OUT_COND - _OUT0, KL.F_OUT_TAU - _OUT0
+assert KL.F_OUT_LAM < KL.F_OUT_LAMB < KL.F_OUT_MD < KL.F_OUT_COND < KL.F_OUT_TAU < KL.F_OUT_POS < KL.F_OUT_X
 _REBUILD = ("twist_cutoff", "ab_rate_cutoff", "ab_rate_model", "ab_noise_ref", "buffer_size",
             "frame_world", "frame_body", "input_smoothing", "contact_point_sigma")
 
@@ -72,6 +76,7 @@ class Estimator:
         self.gate = InputGate(rig, config, self._on_time_reset, predicts_ft_faults=True)
         self.counters = self.gate.counters
         self._kernel = FilterKernel(model, rig, config)
+        self._tare_key: tuple[int, str] | None = None  # (bias version, tare state) the kernel was last given
         self._clear_state()
 
     # ---------------------------------------------------------------- state
@@ -152,29 +157,32 @@ class Estimator:
         the bias being measured.
         """
         wm = self.wrench_map
-        mean = wm.running_mean()
-        bias = wm.bias_list
         kn = self._kernel
-        kn.set_tare(bias, bias if mean is None else mean)
+        state = wm.tare_state
+        if state == "running" or self._tare_key != (wm.bias_version, state):  # the tare moved: tell the kernel
+            mean = wm.running_mean()
+            bias = wm.bias_list
+            kn.set_tare(bias, bias if mean is None else mean)
+            self._tare_key = (wm.bias_version, state)
         code = kn.wrench(t, raw[0], raw[1], raw[2], raw[3], raw[4], raw[5])
         if code != KL.R_OK:
             return self._reject(t, reason_name(code), "model" if code == KL.R_ILL else "state filter")
-        F = kn.F
-        x0 = KL.F_OUT_X
-        ab = F[x0 + KL.M_AB:x0 + KL.M_AB + 2].copy()
+        # one copy of the outputs (λ, λ_b, μ̇, cond, tip z, τ, R_o, the mean); the Estimate's arrays are views of it
+        o = kn.F[_OUT0:_OUT1].copy()
+        x0 = KL.F_OUT_X - _OUT0
+        ab = o[x0 + KL.M_AB:x0 + KL.M_AB + 2]
         q = math.hypot(ab[0], ab[1])
         defined = q >= self.config.q_eps
         if defined:
             self._alpha_last = math.atan2(ab[1], ab[0])
         res, used = kn.last_markers()
-        R = F[x0 + KL.M_R:x0 + KL.M_R + 9].reshape(3, 3).copy()
-        pos = F[KL.F_OUT_POS:KL.F_OUT_POS + 3].copy()  # R_o from the constraint (eq. 11)
-        cond = float(F[KL.F_OUT_COND])
+        R = o[x0 + KL.M_R:x0 + KL.M_R + 9].reshape(3, 3)
+        pos = o[_POS:_POS + 3]  # R_o from the constraint (eq. 11)
+        cond = float(o[_COND])
         self._last_solution = (cond, q, self._alpha_last, defined, t, R, pos, ab)
         self.counters["estimates"] += 1
-        return Estimate(t, F[KL.F_OUT_LAM:KL.F_OUT_LAM + 3].copy(), q, self._alpha_last, defined, cond, res, ab,
-                        F[x0 + KL.M_ABD:x0 + KL.M_ABD + 2].copy(), F[KL.F_OUT_TAU:KL.F_OUT_TAU + 6].copy(), used,
-                        body_rotation=R, body_position=pos, ft_held=kn.ft_held)
+        return Estimate(t, o[0:3], q, self._alpha_last, defined, cond, res, ab, o[x0 + KL.M_ABD:x0 + KL.M_ABD + 2],
+                        o[_TAU:_TAU + 6], used, body_rotation=R, body_position=pos, ft_held=kn.ft_held)
 
     def reset(self) -> None:
         """Drop every buffered sample and filter state (e.g. on a clock jump seen by the node); keeps the tare."""

@@ -110,3 +110,4 @@ class WrenchMap:
     @bias.setter
     def bias(self, value: np.ndarray) -> None:
         self._bias_list = [float(v) for v in np.asarray(value, dtype=float).reshape(6)]
+        self.bias_version = getattr(self, "bias_version", 0) + 1  # the estimator re-sends the tare when it moves
