@@ -60,8 +60,9 @@ validate-dev:
 		--commit "$(COMMIT)" --json out/validate_dev.json --markdown out/validate_dev.md; rc=$$?; \
 	[ $$rc -le 1 ] && $(RECORD) json out/validate_dev.json && exit $$rc
 
-# Sensor faults (issue 20): the long rest then motion (two 70 s MuJoCo recordings, cached in out/family/) and the
-# fault-injection table on the bundled vigorous bag (docs/faults.md); each exits 1 when a target is missed.
+# Sensor faults (issue 20): the long rest then motion (two 70 s MuJoCo recordings, cached in out/family/), the
+# fault-injection table on the bundled vigorous bag (docs/faults.md) and on every family recording; each exits 1
+# when a target is missed.
 .PHONY: validate-faults
 validate-faults:
 	@scripts/setup.sh test
@@ -69,6 +70,7 @@ validate-faults:
 	$(PY) -m flexmanip_estimator.validation.longrest --json out/validate_longrest.json
 	$(PY) -m flexmanip_estimator.validation.faults bags/vigorous --json out/validate_faults.json \
 		--markdown out/validate_faults.md
+	$(PY) -m flexmanip_estimator.validation.faults --family all --json out/validate_faults_family.json
 
 # Reference outputs (flexmanip_estimator/validation/reference.py, test/data/reference/): every input message's
 # outcome and every estimate's λ, (a, b), (ȧ, ḃ), cond of the bundled bags and the 12 dev recordings.

@@ -316,7 +316,7 @@ def faulted_stamps(msgs: Sequence[Msg], k: int) -> list[int]:
 # ------------------------------------------------------------------------------------------------ schedules
 def suite_faults(*, force_sizes: Iterable[float] = FORCE_SIZES, torque_sizes: Iterable[float] = TORQUE_SIZES,
                  burst: int = 3, noise_sigma: Sequence[float] | np.ndarray | None = None, long_swap: int = 240,
-                 mocap: bool = True, ft: bool = True) -> list[Fault]:
+                 mocap: bool = True, ft: bool = True, markers: bool = True) -> list[Fault]:
     """Issue 20's family, unscheduled (``t_ns`` 0): every fault kind on every channel at its sizes.
 
     F/T: a single-sample spike of each size on each channel; a ``burst``-sample spike (10 N, 0.1 N m) on each
@@ -344,12 +344,30 @@ def suite_faults(*, force_sizes: Iterable[float] = FORCE_SIZES, torque_sizes: It
     if mocap:
         out += [Fault("pose_jump", 0, ax, d) for ax, d in ((0, 0.01), (1, 0.02), (2, 0.03), (0, 0.05))]
         out += [Fault("quat_flip", 0) for _ in range(3)]
-        out += [Fault("marker_swap", 0) for _ in range(3)]
-        out += [Fault("marker_swap", 0, n=long_swap)]
-        out += [Fault("ghost_marker", 0, mk, 0.03) for mk in (0, 1)]
-        out += [Fault("stamp_backwards", 0, r, 0.02) for r in ROLES]
-        out += [Fault("duplicate", 0, r) for r in ROLES]
+        if markers:
+            out += [Fault("marker_swap", 0) for _ in range(3)]
+            out += [Fault("marker_swap", 0, n=long_swap)]
+            out += [Fault("ghost_marker", 0, mk, 0.03) for mk in (0, 1)]
+        roles = ROLES if markers else tuple(r for r in ROLES if r != "markers")
+        out += [Fault("stamp_backwards", 0, r, 0.02) for r in roles]
+        out += [Fault("duplicate", 0, r) for r in roles]
     return out
+
+
+def suite_shape(ex: Excerpt) -> dict[str, Any]:
+    """``suite_faults`` arguments for a recording.
+
+    A burst of 3 ms of its F/T samples (3 at 1 kHz, 1 at 500 Hz), a 1 s marker swap at its mocap rate, no
+    marker faults without markers.
+    """
+
+    def rate(role: str) -> float:
+        st = np.array([m.stamp_ns for m in ex.msgs if m.role == role], dtype=np.int64)
+        return float(NS / np.median(np.diff(st))) if st.size > 2 else 0.0
+
+    ft, mk = rate("input_wrench"), rate("markers")
+    return {"burst": max(1, math.floor(3e-3 * ft + 1e-6)), "long_swap": max(1, round(mk)) if mk else 0,
+            "markers": mk > 0}
 
 
 def _duration_ns(f: Fault) -> int:
@@ -376,10 +394,11 @@ def schedule(faults: Sequence[Fault], t0_ns: int, *, spacing_s: float = 0.15, se
 
 
 def scenario_faults(t0_ns: int, t1_ns: int, *, period_s: float = 0.5, seed: int = 0,
-                    mocap: bool = True) -> list[Fault]:
+                    mocap: bool = True, burst: int = 3, markers: bool = True, long_swap: int = 240) -> list[Fault]:
     """Issue 20's recording: one F/T fault every ``period_s`` on a random channel, plus the mocap faults.
 
-    F/T: kind drawn from single spike (50 %), 2-3 sample burst (20 %), zero, repeated, NaN packet (10 % each);
+    F/T: kind drawn from single spike (50 %), 2-``burst`` sample burst (20 %; at most 3 ms of the recording's
+    samples, a single spike where that is one sample), zero, repeated, NaN packet (10 % each);
     spike sizes log-uniform in 1-100 N (force channels) or 0.01-1 N m (torque channels). Mocap: half-way
     between two F/T faults, in turn a pose jump (1-5 cm), a quaternion flip, a marker swap, a ghost marker,
     a backwards stamp, a duplicated message; once, a marker swap of a second.
@@ -398,7 +417,8 @@ def scenario_faults(t0_ns: int, t1_ns: int, *, period_s: float = 0.5, seed: int 
         if u < 0.5:
             out.append(Fault("ft_spike", t, ch, size))
         elif u < 0.7:
-            out.append(Fault("ft_spike", t, ch, size, int(rng.integers(2, 4))))
+            n = int(rng.integers(2, 4))  # drawn whatever the rate, so that the schedule's draws stay the same
+            out.append(Fault("ft_spike", t, ch, size, max(1, min(n, burst))))
         elif u < 0.8:
             out.append(Fault("ft_zero", t))
         elif u < 0.9:
@@ -414,7 +434,7 @@ def scenario_faults(t0_ns: int, t1_ns: int, *, period_s: float = 0.5, seed: int 
                 out.append(Fault("quat_flip", tm))
             elif which == 2:
                 if not long_swap_done and tm + NS + period < t1_ns:
-                    out.append(Fault("marker_swap", tm, n=240))
+                    out.append(Fault("marker_swap", tm, n=long_swap))
                     long_swap_done = True
                 else:
                     out.append(Fault("marker_swap", tm))
@@ -426,6 +446,8 @@ def scenario_faults(t0_ns: int, t1_ns: int, *, period_s: float = 0.5, seed: int 
                 out.append(Fault("duplicate", tm, str(rng.choice(ROLES))))
         t += period
         k += 1
+    if not markers:  # a recording without markers: its marker faults left out (the draws above unchanged)
+        out = [f for f in out if f.kind not in ("marker_swap", "ghost_marker") and f.channel != "markers"]
     return out
 
 
@@ -628,13 +650,15 @@ def run_faulted(ex: Excerpt, msgs: Sequence[Msg], faults: Sequence[Fault], *,
         d, extra, tail = _max_dev(fr, ref, tail_from_ns=t_b - 20 * MS)
         pub = set(int(s) for s in fr.stamps)
         wr = [m.stamp_ns for m in window if m.role == "input_wrench" and not (m.fault == k and m.orig is None)]
-        need = faulted_stamps(window, k) if f.is_ft else [s for s in wr if s in ref]
+        # the stamps that must carry an estimate: those the reference (the same run without this fault) published;
+        # a recording's own gaps (a tracking loss: stale_pose in both) are not the fault's
+        need = [s for s in faulted_stamps(window, k) if s in ref] if f.is_ft else [s for s in wr if s in ref]
         missing = sum(s in ref and s not in pub for s in wr)
         res = FaultResult(
             k, f.kind, f.channel, f.size, f.n, f.describe(), (f.t_ns - t_ref) / NS, (t_b - f.t_ns) / NS,
             [float(x) for x in (d.max(axis=0) if d.size else np.zeros(3))],
             float(np.linalg.norm(d, axis=1).max()) if d.size else 0.0, tail, len(faulted_stamps(window, k)),
-            bool(need) and all(s in pub for s in need), int(missing), extra,
+            all(s in pub for s in need), int(missing), extra,
             dict(sorted(Counter(f"{inp}:{why}" for _, inp, why in fr.rejections).items())))
         if clean_at is not None:
             dc, _, _ = _max_dev(fr, clean_at)
@@ -720,7 +744,8 @@ def scenario_score(ex: Excerpt, run: Run, *, from_ns: int) -> dict[str, Any]:
 
 
 def run_scenario(ex: Excerpt, *, period_s: float = 0.5, seed: int = 0, warmup_s: float = 1.5,
-                 clean: Run | None = None, mocap: bool = True) -> dict[str, Any]:
+                 clean: Run | None = None, mocap: bool = True,
+                 shape: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """Issue 20's recording: one F/T fault every ``period_s`` plus the mocap faults, against the clean run.
 
     Scored from the first fault on (the tare and the smoother's settling before it are common to both runs);
@@ -729,7 +754,8 @@ def run_scenario(ex: Excerpt, *, period_s: float = 0.5, seed: int = 0, warmup_s:
     """
     t0 = suite_start_ns(ex, warmup_s)
     wr = [m.stamp_ns for m in ex.msgs if m.role == "input_wrench"]
-    faults = scenario_faults(t0, wr[-1] - round(0.05 * NS), period_s=period_s, seed=seed, mocap=mocap)
+    faults = scenario_faults(t0, wr[-1] - round(0.05 * NS), period_s=period_s, seed=seed, mocap=mocap,
+                             **dict(shape or {}))
     msgs = inject(ex.msgs, faults)
     if clean is None:
         clean = run_stream(ex, ex.msgs)
@@ -743,7 +769,9 @@ def run_scenario(ex: Excerpt, *, period_s: float = 0.5, seed: int = 0, warmup_s:
         "rmse_ratio": ratio, "max_dlam": float(np.linalg.norm(dc, axis=1).max()) if dc.size else 0.0,
         "targets": {"rmse_ratio": 1.1, "max_abs": 0.5, "estimates_over_inputs": 0.99},
         "meets": {"rmse_ratio": bool(ratio <= 1.1), "max_abs": bool(sf["max_abs"] <= 0.5),
-                  "estimates_over_inputs": bool(sf["estimates_over_inputs"] >= 0.99)},
+                  # 0.99, or the clean recording's own coverage if its tracking losses leave less
+                  "estimates_over_inputs": bool(sf["estimates_over_inputs"]
+                                                >= min(0.99, sc["estimates_over_inputs"]) - 1e-12)},
     }
 
 
@@ -866,49 +894,97 @@ def _scenario_text(sc: Mapping[str, Any]) -> str:
             f" (target >= 0.99); max |Δλ| vs clean {sc['max_dlam']:.4f} N")
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """The CLI: the suite's table (and the scenario) on an excerpt of ``BAG``."""
-    p = argparse.ArgumentParser(prog="python -m flexmanip_estimator.validation.faults",
-                                description="Inject issue 20's sensor faults into a bag excerpt; max |Δλ| vs the "
-                                            "clean run per fault, and the faulted recording scored vs the truth.")
-    p.add_argument("bag", help="rosbag2 folder (e.g. bags/vigorous)")
-    p.add_argument("--params", default=None, help="params file (default <bag>.params.yaml)")
-    p.add_argument("--seconds", type=float, default=None,
-                   help="excerpt length, s of log time (default: what the suite's faults need)")
-    p.add_argument("--seed", type=int, default=0, help="the schedule's seed (order, jitter; the scenario's draws)")
-    p.add_argument("--spacing", type=float, default=0.15, help="s between two faults of the suite (default 0.15)")
-    p.add_argument("--no-scenario", action="store_true", help="only the suite")
-    p.add_argument("--json", default=None, metavar="F", help="write the results as JSON")
-    p.add_argument("--markdown", default=None, metavar="F", help="write the table as markdown")
-    a = p.parse_args(argv)
-    faults0 = suite_faults(noise_sigma=[0.0] * 6)
-    seconds = a.seconds or suite_seconds(faults0, spacing_s=a.spacing)
+def run_one(bag: str | Path, params: str | Path | None = None, *, spacing_s: float = 0.15, seed: int = 0,
+            seconds: float | None = None, scenario: bool = True, json_path: str | None = None,
+            markdown_path: str | None = None) -> tuple[dict[str, Any], list[str]]:
+    """The suite (and the scenario) on one recording, printed; (the results, the missed targets).
+
+    ``spacing_s`` <= 0: the largest of 0.15, 0.1, 0.07, 0.05 s for which the recording is long enough.
+    """
     t = time.monotonic()
-    ex = read_excerpt(a.bag, a.params, seconds=seconds)
+    # the rates and the markers of the recording decide the burst (3 ms of samples), the 1 s swap, the marker faults
+    probe = read_excerpt(bag, params, seconds=2.0)
+    kw = suite_shape(probe)
+    faults0 = suite_faults(noise_sigma=[0.0] * 6, **kw)
+    if spacing_s <= 0:
+        length = (probe.stop_ns - probe.start_ns) / NS if seconds is None else seconds
+        whole = read_excerpt(bag, params) if seconds is None else probe
+        length = (max(m.log_ns for m in whole.msgs) - whole.start_ns) / NS if seconds is None else length
+        spacing_s = next((sp for sp in (0.15, 0.1, 0.07, 0.05) if suite_seconds(faults0, spacing_s=sp) <= length),
+                         0.05)
+    seconds = seconds or suite_seconds(faults0, spacing_s=spacing_s)
+    ex = read_excerpt(bag, params, seconds=seconds)
     sigma = measured_noise(ex, from_s=ex.tare_window_s)
-    suite = run_suite(ex, suite_faults(noise_sigma=sigma), spacing_s=a.spacing, seed=a.seed)
-    print(f"{a.bag}: {seconds:.1f} s excerpt, {len(suite.results)} faults {a.spacing} s apart, seed {a.seed}; "
+    suite = run_suite(ex, suite_faults(noise_sigma=sigma, **kw), spacing_s=spacing_s, seed=seed)
+    print(f"{bag}: {seconds:.1f} s excerpt, {len(suite.results)} faults {spacing_s} s apart, seed {seed}; "
           f"F/T noise σ = {' '.join(f'{s:.3g}' for s in sigma)}")
     print(format_table(suite.results))
-    out: dict[str, Any] = {"bag": a.bag, "seconds": seconds, "seed": a.seed, "spacing_s": a.spacing,
+    out: dict[str, Any] = {"bag": str(bag), "seconds": seconds, "seed": seed, "spacing_s": spacing_s,
                            "sigma": suite.sigma, "faults": [asdict(r) for r in suite.results]}
-    if not a.no_scenario:
-        sc = run_scenario(ex, seed=a.seed, clean=suite.clean)
+    if scenario:
+        sc = run_scenario(ex, seed=seed, clean=suite.clean, shape=kw)
         print(_scenario_text(sc))
         out["scenario"] = sc
     print(f"({time.monotonic() - t:.1f} s)")
-    if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=1, default=float) + "\n", encoding="utf-8")
-    if a.markdown:
+    if json_path:
+        Path(json_path).write_text(json.dumps(out, indent=1, default=float) + "\n", encoding="utf-8")
+    if markdown_path:
         md = format_markdown(suite.results)
         if "scenario" in out:
             md += "\n\n" + _scenario_text(out["scenario"]) + "\n"
-        Path(a.markdown).write_text(md + "\n", encoding="utf-8")
+        Path(markdown_path).write_text(md + "\n", encoding="utf-8")
     misses = misses_of(suite.results, out.get("scenario"))
     for m in misses:
         print("MISS", m)
     print("all targets met" if not misses else f"{len(misses)} target(s) missed")
-    return 1 if misses else 0
+    out["misses"] = misses
+    return out, misses
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The CLI: the suite's table (and the scenario) on an excerpt of ``BAG``, or on a set of the family."""
+    p = argparse.ArgumentParser(prog="python -m flexmanip_estimator.validation.faults",
+                                description="Inject issue 20's sensor faults into a bag excerpt; max |Δλ| vs the "
+                                            "clean run per fault, and the faulted recording scored vs the truth. "
+                                            "Exits 1 when a target is missed.")
+    p.add_argument("bag", nargs="?", default=None, help="rosbag2 folder (e.g. bags/vigorous)")
+    p.add_argument("--family", default=None, choices=("dev", "heldout", "all"),
+                   help="instead of BAG: every recording of this set of the validation family (generated if missing)")
+    p.add_argument("--cache", default=None, help="with --family: the recording cache (default out/family)")
+    p.add_argument("--params", default=None, help="params file (default <bag>.params.yaml)")
+    p.add_argument("--seconds", type=float, default=None,
+                   help="excerpt length, s of log time (default: what the suite's faults need)")
+    p.add_argument("--seed", type=int, default=0, help="the schedule's seed (order, jitter; the scenario's draws)")
+    p.add_argument("--spacing", type=float, default=None,
+                   help="s between two faults of the suite (default 0.15; with --family what fits the recording)")
+    p.add_argument("--no-scenario", action="store_true", help="only the suite")
+    p.add_argument("--json", default=None, metavar="F", help="write the results as JSON")
+    p.add_argument("--markdown", default=None, metavar="F", help="write the table as markdown (one BAG)")
+    a = p.parse_args(argv)
+    if (a.bag is None) == (a.family is None):
+        p.error("give a BAG or --family SET")
+    if a.family is None:
+        _, misses = run_one(a.bag, a.params, spacing_s=0.15 if a.spacing is None else a.spacing, seed=a.seed,
+                            seconds=a.seconds, scenario=not a.no_scenario, json_path=a.json,
+                            markdown_path=a.markdown)
+        return 1 if misses else 0
+    from flexmanip_estimator.validation import family
+
+    cache = a.cache or family.DEFAULT_CACHE
+    results, failed = [], []
+    for d in family.draws(a.family):
+        family.generate(d, cache)
+        pth = family.paths(d, cache)
+        out, misses = run_one(pth["bag"], pth["params"], spacing_s=-1.0 if a.spacing is None else a.spacing,
+                              seed=a.seed, seconds=a.seconds, scenario=not a.no_scenario)
+        results.append({"name": d.name, **out})
+        if misses:
+            failed.append(d.name)
+    print(f"{len(results) - len(failed)}/{len(results)} recordings meet every fault target"
+          + (f"; missing: {', '.join(failed)}" if failed else ""))
+    if a.json:
+        Path(a.json).write_text(json.dumps(results, indent=1, default=float) + "\n", encoding="utf-8")
+    return 1 if failed else 0
 
 
 def target_of(r: FaultResult) -> float:
