@@ -213,3 +213,21 @@ def test_a_reinitialisation_resets_the_adaptation() -> None:
     after = est.health().filter
     assert after["reinitialisations"] == before["reinitialisations"] + 1
     assert after["process_noise_scale"] == 1.0
+
+
+def test_a_pose_jump_where_a_tracking_loss_ends_is_not_restarted_from() -> None:
+    """The filter restarts from the first pose after a tracking loss without its χ² gate; a 4.5 cm jump of that
+    pose is checked against the prediction across the loss instead (kernel/fusion.py: restart_plausible). On a
+    family recording (f17) it had moved λ by 2.6 N; here λ stays within 0.1 N of the clean loss, and the pose is
+    counted as an outlier."""
+    ev = [e for e in _rest_events(4.0, seed=7, noise=1.0)
+          if not (e[1] in ("pose", "markers", "twist") and T0 + 2000 * MS <= e[0] < T0 + 2100 * MS)]
+    t_first = min(t for t, k, _ in ev if k == "pose" and t >= T0 + 2100 * MS)
+    jumped = [(t, k, (p[0] + np.array([0.045, 0, 0]), *p[1:]) if k == "pose" and t == t_first else p)
+              for t, k, p in ev]
+    clean_est, est = Estimator(RIG), Estimator(RIG)
+    clean, out = _run(clean_est, ev), _run(est, jumped)
+    assert est.health().filter["pose_outliers"] == clean_est.health().filter["pose_outliers"] + 1
+    common = [t for t in out if isinstance(out[t], Estimate) and isinstance(clean[t], Estimate) and t > t_first]
+    assert len(common) > 400  # 1.9 s at 250 Hz
+    assert max(np.abs(out[t].lam - clean[t].lam).max() for t in common) <= 0.1

@@ -45,6 +45,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     CF_COND_MAX,
     CF_CP_SIGMA,
     CF_HANG_T,
+    CF_L_INIT,
     CF_LINK_LENGTH,
     CF_PC_GIVEN,
     CF_REF,
@@ -171,9 +172,10 @@ from flexmanip_estimator.estimation.kernel.layout import (
     S_USED,
     S_WK,
     STATE_T,
+    TH,
     W,
 )
-from flexmanip_estimator.estimation.kernel.model import clamp_ab, kinematics, solve, velocity
+from flexmanip_estimator.estimation.kernel.model import clamp_ab, kinematics, solve, tip_z_c, velocity
 from flexmanip_estimator.estimation.kernel.model_data import MODEL_T
 from flexmanip_estimator.estimation.kernel.noise import nt_init, nt_restart_window, nt_update
 from flexmanip_estimator.estimation.kernel.smoother import sm_reset, sm_update
@@ -545,6 +547,35 @@ def initialise_at(M, S, t, row):
     return True, True
 
 
+GAP_JUMP_MIN = 0.01  # m: a first pose after a tracking loss this close to the prediction always restarts
+
+
+@kernel(b1(MODEL_T, STATE_T, i8, f8))
+def restart_plausible(M, S, row, sp):
+    """Whether the first pose after a tracking loss (pending row ``row``) agrees with the prediction across it.
+
+    The filter restarts from that pose without its χ² gate (restart_after_gap), so a pose fault there (a 4.5 cm
+    jump measured 2.6 N of λ on a family recording, issue 20) would become the state. Body position predicted
+    by the constraint, R_o = P_C − R R_e(a, b), against the measured one, within 6 σ of the prediction's
+    uncertainty and the pose noise (at least GAP_JUMP_MIN).
+    """
+    F, CF, PF = S[S_F], S[S_CF], S[S_PF]
+    a, b = F[F_X + M_AB], F[F_X + M_AB + 1]
+    ok, ez, _ = tip_z_c(M, F[F_TENSION], a, b)
+    if not ok:
+        return True
+    d2 = 0.0
+    for i in range(3):
+        pred = F[F_X + M_PC + i] - (F[F_X + M_R + 3 * i] * a + F[F_X + M_R + 3 * i + 1] * b
+                                    + F[F_X + M_R + 3 * i + 2] * ez)
+        d2 += (PF[row, i] - pred) ** 2.0
+    s_th = sigma(S, TH, TH + 3) * CF[CF_L_INIT]
+    s2 = sp * sp + s_th * s_th + sigma(S, AB, AB + 2) ** 2.0
+    if S[S_I][I_PC_FREE]:
+        s2 += sigma(S, PC, PC + 3) ** 2.0
+    return math.sqrt(d2) <= max(GAP_JUMP_MIN, 6.0 * math.sqrt(s2))
+
+
 @kernel(types.UniTuple(b1, 2)(MODEL_T, STATE_T, i8, i8))
 def restart_after_gap(M, S, t, row):
     """After a tracking loss the pose and P_C fix the shape again, the velocities are kept: (model ok, restarted).
@@ -734,6 +765,13 @@ def apply_sample(M, S, t, row):
             I[I_HAS_X] = 0
             return initialise_at(M, S, t, row)[0]
         if gap > CI[CI_MAX_AGE]:
+            if not restart_plausible(M, S, row, sp):
+                # an outlier where the loss ends: the prediction is kept, the next pose (a normal interval
+                # later) is gated against it as usual
+                I[I_POSE_OUTLIERS] += 1
+                I[I_POSE_REJECT_RUN] += 1
+                set_anchor(S, t, F, F_X)
+                return True
             ok, restarted = restart_after_gap(M, S, t, row)
             if not ok:
                 return False
