@@ -195,16 +195,19 @@ def replay_bag(args: argparse.Namespace, bag: Path, params_path: str, outs: Mapp
     from flexmanip_estimator.rig import RigParams
 
     RigParams.from_params(params)  # RigError (a ParamError) for an inadmissible rig
-    # duration for the progress decision: cheap look at the bag first
-    with core.BagReader(bag, core.role_topics(params, args.measured_topic, args.truth_topic)) as r:
-        info = r.info()
-    bar = want_progress(progress, info.duration_s if args.until is None else min(args.until, info.duration_s))
+    bars: list[bool] = []
+
+    def bar_for(info: core.BagInfo) -> bool:  # the progress decision, on the bag's duration (one open of the bag)
+        bars.append(want_progress(progress, info.duration_s if args.until is None
+                                  else min(args.until, info.duration_s)))
+        return bars[0]
+
     try:
         data = core.run_replay(
             bag, params, params_path=str(params_path), tare_window_s=args.tare_window, until_s=args.until,
             baseline=not args.no_baseline,
             baseline_kw={"source": args.baseline_source, "window_s": args.baseline_window},
-            measured_topic=args.measured_topic, truth_topic=args.truth_topic, progress=bar, fit=args.fit)
+            measured_topic=args.measured_topic, truth_topic=args.truth_topic, progress=bar_for, fit=args.fit)
     except core.ReplayError as exc:
         msg = str(exc)
         if msg.startswith("bad params"):
@@ -217,7 +220,7 @@ def replay_bag(args: argparse.Namespace, bag: Path, params_path: str, outs: Mapp
         report["through_node"] = run_through_node(
             bag, params_path, params, data, rate=args.rate, node_exe=args.node_exe,
             tare_window_s=args.tare_window, until_s=args.until, measured_topic=args.measured_topic,
-            truth_topic=args.truth_topic, timeout_s=args.node_timeout, progress=bar)
+            truth_topic=args.truth_topic, timeout_s=args.node_timeout, progress=bool(bars and bars[0]))
     if show:
         print(core.format_table(report))
         if args.through_node:
