@@ -289,14 +289,17 @@ def _run_many(args: argparse.Namespace, bags: list[tuple[Path, str]]) -> int:
     t0 = time.monotonic()
     results: list[dict[str, Any] | None] = [None] * len(tasks)
 
+    said = [0]  # the bags said so far: in the order given (the workers take the longest first)
+
     def done(i: int, res: dict[str, Any]) -> None:
         results[i] = res
-        if res["exit_code"]:
-            print(f"{PROG}: error: {res['message']}", file=sys.stderr, flush=True)
-        elif tell:
-            n = sum(r is not None for r in results)
-            print(f"{PROG}: [{n}/{len(tasks)}] {res['report']['bag']} ({res['task_seconds']:.1f} s)",
-                  file=sys.stderr, flush=True)
+        while said[0] < len(tasks) and (r := results[said[0]]) is not None:
+            said[0] += 1
+            if r["exit_code"]:
+                print(f"{PROG}: error: {r['message']}", file=sys.stderr, flush=True)
+            elif tell:
+                print(f"{PROG}: [{said[0]}/{len(tasks)}] {r['report']['bag']} ({r['task_seconds']:.1f} s)",
+                      file=sys.stderr, flush=True)
 
     if n_proc == 1:
         for i, t in enumerate(tasks):
@@ -324,9 +327,12 @@ def _run_pool(tasks: list[Task], n_proc: int, done: Callable[[int, dict[str, Any
     # the kernels once, here: the workers inherit them (fork) or load them from the cache this fills,
     # instead of each compiling them (about a minute of CPU) when the cache is cold
     load_info()
+    _preload(tasks)
     ex = ProcessPoolExecutor(max_workers=n_proc, initializer=_worker_init)
     try:
-        futs = {ex.submit(_bag_task, *t, False): i for i, t in enumerate(tasks)}
+        # the longest bags first: a long bag started last would leave the other workers idle at the end
+        order = sorted(range(len(tasks)), key=lambda i: -_bag_bytes(tasks[i][1]))
+        futs = {ex.submit(_bag_task, *tasks[i], False): i for i in order}
         for f in as_completed(futs):
             done(futs[f], f.result())
     except BaseException:
@@ -337,6 +343,41 @@ def _run_pool(tasks: list[Task], n_proc: int, done: Callable[[int, dict[str, Any
         ex.shutdown(wait=True, cancel_futures=True)
         raise
     ex.shutdown(wait=True)
+
+
+def _preload(tasks: list[Task]) -> None:
+    """Import here what every bag's replay imports, so that forked workers start with it loaded.
+
+    The replay and report modules, rosbags and its Jazzy typestore, the estimator (its first build makes
+    the model: ~0.3 s once per process), matplotlib with ``--plot``. Anything that fails is left to the
+    bag's own task (which then reports it as before).
+    """
+    try:
+        from rosbags.typesys import Stores, get_typestore
+
+        from flexmanip_estimator.replay import core, outputs  # noqa: F401
+        from flexmanip_estimator.rig import RigParams
+
+        get_typestore(Stores.ROS2_JAZZY)
+        params = load_params_file(tasks[0][2])
+        core.make_estimator(RigParams.from_params(params), params)
+        if getattr(tasks[0][0], "plot", None):
+            import matplotlib
+
+            from flexmanip_estimator.replay import plot  # noqa: F401
+
+            matplotlib.use("Agg")
+            import matplotlib.pyplot
+    except Exception:  # a preload only: the bag's own task says what is wrong
+        pass
+
+
+def _bag_bytes(path: Path) -> int:
+    """Size of a bag on disk (a folder's files), 0 if unreadable: the scheduling order of a several-bag run."""
+    try:
+        return path.stat().st_size if path.is_file() else sum(f.stat().st_size for f in path.iterdir() if f.is_file())
+    except OSError:
+        return 0
 
 
 def _unique_names(names: list[str]) -> list[str]:
