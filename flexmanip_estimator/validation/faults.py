@@ -105,6 +105,7 @@ class Excerpt:
     truth: tuple[np.ndarray, np.ndarray] | None = None      # (stamps (n,), λ (n, 3)) of the truth topic
     measured: tuple[np.ndarray, np.ndarray] | None = None   # of the measured contact wrench
     tare_window_s: float = 0.5
+    end_ns: int = 0                 # the bag's last log time (whatever the excerpt's length)
 
     @property
     def first_wrench_ns(self) -> int | None:
@@ -164,7 +165,7 @@ def read_excerpt(bag: str | Path, params_path: str | Path | None = None, *, seco
     ref = {k: (np.asarray(s, dtype=np.int64), np.asarray(v, dtype=float).reshape(-1, 3)) if s else None
            for k, (s, v) in refs.items()}
     return Excerpt(bag, dict(params), str(params_path), info.start_ns, stop_ns, msgs, ref["truth"],
-                   ref["measured"], tare_window_s)
+                   ref["measured"], tare_window_s, end_ns=info.end_ns)
 
 
 def measured_noise(ex: Excerpt, *, from_s: float = 0.0) -> np.ndarray:
@@ -907,9 +908,7 @@ def run_one(bag: str | Path, params: str | Path | None = None, *, spacing_s: flo
     kw = suite_shape(probe)
     faults0 = suite_faults(noise_sigma=[0.0] * 6, **kw)
     if spacing_s <= 0:
-        length = (probe.stop_ns - probe.start_ns) / NS if seconds is None else seconds
-        whole = read_excerpt(bag, params) if seconds is None else probe
-        length = (max(m.log_ns for m in whole.msgs) - whole.start_ns) / NS if seconds is None else length
+        length = (probe.end_ns - probe.start_ns) / NS if seconds is None else seconds
         spacing_s = next((sp for sp in (0.15, 0.1, 0.07, 0.05) if suite_seconds(faults0, spacing_s=sp) <= length),
                          0.05)
     seconds = seconds or suite_seconds(faults0, spacing_s=spacing_s)

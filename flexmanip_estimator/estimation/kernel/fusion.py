@@ -25,9 +25,12 @@ import math
 from numba import types
 
 from flexmanip_estimator.estimation.kernel.filter import (
+    W_NU6,
+    _dyn,
     floor_adaptation,
     free_contact_point,
     initialise,
+    pose_model,
     propagate_cov,
     reset_adaptation,
     sigma,
@@ -175,7 +178,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     TH,
     W,
 )
-from flexmanip_estimator.estimation.kernel.model import clamp_ab, kinematics, solve, tip_z_c, velocity
+from flexmanip_estimator.estimation.kernel.model import clamp_ab, kinematics, solve, velocity
 from flexmanip_estimator.estimation.kernel.model_data import MODEL_T
 from flexmanip_estimator.estimation.kernel.noise import nt_init, nt_restart_window, nt_update
 from flexmanip_estimator.estimation.kernel.smoother import sm_reset, sm_update
@@ -559,16 +562,15 @@ def restart_plausible(M, S, row, sp):
     by the constraint, R_o = P_C − R R_e(a, b), against the measured one, within 6 σ of the prediction's
     uncertainty and the pose noise (at least GAP_JUMP_MIN).
     """
-    F, CF, PF = S[S_F], S[S_CF], S[S_PF]
-    a, b = F[F_X + M_AB], F[F_X + M_AB + 1]
-    ok, ez, _ = tip_z_c(M, F[F_TENSION], a, b)
-    if not ok:
+    F, CF, PF, WK = S[S_F], S[S_CF], S[S_PF], S[S_WK]
+    hm = _dyn(S[S_CI][CI_N_MARKERS])[0]  # update_pose's scratch for the Jacobian
+    Hm = WK[hm:hm + 6 * 13].reshape((6, 13))
+    pred = WK[W_NU6:W_NU6 + 6]
+    if not pose_model(M, S, F[F_TENSION], F, F_X, pred, Hm):  # the pose update's own prediction (eq. 11)
         return True
     d2 = 0.0
     for i in range(3):
-        pred = F[F_X + M_PC + i] - (F[F_X + M_R + 3 * i] * a + F[F_X + M_R + 3 * i + 1] * b
-                                    + F[F_X + M_R + 3 * i + 2] * ez)
-        d2 += (PF[row, i] - pred) ** 2.0
+        d2 += (PF[row, i] - pred[i]) ** 2.0
     s_th = sigma(S, TH, TH + 3) * CF[CF_L_INIT]
     s2 = sp * sp + s_th * s_th + sigma(S, AB, AB + 2) ** 2.0
     if S[S_I][I_PC_FREE]:
