@@ -347,23 +347,33 @@ def draw(index: int, seed: int = FAMILY_SEED, *, n: int = N_FAMILY) -> Draw:
     raise RuntimeError(f"family draw {index}: no admissible rig in 20 attempts ({rejected[-1]})")
 
 
-def draw_static(seed: int = FAMILY_SEED) -> Draw:
-    """The long static recording: the paper rig, hands off for 40 s, 3x its noise, P_C exact."""
+def paper_rig_draw(name: str, set_name: str, s: SimSettings, *, archetype: str, noise_level: float, seed: int,
+                   sigmas: tuple[float, float, float, float, float]) -> Draw:
+    """A recording of the paper rig (P_C exact, no F/T bias, mocap 240 Hz, F/T 1 kHz) with the given sim settings.
+
+    ``sigmas``: pose position (m), pose rotation (deg), markers (m), F/T force (N) and torque (N m) noise.
+    """
     base = _base_params()
     rig = {k: copy.deepcopy(base[k]) for k in RIG_KEYS}
-    s = SimSettings(scenario="static", storage="mcap", duration=40.0, hands_off=1.0, ramp=0.5, settle_time=1.5,
-                    settle_damping=0.1, seed=int(np.random.default_rng([seed, 0x57A7]).integers(1, 2**31 - 1)))
     ss = s.sensors
     ss.mocap_rate, ss.ft_rate = 240.0, 1000.0
-    ss.pose_pos_sigma, ss.pose_rot_sigma_deg, ss.marker_sigma = 0.6e-3, 0.3, 0.6e-3
-    ss.input_force_sigma = ss.contact_force_sigma = 0.06
-    ss.input_torque_sigma = ss.contact_torque_sigma = 1.5e-3
+    ss.pose_pos_sigma, ss.pose_rot_sigma_deg, ss.marker_sigma = sigmas[:3]
+    ss.input_force_sigma = ss.contact_force_sigma = sigmas[3]
+    ss.input_torque_sigma = ss.contact_torque_sigma = sigmas[4]
     ss.input_force_bias = [0.0, 0.0, 0.0]
     ss.input_torque_bias = [0.0, 0.0, 0.0]
     W = (rig["body.mass"] + rig["link.mass"]) * G
-    return Draw(name="static", index=None, set="static", rig=rig, params={**base, **rig}, sim=s.check(),
-                meta={"archetype": "paper_rig_static", "noise_level": 3.0, "pc_error_m": 0.0, "seed": seed,
+    return Draw(name=name, index=None, set=set_name, rig=rig, params={**base, **rig}, sim=s.check(),
+                meta={"archetype": archetype, "noise_level": noise_level, "pc_error_m": 0.0, "seed": seed,
                       "weight_N": W, "rejected": []})
+
+
+def draw_static(seed: int = FAMILY_SEED) -> Draw:
+    """The long static recording: the paper rig, hands off for 40 s, 3x its noise, P_C exact."""
+    s = SimSettings(scenario="static", storage="mcap", duration=40.0, hands_off=1.0, ramp=0.5, settle_time=1.5,
+                    settle_damping=0.1, seed=int(np.random.default_rng([seed, 0x57A7]).integers(1, 2**31 - 1)))
+    return paper_rig_draw("static", "static", s, archetype="paper_rig_static", noise_level=3.0, seed=seed,
+                          sigmas=(0.6e-3, 0.3, 0.6e-3, 0.06, 1.5e-3))
 
 
 def draws(which: str, seed: int = FAMILY_SEED, n: int = N_FAMILY) -> list[Draw]:

@@ -15,7 +15,6 @@ missed (``make validate-longrest``; recordings are cached by their configuration
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import sys
 from collections.abc import Sequence
@@ -25,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from flexmanip_estimator.validation import family
-from flexmanip_estimator.validation.family import RIG_KEYS, Draw, G, SimSettings
+from flexmanip_estimator.validation.family import Draw, SimSettings
 
 REST_S = 60.0
 MOTION_S = 10.0
@@ -38,21 +37,10 @@ TARGET_SEED_SPREAD = 3.0
 
 def draw_longrest(seed: int) -> Draw:
     """The paper rig, hands off for REST_S, then vigorous for MOTION_S; 2x its sensor noise; P_C exact."""
-    base = family._base_params()
-    rig = {k: copy.deepcopy(base[k]) for k in RIG_KEYS}
     s = SimSettings(scenario="vigorous", storage="mcap", duration=REST_S + MOTION_S, hands_off=REST_S, ramp=0.5,
                     settle_time=1.5, settle_damping=0.1, seed=seed)
-    ss = s.sensors
-    ss.mocap_rate, ss.ft_rate = 240.0, 1000.0
-    ss.pose_pos_sigma, ss.pose_rot_sigma_deg, ss.marker_sigma = 0.4e-3, 0.2, 0.4e-3
-    ss.input_force_sigma = ss.contact_force_sigma = 0.04
-    ss.input_torque_sigma = ss.contact_torque_sigma = 1.0e-3
-    ss.input_force_bias = [0.0, 0.0, 0.0]
-    ss.input_torque_bias = [0.0, 0.0, 0.0]
-    W = (rig["body.mass"] + rig["link.mass"]) * G
-    return Draw(name=f"longrest{seed:x}", index=None, set="longrest", rig=rig, params={**base, **rig},
-                sim=s.check(), meta={"archetype": "paper_rig_long_rest", "noise_level": 2.0, "pc_error_m": 0.0,
-                                     "seed": seed, "weight_N": W, "rejected": []})
+    return family.paper_rig_draw(f"longrest{seed:x}", "longrest", s, archetype="paper_rig_long_rest",
+                                 noise_level=2.0, seed=seed, sigmas=(0.4e-3, 0.2, 0.4e-3, 0.04, 1.0e-3))
 
 
 class _Sampling:
