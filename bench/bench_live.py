@@ -108,17 +108,6 @@ def target_commands(include_node: bool) -> dict[str, dict[str, Any]]:
     return out
 
 
-def vm_rss_kib(pid: int) -> int | None:
-    """VmRSS of a process in KiB (/proc/<pid>/status), None if it is gone."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    except OSError:
-        return None
-    return None
-
-
 def _nice(nice: int) -> list[str]:
     """Command prefix that runs a child at niceness ``nice`` (nice(1) execs: the pid is the program's)."""
     return ["nice", "-n", str(nice)] if nice else []
@@ -191,7 +180,7 @@ def run(*, quick: bool = False, include_node: bool | None = None, log_dir: Path 
                 raise RuntimeError(f"live_publisher.py failed (exit {rc.returncode})")
             result = json.loads(out_path.read_text())
             result["seconds"] = time.monotonic() - t0
-        result["rss_kib"] = {name: vm_rss_kib(p.pid) for name, p in procs.items()}
+        result["rss_kib"] = {name: common.vm_rss_kib(p.pid) for name, p in procs.items()}
         for name, p in procs.items():
             if p.poll() is not None:
                 logs[name].flush()

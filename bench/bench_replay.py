@@ -105,9 +105,9 @@ def _failed(p: subprocess.CompletedProcess[str]) -> str:
     return f"exit {p.returncode}: {(p.stderr.strip().splitlines() or [''])[-1]}"
 
 
-def whole_command(bag: Path, pfile: Path, wrench_topic: str, *, repeats: int = 2) -> dict[str, Any]:
-    """The whole command vs reading every message of the bag, best of ``repeats`` each (alternating)."""
-    args: list[str | Path] = [bag, "--params", pfile, "--no-baseline", "--quiet", "--no-progress"]
+def _alternating(bag: Path, wrench_topic: str, args: list[Any], shown: list[str], *, repeats: int,
+                 target: float) -> dict[str, Any]:
+    """The replay command ``args`` vs reading every message of ``bag``, alternating, best of ``repeats`` each."""
     cmd_s: list[float] = []
     cpu_s: list[float] = []
     read_s: list[float] = []
@@ -121,13 +121,22 @@ def whole_command(bag: Path, pfile: Path, wrench_topic: str, *, repeats: int = 2
         cmd_s.append(s)
         cpu_s.append(_CPU[-1])
     out: dict[str, Any] = {
-        "bag": bag.name, "command": " ".join(["python", *CLI[1:], *map(str, args)]), "command_cpu_s": cpu_s,
+        "bag": bag.name, "command": " ".join(shown), "command_cpu_s": cpu_s,
         "messages_all_topics": n_msgs, "wrenches": n_w, "command_s": cmd_s, "read_all_s": read_s,
         "command_wrenches_per_s": n_w / min(cmd_s), "read_all_wrenches_per_s": n_w / min(read_s),
     }
     out["ratio"] = out["command_wrenches_per_s"] / out["read_all_wrenches_per_s"]
-    out["target_ratio"] = T_WHOLE_COMMAND_RATIO
-    out["meets_target"] = out["ratio"] >= T_WHOLE_COMMAND_RATIO
+    out["target_ratio"] = target
+    return out
+
+
+def whole_command(bag: Path, pfile: Path, wrench_topic: str, *, repeats: int = 2) -> dict[str, Any]:
+    """The whole command vs reading every message of the bag, best of ``repeats`` each (alternating)."""
+    args: list[str | Path] = [bag, "--params", pfile, "--no-baseline", "--quiet", "--no-progress"]
+    out = _alternating(bag, wrench_topic, args, ["python", *CLI[1:], *map(str, args)], repeats=repeats,
+                       target=T_WHOLE_COMMAND_RATIO)
+    if "error" not in out:
+        out["meets_target"] = out["ratio"] >= T_WHOLE_COMMAND_RATIO
     return out
 
 
@@ -163,26 +172,8 @@ def demo(*, repeats: int = 2) -> dict[str, Any]:
         pfile = args[args.index("--params") + 1] if "--params" in args else None
         wrench_topic = role_topics(load_params_file(common.ROOT / pfile) if pfile
                                    else common.load_flat_params())["input_wrench"]
-        cmd_s: list[float] = []
-        cpu_s: list[float] = []
-        read_s: list[float] = []
-        n_msgs = n_w = 0
-        for _ in range(repeats):
-            s, n_msgs, n_w = read_all(bag, wrench_topic)
-            read_s.append(s)
-            s, p = _command(args)
-            if p.returncode != 0:
-                return {"bag": bag.name, "error": _failed(p)}
-            cmd_s.append(s)
-            cpu_s.append(_CPU[-1])
         shown = ["python", *CLI[1:], *(a.replace(tmp, "$TMP") for a in args)]
-    out: dict[str, Any] = {"bag": bag.name, "command": " ".join(shown), "command_cpu_s": cpu_s,
-                           "messages_all_topics": n_msgs,
-                           "wrenches": n_w, "command_s": cmd_s, "read_all_s": read_s,
-                           "command_wrenches_per_s": n_w / min(cmd_s), "read_all_wrenches_per_s": n_w / min(read_s)}
-    out["ratio"] = out["command_wrenches_per_s"] / out["read_all_wrenches_per_s"]
-    out["target_ratio"] = T_DEMO_RATIO
-    return out
+        return _alternating(bag, wrench_topic, list(args), shown, repeats=repeats, target=T_DEMO_RATIO)
 
 
 def _floats(x: Any) -> list[float]:

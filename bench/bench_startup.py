@@ -42,16 +42,6 @@ T_COLD_S = 60.0
 _STAMP = re.compile(r"\[(\d+\.\d+)\]")
 
 
-def _vm_rss_kib(pid: int) -> int | None:
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1])
-    except OSError:
-        return None
-    return None
-
-
 def time_to_ready(cmd: list[str], marker: str, *, env: dict[str, str] | None = None,
                   timeout: float = 300.0) -> dict[str, Any]:
     """Start ``cmd``; seconds from just before Popen to the log line containing ``marker``; VmRSS then."""
@@ -71,7 +61,7 @@ def time_to_ready(cmd: list[str], marker: str, *, env: dict[str, str] | None = N
                 m = _STAMP.search(line)
                 out["seconds"] = float(m.group(1)) - t0_wall if m else t_read
                 out["seconds_read"] = t_read
-                out["rss_kib"] = _vm_rss_kib(p.pid)
+                out["rss_kib"] = common.vm_rss_kib(p.pid)
                 try:  # CPU of the process until then: start-up's own cost, less sensitive to the machine's load
                     out["cpu_s"] = common.cpu_ticks(p.pid) / common.CLK_TCK
                 except OSError:

@@ -134,3 +134,14 @@ def rest_scene(params: dict[str, Any] | None = None) -> RestScene:
         torque=(0.0, 0.0, 0.0),
         expected_lam_z=-(float(p["body.mass"]) + float(p["link.mass"])) * g,
     )
+
+
+def vm_rss_kib(pid: int) -> int | None:
+    """VmRSS of a process in KiB (/proc/<pid>/status), None if it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
