@@ -300,26 +300,17 @@ def table(res: dict[str, Any]) -> str:
             L.append(f"   run_replay (estimator path):     {rp['replay_samples_per_s']:9.0f} samples/s "
                      f"({rp['estimates']}/{rp['inputs']} estimates); ratio {rp['ratio']:.2f}; "
                      f"estimator adds {rp['estimator_us_per_sample']:.0f} µs/sample")
-            wc = rp.get("whole_command")
-            if wc and "error" not in wc:
-                L.append(f"   whole command ({wc['command']}): {wc['command_wrenches_per_s']:.0f} wrenches/s, best of "
-                         f"{', '.join(f'{x:.2f}' for x in wc['command_s'])} s (CPU "
-                         f"{', '.join(f'{x:.1f}' for x in wc.get('command_cpu_s', []))} s); "
-                         f"rosbags reading every message "
-                         f"({wc['messages_all_topics']}) {wc['read_all_wrenches_per_s']:.0f} wrenches/s; "
-                         f"ratio {wc['ratio']:.3f}")
-            elif wc:
-                L.append(f"   whole command: {wc['error']}")
-            dm = rp.get("demo")
-            if dm and "error" not in dm:
-                L.append(f"   make demo's replay ({dm['command']}): {dm['command_wrenches_per_s']:.0f} wrenches/s, "
-                         f"best of {', '.join(f'{x:.2f}' for x in dm['command_s'])} s (CPU "
-                         f"{', '.join(f'{x:.1f}' for x in dm.get('command_cpu_s', []))} s); "
-                         f"rosbags reading every message "
-                         f"({dm['messages_all_topics']}) {dm['read_all_wrenches_per_s']:.0f} wrenches/s; "
-                         f"ratio {dm['ratio']:.3f}")
-            elif dm:
-                L.append(f"   make demo's replay: {dm['error']}")
+            for label, key in (("whole command", "whole_command"), ("make demo's replay", "demo")):
+                c = rp.get(key)  # the same record (bench_replay._alternating)
+                if c and "error" not in c:
+                    L.append(f"   {label} ({c['command']}): {c['command_wrenches_per_s']:.0f} wrenches/s, best of "
+                             f"{', '.join(f'{x:.2f}' for x in c['command_s'])} s (CPU "
+                             f"{', '.join(f'{x:.1f}' for x in c.get('command_cpu_s', []))} s); "
+                             f"rosbags reading every message "
+                             f"({c['messages_all_topics']}) {c['read_all_wrenches_per_s']:.0f} wrenches/s; "
+                             f"ratio {c['ratio']:.3f}")
+                elif c:
+                    L.append(f"   {label}: {c['error']}")
             mb = rp.get("multi_bag")
             if mb and "error" not in mb:
                 L.append(f"   {len(mb['bags'])} bags: --jobs 1 {mb['jobs1_s']:.1f} s, --jobs 2 {mb['jobs2_s']:.1f} s "
