@@ -35,7 +35,7 @@ import math
 
 from numba import types
 
-from flexmanip_estimator.estimation.kernel.jit import f8_1, f8_2, i8, i8_1, i8_2, kernel
+from flexmanip_estimator.estimation.kernel.jit import f8, f8_1, f8_2, i8, i8_1, i8_2, kernel
 from flexmanip_estimator.estimation.kernel.layout import (
     CF_FG_K,
     CF_FG_RANGE,
@@ -121,6 +121,21 @@ def sm_reset(F, I, NTF, NTI):
     I[I_FG_DIFFRUN] = 0
     I[I_FG_STALE] = 0
     I[I_FG_HELD] = 0
+
+
+@kernel(types.void(f8_1, i8, f8, f8, f8))
+def sm_start(F, i, z, v, r):
+    """Channel ``i`` starts afresh at ``z`` with rate ``v``.
+
+    Its variance is the measured noise ``r``, the rate's as if 50 ms of process noise (the rate is unknown): at a
+    start or gap, a confirmed step, the sensor back after a long fault.
+    """
+    F[F_SM_X + i] = z
+    F[F_SM_V + i] = v
+    F[F_SM_P00 + i] = r
+    F[F_SM_P01 + i] = 0.0
+    F[F_SM_P11 + i] = F[F_SM_Q + i] * 0.05
+    F[F_SM_OUT + i] = z
 
 
 @kernel(i8(f8_1, i8_1, f8_1, i8_1, f8_1))
@@ -214,12 +229,7 @@ def sm_update(F, I, NTF, NTI, CF, CI, t, z, raw):
         nt_update(NTF, NTI, NT_FT, t, z, 0)
     if restart:
         for i in range(6):
-            F[F_SM_X + i] = z[i]
-            F[F_SM_V + i] = 0.0
-            F[F_SM_P00 + i] = NTF[NT_FT, NT_VAR + i]
-            F[F_SM_P01 + i] = 0.0
-            F[F_SM_P11 + i] = F[F_SM_Q + i] * 0.05  # rate unknown: as if 50 ms of process noise
-            F[F_SM_OUT + i] = z[i]
+            sm_start(F, i, z[i], 0.0, NTF[NT_FT, NT_VAR + i])
             I[I_FG_RUN_T + i] = 0
             I[I_FG_RUN_N + i] = 0
             I[I_FG_RUN_S + i] = 0
@@ -251,12 +261,7 @@ def sm_update(F, I, NTF, NTI, CF, CI, t, z, raw):
             if run >= CI[CI_FG_BURST]:
                 if I[I_FG_RUN_S + i] == 0:
                     # a spike run this long is a real change: restart the channel at the newest sample
-                    F[F_SM_X + i] = z[i]
-                    F[F_SM_V + i] = (z[i] - F[F_FG_Z0 + i]) / (run * 1e-9) if run > 0 else 0.0
-                    F[F_SM_P00 + i] = r
-                    F[F_SM_P01 + i] = 0.0
-                    F[F_SM_P11 + i] = q * 0.05
-                    F[F_SM_OUT + i] = z[i]
+                    sm_start(F, i, z[i], (z[i] - F[F_FG_Z0 + i]) / (run * 1e-9) if run > 0 else 0.0, r)
                     I[I_FC_STEPS] += 1
                     I[I_FG_RUN_T + i] = 0
                     I[I_FG_RUN_N + i] = 0
@@ -274,12 +279,7 @@ def sm_update(F, I, NTF, NTI, CF, CI, t, z, raw):
             long_structural = I[I_FG_RUN_S + i] == 1 and t_prev - I[I_FG_RUN_T + i] >= CI[CI_FG_BURST]
             fg_close(I, i, t_prev)
             if long_structural:
-                F[F_SM_X + i] = z[i]
-                F[F_SM_V + i] = 0.0
-                F[F_SM_P00 + i] = r
-                F[F_SM_P01 + i] = 0.0
-                F[F_SM_P11 + i] = q * 0.05
-                F[F_SM_OUT + i] = z[i]
+                sm_start(F, i, z[i], 0.0, r)
                 continue
         # update
         s = p00 + r
