@@ -317,16 +317,23 @@ def _publisher(tag: str, stamps: Path):
 def test_publisher_killed_and_back(reliable, tmp_path):
     """SIGKILL the publishing process mid-stream; a new one starts 1 s later: estimates resume."""
     node, player = reliable
-    a, _ = _publisher("a", tmp_path / "a.stamps")
+    a, first_a = _publisher("a", tmp_path / "a.stamps")
     try:
         assert wait_for(lambda: player.estimates_after(time.monotonic() - 0.2), 10.0), node.text()
         time.sleep(0.5)
     finally:
         a.send_signal(signal.SIGKILL)
         a.wait(5.0)
-    t_kill = time.monotonic()
     time.sleep(1.0)
-    assert not player.estimates_after(t_kill + 0.3), "estimates without input"
+    # Without input, no estimate: none for a wrench the killed publisher did not send. (Not "none arrives 0.3 s
+    # after the kill": beside a busy process the node still drained a queued wrench 0.97 s after it.) The log is
+    # written just after each publish, so the one wrench sent as the kill came may be missing from it.
+    sent = {int(x) for x in (tmp_path / "a.stamps").read_text().split()}
+    est_a = [e[0] for e in player.estimates_after(0.0) if e[0] >= first_a]  # the estimates of publisher a's wrenches
+    unsent = [st for st in est_a if st not in sent]
+    assert len(est_a) == len(set(est_a)), "an estimate published twice"
+    assert len(unsent) <= 1 and all(st > max(sent) for st in unsent), (
+        f"estimates without input: {unsent[:3]} (last sent stamp {max(sent)})")
     b, first_ns = _publisher("b", tmp_path / "b.stamps")
     t_back = time.monotonic()
     try:
