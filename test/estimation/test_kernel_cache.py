@@ -166,3 +166,74 @@ def test_readonly_install_starts_on_the_fallback_cache(readonly_prefix: Path, tm
     assert report["estimates"] > 1000, report  # 2 s of the bag's 1 kHz F/T, minus the warm-up
     # nothing was written into the prefix (it cannot be) nor beside the fallback's hash folder
     assert sorted(p.name for p in fallback.parent.iterdir()) == [fallback.name]
+
+
+# ---------------------------------------------------------------- a complete cache loads only the entry points
+_PROBE = r"""
+import json, sys
+from flexmanip_estimator.estimation.kernel import jit
+info = jit.load_info()
+if len(sys.argv) > 1:  # a short replay: every kernel Python calls on the way must be an entry point
+    from flexmanip_estimator.params import load_params_file
+    from flexmanip_estimator.replay.run import run_replay
+    res = run_replay(sys.argv[1], load_params_file(sys.argv[1] + ".params.yaml"), until_s=0.5, baseline=True,
+                     tare_window_s=0.0)
+    n = len(res.tracks["model"].finish().stamps)
+else:
+    n = 0
+print(json.dumps({"lazy": jit.LAZY, "loaded": info.kernels, "warm": info.warm, "deferred": len(jit.DEFERRED),
+                  "called": [d.py_func.__name__ for d in jit.DEFERRED if d.signatures], "estimates": n,
+                  "complete": (info.cache_dir / jit.COMPLETE).is_file()}))
+"""
+
+
+def _probe(cache_base: Path, *args: str) -> dict:
+    env = {**os.environ, "FLEXMANIP_NUMBA_CACHE": str(cache_base), "PYTHONPATH": str(REPO)}
+    p = _run([sys.executable, "-c", _PROBE, *args], env=env, cwd=str(REPO), timeout=600)
+    assert p.returncode == 0, p.stdout + p.stderr
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+@pytest.fixture
+def cache_copy(tmp_path: Path) -> Path:
+    """A copy of this tree's warm, complete cache under a fresh base (returned: the copy's hash folder)."""
+    info = jit.load_info()
+    assert info.cache_dir is not None and info.warm
+    dst = tmp_path / "base" / info.cache_dir.name
+    shutil.copytree(info.cache_dir, dst)
+    (dst / jit.COMPLETE).write_text("test\n")
+    return dst
+
+
+@pytest.mark.skipif(jit.DISABLED, reason="NUMBA_DISABLE_JIT: no kernels")
+@pytest.mark.skipif(not (BAG / "metadata.yaml").is_file(), reason="no bundled bag bags/gentle")
+def test_a_complete_cache_loads_only_the_entry_points(cache_copy: Path) -> None:
+    """A replay loads the ~15 entry points and never calls another kernel from Python (they are in them)."""
+    out = _probe(cache_copy.parent, str(BAG))
+    assert out["lazy"] and out["warm"] and out["complete"], out
+    assert out["loaded"] == sum(map(len, jit.ENTRY_POINTS.values())), out
+    assert out["deferred"] > 2 * out["loaded"], out
+    assert out["called"] == [], f"kernels called from Python that are no entry points: {out['called']}"
+    assert out["estimates"] > 300, out  # 0.5 s of 1 kHz F/T, minus the warm-up
+
+
+@pytest.mark.skipif(jit.DISABLED, reason="NUMBA_DISABLE_JIT: no kernels")
+def test_an_entry_point_missing_from_a_complete_cache_clears_the_stamp(cache_copy: Path) -> None:
+    """The next start then compiles every kernel from its signature (and stamps the cache again)."""
+    index = list(cache_copy.glob("filter.sigma-*.nbi"))
+    assert len(index) == 1, sorted(p.name for p in cache_copy.iterdir())[:20]
+    index[0].unlink()
+    out = _probe(cache_copy.parent)
+    assert out["lazy"] and not out["warm"] and not out["complete"], out
+
+
+def test_deferred_kernels_keep_their_signature() -> None:
+    """A kernel loaded on its first direct call takes its signature's types and refuses others (like the rest)."""
+    from flexmanip_estimator.estimation.kernel import so3
+
+    assert len(so3.so3_exp(0.1, 0.2, 0.3)) == 9
+    assert len(so3.so3_exp(1, 0, 0)) == 9  # ints convert to the declared float64, as for any kernel
+    if not jit.DISABLED:
+        assert len(so3.so3_exp.signatures) == 1, so3.so3_exp.signatures  # no int specialisation compiled
+        with pytest.raises(TypeError):
+            so3.so3_exp("a", 0.2, 0.3)

@@ -20,6 +20,15 @@ or unwritable. When none can be written the kernels are compiled at every start 
 None). :func:`load_info` says how the kernels were loaded (the node logs it; ``python -m
 flexmanip_estimator.estimation.kernel --warm`` fills the cache once before tests and parallel replays).
 
+Start-up loads only the entry points (:data:`ENTRY_POINTS`, the kernels Python calls): a cached kernel's
+machine code already contains every kernel it calls, so once the cache is complete (the stamp file
+:data:`COMPLETE`, written by :func:`load_info` after a start that compiled or loaded every kernel from its
+signature) the other kernels are left uncompiled numba dispatchers, loaded from the cache only if Python
+calls one (the tests do). Loading all ~90 took ~1.1 s at every start (node, replay, each ``--jobs`` worker,
+each node a test starts); the ~15 entry points take a fraction of it. Without the stamp (a cold or a new
+cache) every kernel is compiled from its explicit signature first, as callers must see them; a start that
+finds an entry point missing from a stamped cache removes the stamp, so the next start compiles in full.
+
 ``NUMBA_DISABLE_JIT=1`` runs the kernels as plain Python (debugging, coverage): slow, same results.
 """
 
@@ -123,6 +132,20 @@ def _choose_cache_dir(key: str) -> Path | None:
 
 SOURCE_HASH = source_hash()
 CACHE_DIR: Path | None = None if DISABLED else _choose_cache_dir(SOURCE_HASH)
+#: the kernels Python calls (module -> names); every other kernel is only called from compiled kernels
+ENTRY_POINTS: dict[str, frozenset[str]] = {
+    "fusion": frozenset({"e_reset", "e_pose", "e_markers", "e_twist", "e_wrench", "sigmas"}),
+    "filter": frozenset({"sigma"}),
+    "model": frozenset({"interp_index", "dyn_coeffs", "dphi2_max", "dyn_axial", "kinematics", "solve_flat",
+                        "solve_many"}),
+}
+COMPLETE = ".complete"  # stamp in CACHE_DIR: every kernel of this hash is in the cache
+LAZY: bool = CACHE_DIR is not None and (CACHE_DIR / COMPLETE).is_file()
+
+
+def is_entry_point(fn: Callable[..., Any]) -> bool:
+    """``fn`` (a kernel's Python function) is called from Python: listed in :data:`ENTRY_POINTS`."""
+    return fn.__name__ in ENTRY_POINTS.get(fn.__module__.rpartition(".")[2], ())
 
 
 class KernelLocator(caching._CacheLocator):
@@ -168,13 +191,31 @@ if CACHE_DIR is not None:
     if KernelLocator not in _impl._locator_classes:
         _impl._locator_classes = [KernelLocator, *_impl._locator_classes]
 
-KERNELS: list[Any] = []  # every dispatcher, in decoration order
+KERNELS: list[Any] = []  # every dispatcher compiled or loaded at import, in decoration order
+DEFERRED: list[Any] = []  # the kernels left uncompiled at import (LAZY: not entry points)
 _seconds = [0.0]  # summed time of the decorations (compile or cache load)
+
+
+def _by_signature(d: Any, signature: Any) -> Callable[..., Any]:
+    """A deferred kernel's first direct call: its explicit signature (from the cache), then no compilation.
+
+    numba's dispatcher calls ``_compile_for_args`` when no compiled version matches and compilation is on,
+    and calls what it returns with the arguments: here the dispatcher again, now closed, so other
+    argument types raise TypeError exactly as for a kernel compiled at import.
+    """
+
+    def first_call(*args: Any, **kws: Any) -> Any:
+        d.compile(signature)
+        d.disable_compile()
+        return d.__call__
+
+    return first_call
 
 
 def kernel(signature: Any) -> Callable[[F], F]:
     """``@kernel(sig)``: numba.njit with an explicit signature, cached, no compilation after it.
 
+    With a complete cache (:data:`LAZY`) a kernel that is no entry point is not loaded (module doc).
     ``error_model="numpy"``: a division by zero gives inf/NaN instead of raising, the callers check
     finiteness where the Python reference raised (same outcome).
     """
@@ -182,11 +223,20 @@ def kernel(signature: Any) -> Callable[[F], F]:
     def deco(fn: F) -> F:
         if DISABLED:
             return fn
+        opts: dict[str, Any] = {"cache": CACHE_DIR is not None, "error_model": "numpy", "nogil": True}
+        d: Any
+        if LAZY and not is_entry_point(fn):
+            d = numba.njit(**opts)(fn)
+            d._compile_for_args = _by_signature(d, signature)  # a direct call from Python
+            DEFERRED.append(d)
+            return d
         t0 = time.perf_counter()
-        d = numba.njit(signature, cache=CACHE_DIR is not None, error_model="numpy", nogil=True)(fn)
+        d = numba.njit(signature, **opts)(fn)
         d.disable_compile()
         _seconds[0] += time.perf_counter() - t0
         KERNELS.append(d)
+        if LAZY and sum(d.stats.cache_misses.values()):  # an entry point missing: compile all next time
+            (CACHE_DIR / COMPLETE).unlink(missing_ok=True)  # type: ignore[operator]
         return d
 
     return deco
@@ -227,6 +277,11 @@ def load_info() -> LoadInfo:
         importlib.import_module(f"{__package__}.{m}")
     hits = sum(sum(d.stats.cache_hits.values()) for d in KERNELS)
     misses = sum(sum(d.stats.cache_misses.values()) for d in KERNELS)
+    if CACHE_DIR is not None and not LAZY:  # every kernel compiled or loaded by its signature: complete
+        try:
+            (CACHE_DIR / COMPLETE).write_text(f"{len(KERNELS)} kernels\n")
+        except OSError:
+            pass
     return LoadInfo(len(KERNELS), _seconds[0], hits, misses, CACHE_DIR)
 
 
