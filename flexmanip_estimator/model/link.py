@@ -54,6 +54,7 @@ from numpy.typing import ArrayLike
 from flexmanip_estimator.estimation.kernel import model as kernel
 from flexmanip_estimator.estimation.kernel.model_data import model_arrays
 from flexmanip_estimator.model.errors import ModelError
+from flexmanip_estimator.model.table_cache import cached_table
 from flexmanip_estimator.rig import RigParams
 
 MODE_SHAPES: tuple[str, ...] = ("clamped_free", "cubic", "tensioned")
@@ -235,7 +236,7 @@ class LinkModel:
             key = (self.length, self.ei, self.hanging_tension, tuple(self.arclengths.tolist()))
             table = _TABLE_CACHE.get(key)
             if table is None:
-                table = np.array([self._coeff_vector(float(t)) for t in grid])
+                table = cached_table("coeffs", key, lambda: np.array([self._coeff_vector(float(t)) for t in grid]))
                 table.setflags(write=False)
                 _TABLE_CACHE[key] = table
             self._tgrid = grid
@@ -246,7 +247,7 @@ class LinkModel:
                 akey = (*key, "axial", _XA.size)
                 atab = _TABLE_CACHE.get(akey)
                 if atab is None:
-                    atab = np.array([self._axial_vector(float(t)) for t in grid])
+                    atab = cached_table("axial", akey, lambda: np.array([self._axial_vector(float(t)) for t in grid]))
                     atab.setflags(write=False)
                     _TABLE_CACHE[akey] = atab
                 self._ax_table = atab  # (nT, 1 + (1 + n) N): [dphi2_max, dphi2 rows...]
