@@ -16,12 +16,21 @@ demo:
 	@$(WARM)
 	$(PY) -m flexmanip_estimator.replay.cli $(BAG) --params $(PARAMS) --json out/demo.json --plot out/demo.png
 
+# pytest in two runs: the folders whose tests only compute (no live ROS node, no timing) run on PYTEST_WORKERS
+# processes (pytest-xdist, one test file per worker at a time); the folders with live nodes, players and bag
+# replays through a node run alone afterwards, so they never share the machine with the suite itself.
+# test/package/test_readme.py checks that every test folder is in exactly one of the two lists.
+TESTS_PARALLEL := test/model test/estimation test/baselines test/sim test/validation
+TESTS_SERIAL := test/ros test/replay test/package
+PYTEST_WORKERS ?= 2
+
 test:
 	@scripts/setup.sh test
 	$(PY) -m ruff check .
 	$(PY) -m mypy
 	@$(WARM)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile $(TESTS_PARALLEL)
+	$(PY) -m pytest -q $(TESTS_SERIAL)
 
 bench:
 	@scripts/setup.sh test
