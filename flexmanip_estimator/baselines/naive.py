@@ -121,12 +121,18 @@ class NaiveEstimator:
         self.world_frame = str(config.get("frames.world", "world"))
         self.R_s = _quat_to_matrix(rig.input_ft_quat)
         self.p_s = np.asarray(rig.input_ft_position, dtype=float)
+        self._R_s_f = tuple(map(tuple, self.R_s.tolist()))  # the same as floats for on_wrench
+        self._p_s_f = tuple(self.p_s.tolist())
+        self._g_f = tuple(self.g.tolist())
         self._samples: deque[tuple[int, np.ndarray]] = deque()  # (stamp, world position or velocity)
         self._R: np.ndarray | None = None
         self._pose_ns: int | None = None
         self._twist_ns: int | None = None
         self._accel: np.ndarray | None = None
         self._bias = np.zeros(6)
+        self._bias_f: tuple[float, ...] = (0.0,) * 6
+        self._R_f: tuple = ()
+        self._accel_f: tuple = ()
         self._tare: _Tare | None = None
         self.counters: dict[str, int] = {"accepted": 0, **dict.fromkeys(REASONS, 0)}
 
@@ -143,6 +149,7 @@ class NaiveEstimator:
         if self._pose_ns is not None and stamp_ns <= self._pose_ns:
             return None
         self._R = _quat_to_matrix(q)
+        self._R_f = tuple(map(tuple, self._R.tolist()))
         self._pose_ns = int(stamp_ns)
         if self.source == "pose":
             self._push(int(stamp_ns), p)
@@ -188,28 +195,35 @@ class NaiveEstimator:
     def on_wrench(self, stamp_ns: int, frame_id: str, force: ArrayLike, torque: ArrayLike) -> NaiveEstimate | Rejection:
         """One input F/T sample -> λ (world) or a rejection."""
         stamp_ns = int(stamp_ns)
-        raw = np.concatenate((np.asarray(force, dtype=float), np.asarray(torque, dtype=float)))
-        if not np.isfinite(raw).all():
+        # Python floats, not 3-vector numpy calls: this runs at the F/T rate beside the estimator (the replay)
+        fx, fy, fz = (float(v) for v in force)
+        mx, my, mz = (float(v) for v in torque)
+        if not all(map(math.isfinite, (fx, fy, fz, mx, my, mz))):
             return self._reject(stamp_ns, Reason.BAD_INPUT, "wrench not finite")
         t = self._tare
         if t is not None:
             if t.start_ns is None:
                 t.start_ns = stamp_ns
             if stamp_ns < t.start_ns + t.window_ns:
-                t.sum += raw
+                t.sum += np.array((fx, fy, fz, mx, my, mz))
                 t.n += 1
             else:
                 if t.n:
                     self._bias = t.sum / t.n
+                    self._bias_f = tuple(self._bias.tolist())
                 self._tare = None
-        w = raw - self._bias
-        F_b = self.R_s @ w[:3]
-        M_b = self.R_s @ w[3:]
-        r = self.p_s
-        tau = np.array([F_b[0], F_b[1], F_b[2],  # M_b + r x F_b (np.cross is slow for one 3-vector)
-                        M_b[0] + r[1] * F_b[2] - r[2] * F_b[1],
-                        M_b[1] + r[2] * F_b[0] - r[0] * F_b[2],
-                        M_b[2] + r[0] * F_b[1] - r[1] * F_b[0]])
+        b = self._bias_f
+        wx, wy, wz, vx, vy, vz = fx - b[0], fy - b[1], fz - b[2], mx - b[3], my - b[4], mz - b[5]
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = self._R_s_f
+        F0 = r00 * wx + r01 * wy + r02 * wz
+        F1 = r10 * wx + r11 * wy + r12 * wz
+        F2 = r20 * wx + r21 * wy + r22 * wz
+        M0 = r00 * vx + r01 * vy + r02 * vz
+        M1 = r10 * vx + r11 * vy + r12 * vz
+        M2 = r20 * vx + r21 * vy + r22 * vz
+        p0, p1, p2 = self._p_s_f
+        tau = np.array((F0, F1, F2,  # M_b + r x F_b
+                        M0 + p1 * F2 - p2 * F1, M1 + p2 * F0 - p0 * F2, M2 + p0 * F1 - p1 * F0))
         if self._R is None or self._pose_ns is None:
             return self._reject(stamp_ns, Reason.NO_POSE)
         if stamp_ns - self._pose_ns > self.max_age_ns:
@@ -221,7 +235,13 @@ class NaiveEstimator:
                 return self._reject(stamp_ns, Reason.STALE_TWIST)
         if self._accel is None:
             return self._reject(stamp_ns, Reason.TOO_FEW_SAMPLES, f"{len(self._samples)} mocap samples")
-        lam = self._R @ F_b + self.m * self.g - self.m * self._accel
+        (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = self._R_f
+        a0, a1, a2 = self._accel_f
+        m = self.m
+        g0, g1, g2 = self._g_f
+        lam = np.array((R00 * F0 + R01 * F1 + R02 * F2 + m * g0 - m * a0,
+                        R10 * F0 + R11 * F1 + R12 * F2 + m * g1 - m * a1,
+                        R20 * F0 + R21 * F1 + R22 * F2 + m * g2 - m * a2))
         self.counters["accepted"] += 1
         return NaiveEstimate(stamp_ns, lam, tau, self._accel.copy())
 
@@ -237,17 +257,24 @@ class NaiveEstimator:
 
     def _push(self, stamp_ns: int, x: np.ndarray) -> None:
         s = self._samples
-        s.append((stamp_ns, x.copy()))
-        while s and s[0][0] < stamp_ns - self.window_ns:
+        s.append((stamp_ns, x.tolist()))
+        lo = stamp_ns - self.window_ns
+        while s and s[0][0] < lo:
             s.popleft()
         if len(s) < self.order + 2:  # at least one more sample than coefficients
             self._accel = None
             return
-        ts = np.array([(k - stamp_ns) * 1e-9 for k, _ in s])
+        ts = (np.fromiter((k for k, _ in s), dtype=np.int64, count=len(s)) - stamp_ns) * 1e-9
         xs = np.array([v for _, v in s])
         scale = max(float(-ts[0]), 1e-6)
         V = np.vander(ts / scale, self.order + 1, increasing=True)  # columns 1, τ, τ², ...
-        coef, *_ = np.linalg.lstsq(V, xs, rcond=None)
+        # least squares by the normal equations: τ / scale in [-1, 0] keeps VᵀV well conditioned (~1e2 for
+        # order 2), and a 3 x 3 solve costs a third of lstsq's SVD at 240 Hz
+        try:
+            coef = np.linalg.solve(V.T @ V, V.T @ xs)
+        except np.linalg.LinAlgError:  # numerically coincident stamps: the minimum-norm fit
+            coef = np.linalg.lstsq(V, xs, rcond=None)[0]
         # derivative at the newest sample (τ = 0): k! c_k / scale^k, k = 2 (pose) or 1 (twist)
         k = 2 if self.source == "pose" else 1
         self._accel = (2.0 if k == 2 else 1.0) * coef[k] / scale**k
+        self._accel_f = tuple(self._accel.tolist())
