@@ -196,8 +196,8 @@ class NaiveEstimator:
         """One input F/T sample -> λ (world) or a rejection."""
         stamp_ns = int(stamp_ns)
         # Python floats, not 3-vector numpy calls: this runs at the F/T rate beside the estimator (the replay)
-        fx, fy, fz = (float(v) for v in force)
-        mx, my, mz = (float(v) for v in torque)
+        fx, fy, fz = np.asarray(force, dtype=float).reshape(3).tolist()
+        mx, my, mz = np.asarray(torque, dtype=float).reshape(3).tolist()
         if not all(map(math.isfinite, (fx, fy, fz, mx, my, mz))):
             return self._reject(stamp_ns, Reason.BAD_INPUT, "wrench not finite")
         t = self._tare
