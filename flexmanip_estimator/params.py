@@ -131,7 +131,16 @@ PARAMETERS: tuple[ParamSpec, ...] = (
        "exact (inextensibility of the assumed shape, u = int (sqrt(1 - q^2 phi'^2) - 1), our extension; "
        "better at large bending q/L)", choices=("second_order", "exact")),
     _p("link.mass", 0.0152, "float", "kg",
-       "mass of link + end-effector; its weight enters the model (0 reproduces the paper)", low=0.0),
+       "distributed mass of the link (the end-effector's is link.tip_mass; before link.inertia this was link + "
+       "end-effector, move an end-effector's share to link.tip_mass); its weight, and with link.inertia its "
+       "inertia, enter the model (0 reproduces the paper)", low=0.0),
+    _p("link.tip_mass", 0.0, "float", "kg",
+       "point mass of the end-effector at the link's tip; its weight, and with link.inertia its inertia, "
+       "enter the model", low=0.0),
+    _p("link.inertia", False, "bool", "",
+       "true: the kinetic energy of the link's distributed mass and of the tip mass enters the equations of "
+       "motion (mass-matrix coupling of body and link, velocity-product terms; our extension, docs/model.md); "
+       "false: their weight only, as in the paper's massless-link model"),
     # --- contact point ----------------------------------------------------
     _p("contact_point.auto", False, "bool", "", "true: P_C is the mean tip marker over the first auto_samples"),
     _p("contact_point.position", [0.0, 0.0, 0.307], "float[]", "m", "contact point P_C in world", length=3),

@@ -39,7 +39,9 @@ class RigParams:
         body_first_moment: (3,) S_r = m_r * r_com, kg m (S~_r of eq. 15 is its skew matrix).
         link_length: L_a, m.  link_diameter: m.  link_ei: EI, N m^2.
         link_mode_shape: name of the assumed first mode phi(s).
-        link_mass: link + end-effector mass, kg (0 reproduces the paper).
+        link_mass: the link's distributed mass, kg (0 reproduces the paper).
+        link_tip_mass: end-effector point mass at the tip, kg.
+        link_inertia: the link's and tip mass's kinetic energy in the model (our extension).
         gravity: (3,) g in world, m/s^2.
         contact_point: (3,) P_C in world, m (eq. 7); ignored while contact_point_auto.
         contact_point_auto, contact_point_auto_samples: see the contract.
@@ -66,6 +68,8 @@ class RigParams:
     input_ft_quat: np.ndarray
     marker_arclengths: np.ndarray
     link_axial_shortening: str = "second_order"
+    link_tip_mass: float = 0.0
+    link_inertia: bool = False
 
     @property
     def link_root(self) -> np.ndarray:
@@ -74,8 +78,8 @@ class RigParams:
 
     @property
     def total_mass(self) -> float:
-        """Body + link mass, kg."""
-        return self.body_mass + self.link_mass
+        """Body + link + tip mass, kg."""
+        return self.body_mass + self.link_mass + self.link_tip_mass
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any]) -> RigParams:
@@ -113,6 +117,8 @@ class RigParams:
             input_ft_quat=_ro(quat / norm, (4,)),
             marker_arclengths=_ro(arcs, (arcs.size,)),
             link_axial_shortening=str(p["link.axial_shortening"]),
+            link_tip_mass=float(p["link.tip_mass"]),
+            link_inertia=bool(p["link.inertia"]),
         )
 
     @classmethod

@@ -52,7 +52,7 @@ from numpy.typing import ArrayLike
 from flexmanip_estimator.estimation.kernel import model as kernel
 from flexmanip_estimator.estimation.kernel.model_data import model_arrays
 from flexmanip_estimator.model.errors import ModelError
-from flexmanip_estimator.model.link import LinkCoeffs, LinkModel
+from flexmanip_estimator.model.link import INERTIA_ORDER, LinkCoeffs, LinkModel, inertia_rule
 from flexmanip_estimator.model.rotations import skew
 from flexmanip_estimator.rig import RigParams
 
@@ -90,10 +90,13 @@ class ContactModel:
             load (our extension; False, or ``link.mass = 0``, reproduces the paper exactly).
         axial_shortening: ``second_order`` (the paper's eq. 5) or ``exact`` (our extension of eq. 5);
             None: ``rig.link_axial_shortening``.
+        inertia: the kinetic energy of the link's distributed mass and of the tip mass in M and N (our
+            extension, module doc "The link's inertia"); None: ``rig.link_inertia``. False (or both
+            masses 0) with no tip mass runs today's closed-form solve unchanged, bit for bit.
     """
 
     def __init__(self, rig: RigParams, *, mode_shape: str | None = None, link_weight: bool = True,
-                 axial_shortening: str | None = None) -> None:
+                 axial_shortening: str | None = None, inertia: bool | None = None) -> None:
         self.rig = rig
         self.link = LinkModel(rig, mode_shape, axial_shortening=axial_shortening)
         self.axial_exact = self.link.axial_exact
@@ -102,6 +105,10 @@ class ContactModel:
         self.S = np.array(rig.body_first_moment, dtype=float)
         self.I = np.array(rig.body_inertia, dtype=float)
         self.m_link = float(rig.link_mass) if self.link_weight else 0.0
+        self.m_tip = float(getattr(rig, "link_tip_mass", 0.0)) if self.link_weight else 0.0
+        self.inertia = bool(getattr(rig, "link_inertia", False) if inertia is None else inertia)
+        # the generic solve (kernel.model.core_inertia) where the closed form does not hold
+        self.generic = self.m_tip > 0.0 or (self.inertia and self.m_link > 0.0)
         self.g = np.array(rig.gravity, dtype=float)
         St = skew(self.S)
         M6 = np.zeros((6, 6))
@@ -115,11 +122,14 @@ class ContactModel:
         L = self.link.length
         self._z0 = self.link.root_z + L
         self._zb = self.link.root_z + 0.5 * L
-        # the kernels' constants, layout kernel.model.K_*: m, S, I, M6⁻¹, EI, m_link, g, z0, zb
-        self._K = np.array((
+        # the kernels' constants, layout kernel.model.K_*: m, S, I, M6⁻¹, EI, m_link, g, z0, zb, then the
+        # link's inertia (m_tip, flags, M6, the mass sections' rule) and core_inertia's scratch
+        xs, ws, As, pw = inertia_rule()
+        self._K = np.concatenate((np.array((
             self.m, *self.S.tolist(), *self.I.ravel().tolist(), *self.M6_inv.ravel().tolist(),
             self.link.ei, self.m_link, *self.g.tolist(), self._z0, self._zb,
-        ))
+            self.m_tip, 1.0 if self.inertia else 0.0, 1.0 if self.generic else 0.0, *M6.ravel().tolist(),
+        )), xs, ws, As.ravel(), pw, ws[:INERTIA_ORDER] / pw[0], np.zeros(kernel.SCR_SIZE)))
         self._kernel_arrays: tuple = model_arrays(self)  # M of the kernels (the link's tables and _K)
 
     # -- helpers ------------------------------------------------------------------------------
@@ -288,17 +298,59 @@ class ContactModel:
         M = np.zeros((8, 8))
         M[:6, :6] = self.M6
         N = np.zeros(8)
-        N[:3] = np.cross(w, p) - (self.m + ml) * gb
-        N[3:6] = np.cross(V, p) + np.cross(w, h) - np.cross(self.S, gb) - ml * np.cross(rbar, gb)
         q2 = float(q @ q)
-        drbar = self.link.mean_jacobian(co, q)
-        N[6:] = self.link.ei * (co.h1 + 2.0 * co.h2 * q2) * q - ml * (drbar.T @ gb)
+        if self.generic:  # the link's and tip's weight (eq. L3) and, with inertia, their inertia (eqs. L1, L2)
+            N[:3] = np.cross(w, p) - self.m * gb
+            N[3:6] = np.cross(V, p) + np.cross(w, h) - np.cross(self.S, gb)
+            N[6:] = self.link.ei * (co.h1 + 2.0 * co.h2 * q2) * q
+            dm, P, J, u1, u2 = self._elements(co, q)
+            sg = float(q @ qd)
+            for k in range(dm.size):
+                G = np.hstack([np.eye(3), -skew(P[k]), J[k]])
+                N -= dm[k] * (G.T @ gb)
+                if self.inertia:
+                    pd = J[k] @ qd
+                    bvec = np.cross(w, V) + np.cross(w, np.cross(w, P[k])) + 2.0 * np.cross(w, pd)
+                    bvec[2] += 2.0 * u1[k] * float(qd @ qd) + 4.0 * u2[k] * sg * sg  # J̇ (ȧ, ḃ)
+                    M += dm[k] * (G.T @ G)
+                    N += dm[k] * (G.T @ bvec)
+        else:
+            N[:3] = np.cross(w, p) - (self.m + ml) * gb
+            N[3:6] = np.cross(V, p) + np.cross(w, h) - np.cross(self.S, gb) - ml * np.cross(rbar, gb)
+            drbar = self.link.mean_jacobian(co, q)
+            N[6:] = self.link.ei * (co.h1 + 2.0 * co.h2 * q2) * q - ml * (drbar.T @ gb)
         Ab = np.hstack([np.eye(3), -skew(Re), H])
         A = R @ Ab
         F = A.T.copy()
         Bb = np.cross(w, V) + np.cross(w, np.cross(w, Re)) + 2.0 * np.cross(w, Red)
         Bb += self.link.tip_acceleration_bias(co, q, qd)  # [0, 0, -c (ȧ² + ḃ²)] (eq. 45c) or its exact form
         return M, N, F, A, R @ Bb
+
+    def _elements(self, co: LinkCoeffs, q: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The link's mass elements and the tip mass (eq. L5): dm (kg), p (·, 3) m, J = ∂p/∂(a, b) (·, 3, 2), u', u''.
+
+        The sections of :meth:`LinkModel.sections` carry m_l w_j, the last element the tip mass at R_e.
+        """
+        a, b = float(q[0]), float(q[1])
+        rho = a * a + b * b
+        s, wts, phi, u, u1, u2 = self.link.sections(co, rho)
+        if self.axial_exact:
+            _, c, c2 = self.link.tip_axial(co, rho)
+        else:
+            c, c2 = co.c_tip, 0.0
+        Re = self.link.tip_position(co, q)
+        n = s.size
+        dm = np.append(self.m_link * wts, self.m_tip)
+        U1 = np.append(u1, -0.5 * c)
+        U2 = np.append(u2, -0.25 * c2)
+        P = np.empty((n + 1, 3))
+        P[:n, 0], P[:n, 1], P[:n, 2] = phi * a, phi * b, self.link.root_z + s + u
+        P[n] = Re
+        phis = np.append(phi, 1.0)
+        J = np.zeros((n + 1, 3, 2))
+        J[:, 0, 0] = J[:, 1, 1] = phis
+        J[:, 2, 0], J[:, 2, 1] = 2.0 * a * U1, 2.0 * b * U1
+        return dm, P, J, U1, U2
 
     def constraint(
         self, R_o: ArrayLike, R: ArrayLike, ab: ArrayLike, P_C: ArrayLike | None = None, *,
@@ -309,11 +361,15 @@ class ContactModel:
         R = self._vec(R, (3, 3), "R")
         return R @ self.link.tip_position(self._co(tension), ab) + self._vec(R_o, (3,), "R_o") - np.asarray(pc, float)
 
-    def energy(
-        self, R_o: ArrayLike, R: ArrayLike, V: ArrayLike, omega: ArrayLike, ab: ArrayLike, *,
-        tension: float | None = None,
+    def energy(  # noqa: PLR0917
+        self, R_o: ArrayLike, R: ArrayLike, V: ArrayLike, omega: ArrayLike, ab: ArrayLike,
+        ab_dot: ArrayLike | None = None, *, tension: float | None = None,
     ) -> tuple[float, float]:
-        """(T, U) in J: kinetic energy eq. (15) and potential U_E + U_G (+ link weight) eqs. (16)-(18)."""
+        """(T, U) in J: kinetic energy eq. (15) and potential U_E + U_G (+ link weight) eqs. (16)-(18).
+
+        With the link's inertia (``inertia``), T adds ½ ∫ |V + ω×p + ṗ|² dm over the link's sections and
+        the tip mass (eq. L0), which needs ``ab_dot`` (m/s); the weight is then that of the same elements.
+        """
         R_o = self._vec(R_o, (3,), "R_o")
         R = self._vec(R, (3, 3), "R")
         V = self._vec(V, (3,), "V")
@@ -324,5 +380,15 @@ class ContactModel:
         q2 = float(q @ q)
         UE = 0.5 * self.link.ei * (co.h1 * q2 + co.h2 * q2 * q2)
         UG = -self.m * float(self.g @ R_o) - float(self.g @ (R @ self.S))
-        UL = -self.m_link * float(self.g @ (R_o + R @ self.link.mean_position(co, q)))
+        if not self.generic:
+            UL = -self.m_link * float(self.g @ (R_o + R @ self.link.mean_position(co, q)))
+            return T, UE + UG + UL
+        qd = None if ab_dot is None else self._vec(ab_dot, (2,), "ab_dot")
+        dm, P, J, _, _ = self._elements(co, q)
+        UL = -float(dm @ (P @ (R.T @ self.g))) - float(dm.sum()) * float(self.g @ R_o)
+        if self.inertia:
+            if qd is None:
+                raise ModelError("energy() with link inertia needs ab_dot")
+            vel = V[None, :] + np.cross(w[None, :], P) + J @ qd  # each element's velocity, body axes (eq. L0)
+            T += 0.5 * float(dm @ np.einsum("ij,ij->i", vel, vel))
         return T, UE + UG + UL

@@ -65,6 +65,11 @@ BETA_L: float = 1.8751040687119611  # first root of 1 + cos x cosh x = 0
 SERIES_KAPPA: float = 1.0  # kL at and below which the tensioned shape uses its power series
 TENSION_GRID_FACTOR: float = 32.0  # the tension table spans [0, 32 × total weight]
 TENSION_GRID_POINTS: int = 1024
+# the link's sections for its kinetic energy (link.inertia, our extension): composite Gauss-Legendre on
+# [0, 1], panels graded towards the clamp (the tensioned shape's boundary layer, width sqrt(EI/T))
+INERTIA_EDGES: tuple[float, ...] = (0.0, 1.0 / 64.0, 1.0 / 16.0, 0.25, 0.5, 0.75, 1.0)
+INERTIA_ORDER: int = 6  # Gauss points per panel
+INERTIA_NODES: int = (len(INERTIA_EDGES) - 1) * INERTIA_ORDER
 
 
 @dataclass(frozen=True)
@@ -84,6 +89,9 @@ class LinkCoeffs:
         dphi2: (1 + n, N) φ'² (1/m²) at the nodes of the exact-shortening rule: row 0 on [0, L_a],
             row 1 + i on [0, s_i]; None unless the LinkModel uses ``axial_shortening="exact"``.
         dphi2_max: max over [0, L_a] of φ'² (1/m²) (NaN with ``dphi2`` None); ρ dphi2_max < 1 is required.
+        sec_phi, sec_dphi2, sec_c: (N_s,) φ, φ'² (1/m²) and C(s) = ∫0^s φ'² (1/m, by the sections' own
+            cumulative rule) at the link's mass sections s_j = L_a x_j (:func:`inertia_rule`; the
+            link's kinetic energy, our extension).
     """
 
     c_tip: float
@@ -97,6 +105,9 @@ class LinkCoeffs:
     phi_tip: float = 1.0
     dphi2: np.ndarray | None = None
     dphi2_max: float = math.nan
+    sec_phi: np.ndarray | None = None
+    sec_dphi2: np.ndarray | None = None
+    sec_c: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -188,8 +199,33 @@ def _axial_rule(levels: int = AXIAL_RULE_LEVELS, tip_levels: int = AXIAL_RULE_TI
     return x, w
 
 
+def inertia_rule() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The link's mass sections on [0, 1] (its kinetic energy, our extension): (x, w, A, widths).
+
+    x, w (N_s,): composite Gauss-Legendre nodes and weights (panels :data:`INERTIA_EDGES`,
+    :data:`INERTIA_ORDER` points each; Σ w = 1). A (order, order): the cumulative rule on the reference
+    panel [0, 1], ∫0^{x_j} f ≈ Σ_k A_jk f(x_k) (the Lagrange interpolant through the panel's nodes,
+    integrated), so the axial shortening f_s(ρ) = ∫0^s (...) is known at every section from the integrands at
+    the sections themselves. widths (panels,).
+    """
+    order = INERTIA_ORDER
+    t, wg = np.polynomial.legendre.leggauss(order)
+    V = np.polynomial.legendre.legvander(t, order - 1)  # V[j, n] = P_n(t_j)
+    coef = np.linalg.inv(V)  # column k: Legendre coefficients of the Lagrange basis ℓ_k
+    A = np.empty((order, order))
+    for k in range(order):
+        ci = np.polynomial.legendre.legint(coef[:, k], lbnd=-1.0)
+        A[:, k] = 0.5 * np.polynomial.legendre.legval(t, ci)  # dx = dt / 2 on [0, 1]
+    edges = np.array(INERTIA_EDGES)
+    widths = np.diff(edges)
+    x = (edges[:-1, None] + widths[:, None] * 0.5 * (t[None, :] + 1.0)).ravel()
+    w = (widths[:, None] * 0.5 * wg[None, :]).ravel()
+    return x, w, A, widths
+
+
 _XQ, _WQ = _graded_rule()
 _XA, _WA = _axial_rule()
+_XS, _WS, _AS, _PW = inertia_rule()
 # tension tables are pure functions of (L, EI, hanging weight, marker arclengths): built once per process
 _TABLE_CACHE: dict[tuple, np.ndarray] = {}
 
@@ -296,7 +332,17 @@ class LinkModel:
         phi_m = self.shape(si, tension)[0]
         d1m = self.shape(si[:, None] * _XQ[None, :], tension)[1]
         c_m = si * ((d1m * d1m) @ _WQ)
-        return np.concatenate(([c_tip, h1, h2, phi_mean, c_mean], phi_m, c_m))
+        phs, d1s, _ = self.shape(L * _XS, tension)  # the mass sections (link.inertia)
+        ds = d1s * d1s
+        return np.concatenate(([c_tip, h1, h2, phi_mean, c_mean], phi_m, c_m, phs, ds, self._cumulative(ds)))
+
+    def _cumulative(self, h: np.ndarray) -> np.ndarray:
+        """∫0^{s_j} h (N_s,) at the mass sections from h at the sections (:func:`inertia_rule`), units of h × m."""
+        L = self.length
+        H = h.reshape(_PW.size, INERTIA_ORDER)
+        panel = (H @ _WS[:INERTIA_ORDER] / _PW[0])  # Σ_k ŵ_k h_k per panel (reference weights)
+        base = np.concatenate(([0.0], np.cumsum(_PW * panel)[:-1]))
+        return (L * (base[:, None] + _PW[:, None] * (H @ _AS.T))).ravel()
 
     def _axial_vector(self, tension: float) -> np.ndarray:
         """[max φ'², φ'² at the exact-shortening nodes (row 0 on [0, L], then [0, s_i])...] at one tension."""
@@ -317,9 +363,15 @@ class LinkModel:
             dphi2 = np.array(ax[1:]).reshape(1 + n, _XA.size)
             dphi2.setflags(write=False)
             dmax = float(ax[0])
+        ns = INERTIA_NODES
+        o = 5 + 2 * n
+        sec = [np.array(v[o + k * ns:o + (k + 1) * ns]) for k in range(3)]
+        for x in sec:
+            x.setflags(write=False)
         return LinkCoeffs(
             c_tip=float(v[0]), h1=float(v[1]), h2=float(v[2]), phi_m=phi_m, c_m=c_m,
             phi_mean=float(v[3]), c_mean=float(v[4]), tension=float(tension), dphi2=dphi2, dphi2_max=dmax,
+            sec_phi=sec[0], sec_dphi2=sec[1], sec_c=sec[2],
         )
 
     def coeffs(self, tension: float = 0.0) -> LinkCoeffs:
@@ -463,6 +515,29 @@ class LinkModel:
         g0, g1, _ = self._integrands(rho * d, d)
         w = self._ax_w_mean
         return -float(w @ g0), float(w @ g1)
+
+    # -- the link's mass sections (its kinetic energy, link.inertia; our extension) -------------
+    def sections(self, co: LinkCoeffs, rho: float) -> tuple[np.ndarray, ...]:
+        """The link's mass sections at ρ = a² + b² (m²): (s, w, φ, u, u', u''), each (N_s,).
+
+        s = L_a x_j (m) and w_j (Σ w = 1, the share of the distributed mass) from :func:`inertia_rule`;
+        φ(s_j); the axial shortening u = f_s(ρ) (m) and its ρ-derivatives u' (1/m), u'' (1/m³) at s_j:
+        ``second_order`` (eq. 5) u = -½ ρ C(s_j), u' = -½ C(s_j), u'' = 0; ``exact`` (our extension of eq.
+        5) the integrands 1 - sqrt(1 - ρ φ'²), φ'²/sqrt(1 - ρ φ'²), φ'⁴/(1 - ρ φ'²)^{3/2} at the sections,
+        integrated to each s_j by the sections' cumulative rule. A section at arclength s sits at
+        p(s) = [φ a, φ b, Lz/2 + s + u] (body axes) with ∂p/∂(a, b) = [[φ, 0], [0, φ], [2 a u', 2 b u']].
+        """
+        if co.sec_phi is None or co.sec_dphi2 is None or co.sec_c is None:
+            raise ModelError("these LinkCoeffs carry no mass sections")
+        s = self.length * _XS
+        rho = float(rho)
+        if not self.axial_exact:
+            C = co.sec_c
+            return s, _WS, co.sec_phi, -0.5 * rho * C, -0.5 * C, np.zeros_like(C)
+        self._feasible(rho, co.dphi2_max)
+        d = co.sec_dphi2
+        g0, g1, g2 = self._integrands(rho * d, d)
+        return s, _WS, co.sec_phi, -self._cumulative(g0), -0.5 * self._cumulative(g1), -0.25 * self._cumulative(g2)
 
     # -- kinematics ---------------------------------------------------------------------------
     def kinematics(self, tension: float, ab: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -84,7 +84,23 @@ K_ML = 50  # link mass m_l (kg; 0 without link weight)
 K_G = 51  # gravity g (3,), world, m/s²
 K_Z0 = 54  # Lz/2 + L_a (m)
 K_ZB = 55  # Lz/2 + L_a/2 (m)
-K_SIZE = 56
+# the link's kinetic energy (link.inertia, our extension; model.dynamics "The link's inertia")
+K_MT = 56  # end-effector point mass m_t at the tip (kg; 0 without link weight)
+K_KIN = 57  # 1.0: the link's and tip mass's kinetic energy enters M and N; 0.0: their weight only
+K_GEN = 58  # 1.0: solve by core_inertia (kinetic energy on with m_l + m_t > 0, or a tip mass); 0.0: core
+K_M6 = 59  # the body's 6 × 6 mass matrix (36,) row-major
+IN_ORDER = 6  # = model.link.INERTIA_ORDER
+IN_PANELS = 6  # = len(model.link.INERTIA_EDGES) - 1
+IN_NODES = IN_ORDER * IN_PANELS
+K_SX = 95  # the mass sections' x_j = s_j / L_a (IN_NODES,)
+K_SW = K_SX + IN_NODES  # their weights w_j (Σ = 1)
+K_SA = K_SW + IN_NODES  # the cumulative rule A (IN_ORDER²) row-major on the reference panel
+K_SP = K_SA + IN_ORDER * IN_ORDER  # the panels' widths (IN_PANELS,)
+K_SR = K_SP + IN_PANELS  # the reference panel's weights (IN_ORDER,)
+K_SCR = K_SR + IN_ORDER  # scratch of core_inertia (not constants): M (64), T_r (40), M T_r (40), reduced (25),
+SCR_M, SCR_T, SCR_MT, SCR_R, SCR_B, SCR_Y, SCR_INV, SCR_H = 0, 64, 104, 144, 169, 177, 182, 207  # r (8), y (5),
+SCR_SIZE = 207 + 3 * IN_ORDER  # inverse (25), the panel's integrands (3 × IN_ORDER)
+K_SIZE = K_SCR + SCR_SIZE
 
 # -- status codes of solve ---------------------------------------------------------------------
 OK = 0
@@ -497,6 +513,370 @@ def core(M: ModelArrays, rr: np.ndarray, v: np.ndarray, om: np.ndarray, ab: np.n
     return True, nk * ni
 
 
+@kernel(types.void(f8_1, f8_1))
+def _chol_solve5(Lm: np.ndarray, y: np.ndarray) -> None:
+    """Solve (L Lᵀ) x = y in place, L the lower triangle of the 5 × 5 ``Lm`` (row-major)."""
+    for r in range(5):
+        acc = y[r]
+        for j in range(r):
+            acc -= Lm[r * 5 + j] * y[j]
+        y[r] = acc / Lm[r * 5 + r]
+    for r in range(4, -1, -1):
+        acc = y[r]
+        for j in range(r + 1, 5):
+            acc -= Lm[j * 5 + r] * y[j]
+        y[r] = acc / Lm[r * 5 + r]
+
+
+@kernel(types.Tuple((b1, f8))(MODEL_T, f8_1, f8_1, f8_1, f8_1, f8_1, f8_1, f8, _F5, b1, _F5, f8_1, f8_1, f8_1))
+def core_inertia(M: ModelArrays, rr: np.ndarray, v: np.ndarray, om: np.ndarray, ab: np.ndarray,
+                 abd: np.ndarray, tau: np.ndarray, T: float, co: tuple, exact: bool, ax: tuple,
+                 lam: np.ndarray, lamb: np.ndarray, md: np.ndarray) -> tuple[bool, float]:
+    """Solve eqs. (19)-(20) with the link's and the tip mass's inertia (our extension; ``link.inertia``).
+
+    Arguments as :func:`core` plus T (N), the tension of the tables. The link's distributed mass m_l sits
+    at the sections of :func:`~flexmanip_estimator.model.link.inertia_rule`, the tip mass m_t at R_e; each
+    mass element dm at p (body axes), ∂p/∂(a, b) = J, adds (Kane's form of the quasi-Lagrange eqs. 41a-d,
+    ``docs/model.md``, "The link's inertia"): to M the block ∫ Gᵀ G dm, G = [I, -p̃, J] (eq. L1), to N the
+    velocity products ∫ Gᵀ b dm, b = ω×V + ω×(ω×p) + 2 ω×ṗ + J̇ ȧb (eq. L2), and its weight -∫ Gᵀ g_b dm
+    (eq. L3). The constraint (eq. 20) is eliminated, V̇ = R̃_e ω̇ - H (ä, b̈) - B_b, leaving the SPD 5 × 5
+    system T_rᵀ M T_r (ω̇, ä, b̈) = T_rᵀ (τ - N - M t) (eq. L4), solved by Cholesky; λ_b from the force
+    rows, λ_b = τ_f - N_V - M_V μ̇. Returns (ok, cond_1 of that 5 × 5 matrix in SI).
+    Uses K's scratch (one caller at a time per model tuple; the estimator is sequential).
+    """
+    K = M[9]
+    lk, ctab, cdtab = M[0], M[2], M[3]
+    X = K[K_SCR:K_SCR + SCR_SIZE]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = rr[0], rr[1], rr[2], rr[3], rr[4], rr[5], rr[6], rr[7], rr[8]
+    vx, vy, vz = v[0], v[1], v[2]
+    wx, wy, wz = om[0], om[1], om[2]
+    a, b = ab[0], ab[1]
+    ad, bd = abd[0], abd[1]
+    c, h1, h2, _, _ = co
+    m = K[K_M]
+    sx, sy, sz = K[K_S], K[K_S + 1], K[K_S + 2]
+    ixx, ixy, ixz = K[K_I], K[K_I + 1], K[K_I + 2]
+    iyx, iyy, iyz = K[K_I + 3], K[K_I + 4], K[K_I + 5]
+    izx, izy, izz = K[K_I + 6], K[K_I + 7], K[K_I + 8]
+    ei, ml, mtip, kin = K[K_EI], K[K_ML], K[K_MT], K[K_KIN]
+    gx, gy, gz = K[K_G], K[K_G + 1], K[K_G + 2]
+    z0 = K[K_Z0]
+    L = lk[LK_LENGTH]
+    zr = lk[LK_ROOT_Z]
+    gbx = r00 * gx + r10 * gy + r20 * gz
+    gby = r01 * gx + r11 * gy + r21 * gz
+    gbz = r02 * gx + r12 * gy + r22 * gz
+    q2 = a * a + b * b
+    c2 = 0.0
+    if exact:
+        uz, c, c2, _, _ = ax
+        ez = z0 + uz
+    else:
+        ez = z0 - 0.5 * c * q2
+    ca = c * a
+    cbb = c * b
+    ex, ey = a, b
+    edz = -(ca * ad + cbb * bd)
+    # -- the link's moments over its mass sections and the tip mass (eq. L5): Φ1 = ∫φ, Φ2 = ∫φ², Z1 = ∫z,
+    # Z2 = ∫z², PZ = ∫φz, U1 = ∫u', PU = ∫φu', UU = ∫u'², ZU = ∫zu', U2 = ∫u'', PU2 = ∫φu'', UU2 = ∫u'u'' (dm)
+    n = int(lk[LK_NMARK])
+    off = 5 + 2 * n
+    i, wt = tension_index(M, T)
+    P1 = P2 = Z1 = Z2 = PZ = U1 = PU = UU = ZU = U2 = PU2 = UU2 = 0.0
+    base0 = base1 = base2 = 0.0
+    for p in range(IN_PANELS):
+        width = K[K_SP + p]
+        if exact:
+            for k in range(IN_ORDER):
+                col = off + IN_NODES + p * IN_ORDER + k
+                d = ctab[i, col] + wt * cdtab[i, col]
+                x = q2 * d
+                y = 1.0 - x
+                sq = math.sqrt(y)
+                g1 = d / sq
+                X[SCR_H + k] = x / (1.0 + sq)
+                X[SCR_H + IN_ORDER + k] = g1
+                X[SCR_H + 2 * IN_ORDER + k] = g1 * d / y
+        for j in range(IN_ORDER):
+            nd = p * IN_ORDER + j
+            col = off + nd
+            phi = ctab[i, col] + wt * cdtab[i, col]
+            if exact:
+                f0 = f1 = f2 = 0.0
+                for k in range(IN_ORDER):
+                    A = K[K_SA + j * IN_ORDER + k]
+                    f0 += A * X[SCR_H + k]
+                    f1 += A * X[SCR_H + IN_ORDER + k]
+                    f2 += A * X[SCR_H + 2 * IN_ORDER + k]
+                u = -L * (base0 + width * f0)
+                u1 = -0.5 * L * (base1 + width * f1)
+                u2 = -0.25 * L * (base2 + width * f2)
+            else:
+                col = off + 2 * IN_NODES + nd
+                C = ctab[i, col] + wt * cdtab[i, col]
+                u = -0.5 * q2 * C
+                u1 = -0.5 * C
+                u2 = 0.0
+            dm = ml * K[K_SW + nd]
+            z = zr + L * K[K_SX + nd] + u
+            P1 += dm * phi
+            P2 += dm * phi * phi
+            Z1 += dm * z
+            Z2 += dm * z * z
+            PZ += dm * phi * z
+            U1 += dm * u1
+            PU += dm * phi * u1
+            UU += dm * u1 * u1
+            ZU += dm * z * u1
+            U2 += dm * u2
+            PU2 += dm * phi * u2
+            UU2 += dm * u1 * u2
+        if exact:
+            s0 = s1 = s2 = 0.0
+            for k in range(IN_ORDER):
+                wr = K[K_SR + k]
+                s0 += wr * X[SCR_H + k]
+                s1 += wr * X[SCR_H + IN_ORDER + k]
+                s2 += wr * X[SCR_H + 2 * IN_ORDER + k]
+            base0 += width * s0
+            base1 += width * s1
+            base2 += width * s2
+    # the tip mass: φ = 1, z = R_e,z, u' = -c/2, u'' = -c₂/4
+    t1 = -0.5 * c
+    t2 = -0.25 * c2
+    mL = ml + mtip
+    P1 += mtip
+    P2 += mtip
+    Z1 += mtip * ez
+    Z2 += mtip * ez * ez
+    PZ += mtip * ez
+    U1 += mtip * t1
+    PU += mtip * t1
+    UU += mtip * t1 * t1
+    ZU += mtip * ez * t1
+    U2 += mtip * t2
+    PU2 += mtip * t2
+    UU2 += mtip * t1 * t2
+    # first moment S_L = ∫p dm and P = ∫J dm (eq. L5)
+    slx, sly, slz = P1 * a, P1 * b, Z1
+    pza, pzb = 2.0 * a * U1, 2.0 * b * U1
+    # -- N: the body's velocity products and weight (eqs. 41a-b), the elastic force (41c-d), the link's weight
+    # (eq. L3: -[m_L g_b; S_L × g_b; Pᵀ g_b])
+    px = m * vx + (wy * sz - wz * sy)
+    py = m * vy + (wz * sx - wx * sz)
+    pz = m * vz + (wx * sy - wy * sx)
+    hx = ixx * wx + ixy * wy + ixz * wz + (sy * vz - sz * vy)
+    hy = iyx * wx + iyy * wy + iyz * wz + (sz * vx - sx * vz)
+    hz = izx * wx + izy * wy + izz * wz + (sx * vy - sy * vx)
+    mt = m + mL
+    n0 = (wy * pz - wz * py) - mt * gbx
+    n1 = (wz * px - wx * pz) - mt * gby
+    n2 = (wx * py - wy * px) - mt * gbz
+    n3 = (vy * pz - vz * py) + (wy * hz - wz * hy) - (sy * gbz - sz * gby) - (sly * gbz - slz * gby)
+    n4 = (vz * px - vx * pz) + (wz * hx - wx * hz) - (sz * gbx - sx * gbz) - (slz * gbx - slx * gbz)
+    n5 = (vx * py - vy * px) + (wx * hy - wy * hx) - (sx * gby - sy * gbx) - (slx * gby - sly * gbx)
+    kel = ei * (h1 + 2.0 * h2 * q2)
+    n6 = kel * a - (P1 * gbx + pza * gbz)
+    n7 = kel * b - (P1 * gby + pzb * gbz)
+    Mm = X[SCR_M:SCR_M + 64]
+    for k in range(36):
+        Mm[(k // 6) * 8 + k % 6] = K[K_M6 + k]
+    for k in range(6):
+        Mm[k * 8 + 6] = Mm[k * 8 + 7] = Mm[48 + k] = Mm[56 + k] = 0.0
+    Mm[54] = Mm[55] = Mm[62] = Mm[63] = 0.0
+    if kin != 0.0:
+        # -- the link's velocity products ∫ Gᵀ b dm (eq. L2), b = ω×V + ω×(ω×p) + 2 ω×ṗ + e_z β,
+        # ṗ = J (ȧ, ḃ), β = 2 u' (ȧ² + ḃ²) + 4 u'' σ², σ = a ȧ + b ḃ
+        sg = a * ad + b * bd
+        qd2 = ad * ad + bd * bd
+        cvx, cvy, cvz = wy * vz - wz * vy, wz * vx - wx * vz, wx * vy - wy * vx  # ω×V
+        ww = wx * wx + wy * wy + wz * wz
+        bet = 2.0 * U1 * qd2 + 4.0 * U2 * sg * sg  # ∫β
+        pbet = 2.0 * PU * qd2 + 4.0 * PU2 * sg * sg  # ∫φβ
+        ubet = 2.0 * UU * qd2 + 4.0 * UU2 * sg * sg  # ∫u'β
+        # force rows: m_L ω×V + ω(ω·S_L) - |ω|² S_L + 2 ω×∫ṗ + e_z ∫β
+        ws = wx * slx + wy * sly + wz * slz
+        qx, qy, qz = P1 * ad, P1 * bd, 2.0 * U1 * sg  # ∫ṗ dm
+        n0 += mL * cvx + wx * ws - ww * slx + 2.0 * (wy * qz - wz * qy)
+        n1 += mL * cvy + wy * ws - ww * sly + 2.0 * (wz * qx - wx * qz)
+        n2 += mL * cvz + wz * ws - ww * slz + 2.0 * (wx * qy - wy * qx) + bet
+        # torque rows: S_L×(ω×V) + ω×(I_L ω) + 2 (ω tr D - D ω) + (b ∫φβ, -a ∫φβ, 0), D = ∫ ṗ pᵀ dm
+        lxx, lyy, lzz = P2 * b * b + Z2, P2 * a * a + Z2, P2 * q2
+        lxy, lxz, lyz = -P2 * a * b, -PZ * a, -PZ * b
+        Iwx = lxx * wx + lxy * wy + lxz * wz
+        Iwy = lxy * wx + lyy * wy + lyz * wz
+        Iwz = lxz * wx + lyz * wy + lzz * wz
+        trD = sg * (P2 + 2.0 * ZU)
+        aw = a * wx + b * wy
+        Dwx = ad * (P2 * aw + PZ * wz)
+        Dwy = bd * (P2 * aw + PZ * wz)
+        Dwz = 2.0 * sg * (PU * aw + ZU * wz)
+        n3 += (sly * cvz - slz * cvy) + (wy * Iwz - wz * Iwy) + 2.0 * (wx * trD - Dwx) + b * pbet
+        n4 += (slz * cvx - slx * cvz) + (wz * Iwx - wx * Iwz) + 2.0 * (wy * trD - Dwy) - a * pbet
+        n5 += (slx * cvy - sly * cvx) + (wx * Iwy - wy * Iwx) + 2.0 * (wz * trD - Dwz)
+        # modal rows: ∫φ b_x,y + 2 (a, b) ∫u' b_z
+        fpx, fpy, fpz = P2 * a, P2 * b, PZ  # ∫φ p
+        wf = wx * fpx + wy * fpy + wz * fpz
+        fdx, fdy, fdz = P2 * ad, P2 * bd, 2.0 * PU * sg  # ∫φ ṗ
+        phbx = P1 * cvx + wx * wf - ww * fpx + 2.0 * (wy * fdz - wz * fdy)
+        phby = P1 * cvy + wy * wf - ww * fpy + 2.0 * (wz * fdx - wx * fdz)
+        upx, upy, upz = PU * a, PU * b, ZU  # ∫u' p
+        wu = wx * upx + wy * upy + wz * upz
+        udx, udy = PU * ad, PU * bd  # ∫u' ṗ (x, y)
+        ubz = U1 * cvz + wz * wu - ww * upz + 2.0 * (wx * udy - wy * udx) + ubet
+        n6 += phbx + 2.0 * a * ubz
+        n7 += phby + 2.0 * b * ubz
+        # -- M += ∫ Gᵀ G dm (eq. L1): [[m_L I, -S̃_L, P], [S̃_L, I_L, Q], [Pᵀ, Qᵀ, Φ2 I + 4 UU (a, b)(a, b)ᵀ]]
+        for k in range(3):
+            Mm[k * 9] += mL
+        # -S̃_L in (V, ω); (ω, V) is its transpose, S̃_L (the body's block is symmetric too)
+        Mm[4] += slz
+        Mm[5] -= sly
+        Mm[8 + 3] -= slz
+        Mm[8 + 5] += slx
+        Mm[16 + 3] += sly
+        Mm[16 + 4] -= slx
+        for r in range(3):
+            for cc in range(3, 6):
+                Mm[cc * 8 + r] = Mm[r * 8 + cc]
+        Mm[6] += P1
+        Mm[8 + 7] += P1
+        Mm[16 + 6] += pza
+        Mm[16 + 7] += pzb
+        Mm[3 * 8 + 3] += lxx
+        Mm[3 * 8 + 4] += lxy
+        Mm[3 * 8 + 5] += lxz
+        Mm[4 * 8 + 3] += lxy
+        Mm[4 * 8 + 4] += lyy
+        Mm[4 * 8 + 5] += lyz
+        Mm[5 * 8 + 3] += lxz
+        Mm[5 * 8 + 4] += lyz
+        Mm[5 * 8 + 5] += lzz
+        Mm[3 * 8 + 6] += 2.0 * a * b * PU
+        Mm[4 * 8 + 6] += PZ - 2.0 * a * a * PU
+        Mm[5 * 8 + 6] += -P2 * b
+        Mm[3 * 8 + 7] += 2.0 * b * b * PU - PZ
+        Mm[4 * 8 + 7] += -2.0 * a * b * PU
+        Mm[5 * 8 + 7] += P2 * a
+        for r in range(6):
+            Mm[48 + r] = Mm[r * 8 + 6]
+            Mm[56 + r] = Mm[r * 8 + 7]
+        Mm[54] = P2 + 4.0 * UU * a * a
+        Mm[55] = Mm[62] = 4.0 * UU * a * b
+        Mm[63] = P2 + 4.0 * UU * b * b
+    # B_b (eqs. 20, 44, 45c) as in core
+    tx = vx + (wy * ez - wz * ey) + 2.0 * ad
+    ty = vy + (wz * ex - wx * ez) + 2.0 * bd
+    tz = vz + (wx * ey - wy * ex) + 2.0 * edz
+    Bx = wy * tz - wz * ty
+    By = wz * tx - wx * tz
+    Bz = wx * ty - wy * tx - c * (ad * ad + bd * bd)
+    if exact:
+        sr = a * ad + b * bd
+        Bz = Bz - c2 * (sr * sr)
+    # rhs r = τ - N - M t, t = [-B_b; 0; 0] (eq. L4)
+    rv = X[SCR_B:SCR_B + 8]
+    rv[0], rv[1], rv[2] = tau[0] - n0, tau[1] - n1, tau[2] - n2
+    rv[3], rv[4], rv[5] = tau[3] - n3, tau[4] - n4, tau[5] - n5
+    rv[6], rv[7] = -n6, -n7
+    for r in range(8):
+        rv[r] += Mm[r * 8] * Bx + Mm[r * 8 + 1] * By + Mm[r * 8 + 2] * Bz
+    # T_r (8 × 5): columns ω̇_k -> [R_e × e_k; e_k; 0], (ä, b̈) -> [-H; 0; I]
+    Tr = X[SCR_T:SCR_T + 40]
+    for k in range(40):
+        Tr[k] = 0.0
+    Tr[0 * 5 + 1], Tr[0 * 5 + 2] = -ez, ey
+    Tr[1 * 5 + 0], Tr[1 * 5 + 2] = ez, -ex
+    Tr[2 * 5 + 0], Tr[2 * 5 + 1] = -ey, ex
+    Tr[0 * 5 + 3] = -1.0
+    Tr[1 * 5 + 4] = -1.0
+    Tr[2 * 5 + 3], Tr[2 * 5 + 4] = ca, cbb
+    Tr[3 * 5 + 0] = Tr[4 * 5 + 1] = Tr[5 * 5 + 2] = Tr[6 * 5 + 3] = Tr[7 * 5 + 4] = 1.0
+    MT = X[SCR_MT:SCR_MT + 40]
+    for r in range(8):
+        for k in range(5):
+            acc = 0.0
+            for j in range(8):
+                acc += Mm[r * 8 + j] * Tr[j * 5 + k]
+            MT[r * 5 + k] = acc
+    Rd = X[SCR_R:SCR_R + 25]
+    y = X[SCR_Y:SCR_Y + 5]
+    for r in range(5):
+        acc = 0.0
+        for j in range(8):
+            acc += Tr[j * 5 + r] * rv[j]
+        y[r] = acc
+        for k in range(r, 5):
+            acc = 0.0
+            for j in range(8):
+                acc += Tr[j * 5 + r] * MT[j * 5 + k]
+            Rd[r * 5 + k] = acc
+            Rd[k * 5 + r] = acc
+    nk = 0.0  # ‖Rd‖₁ before the factorisation overwrites it
+    for k in range(5):
+        acc = 0.0
+        for r in range(5):
+            acc += abs(Rd[r * 5 + k])
+        nk = pmax(nk, acc)
+    # Cholesky Rd = L Lᵀ in place (lower triangle)
+    for k in range(5):
+        dkk = Rd[k * 5 + k]
+        for j in range(k):
+            dkk -= Rd[k * 5 + j] * Rd[k * 5 + j]
+        if not dkk > 0.0:
+            return False, math.nan
+        lkk = math.sqrt(dkk)
+        Rd[k * 5 + k] = lkk
+        for r in range(k + 1, 5):
+            acc = Rd[r * 5 + k]
+            for j in range(k):
+                acc -= Rd[r * 5 + j] * Rd[k * 5 + j]
+            Rd[r * 5 + k] = acc / lkk
+    _chol_solve5(Rd, y)
+    # the inverse's 1-norm for cond (columns of Rd⁻¹)
+    Iv = X[SCR_INV:SCR_INV + 25]
+    ni = 0.0
+    for k in range(5):
+        col = Iv[k * 5:k * 5 + 5]
+        for r in range(5):
+            col[r] = 1.0 if r == k else 0.0
+        _chol_solve5(Rd, col)
+        acc = 0.0
+        for r in range(5):
+            acc += abs(col[r])
+        ni = pmax(ni, acc)
+    # μ̇ = T_r ν̇ + t
+    for r in range(8):
+        acc = 0.0
+        for k in range(5):
+            acc += Tr[r * 5 + k] * y[k]
+        md[r] = acc
+    md[0] -= Bx
+    md[1] -= By
+    md[2] -= Bz
+    # λ_b = τ_f - N_V - M_V μ̇ (G's force rows are I)
+    lv = (tau[0] - n0, tau[1] - n1, tau[2] - n2)
+    for r in range(3):
+        acc = lv[r]
+        for j in range(8):
+            acc -= Mm[r * 8 + j] * md[j]
+        lamb[r] = acc
+    lx, ly, lz = lamb[0], lamb[1], lamb[2]
+    lam[0] = r00 * lx + r01 * ly + r02 * lz
+    lam[1] = r10 * lx + r11 * ly + r12 * lz
+    lam[2] = r20 * lx + r21 * ly + r22 * lz
+    return True, nk * ni
+
+@kernel(types.Tuple((b1, f8))(MODEL_T, f8_1, f8_1, f8_1, f8_1, f8_1, f8_1, f8, b1, _F5, f8_1, f8_1, f8_1))
+def core_any(M: ModelArrays, rr: np.ndarray, v: np.ndarray, om: np.ndarray, ab: np.ndarray,
+             abd: np.ndarray, tau: np.ndarray, T: float, exact: bool, ax: tuple,
+             lam: np.ndarray, lamb: np.ndarray, md: np.ndarray) -> tuple[bool, float]:
+    """:func:`core_inertia` if the model tuple asks for it (K_GEN), else the closed form :func:`core`, at T."""
+    if M[9][K_GEN] != 0.0:
+        return core_inertia(M, rr, v, om, ab, abd, tau, T, dyn_coeffs(M, T), exact, ax, lam, lamb, md)
+    return core(M, rr, v, om, ab, abd, tau, dyn_coeffs(M, T), exact, ax, lam, lamb, md)
+
+
 @kernel(f8(f8_1))
 def _sum(x: np.ndarray) -> float:
     """Python's ``sum`` of a float list (3.11: left to right from 0)."""
@@ -541,7 +921,7 @@ def solve(M: ModelArrays, R9: np.ndarray, V: np.ndarray, w: np.ndarray, ab: np.n
                 ok, ax = axial_terms(M, T, rho)
                 if not ok:
                     return BEYOND_REACH, nan, T
-            ok, cond = core(M, R9, V, w, ab, abd, tau, dyn_coeffs(M, T), exact, ax, lam, lamb, md)
+            ok, cond = core_any(M, R9, V, w, ab, abd, tau, T, exact, ax, lam, lamb, md)
             if not ok:
                 return NONFINITE_RESULT, nan, nan
             if k == TENSION_ITERATIONS - 1:
@@ -558,7 +938,7 @@ def solve(M: ModelArrays, R9: np.ndarray, V: np.ndarray, w: np.ndarray, ab: np.n
             ok, ax = axial_terms(M, T0, rho)
             if not ok:
                 return BEYOND_REACH, nan, T0
-        ok, cond = core(M, R9, V, w, ab, abd, tau, dyn_coeffs(M, T0), exact, ax, lam, lamb, md)
+        ok, cond = core_any(M, R9, V, w, ab, abd, tau, T0, exact, ax, lam, lamb, md)
         if not ok:
             return NONFINITE_RESULT, nan, nan
     if not math.isfinite(_sum(lam) + _sum(md) + cond):

@@ -76,7 +76,9 @@ def _link_arrays(link: LinkModel) -> tuple[np.ndarray, ...]:
         f = link._fixed
         lk[LK_C_TIP], lk[LK_H1], lk[LK_H2], lk[LK_PHI_MEAN], lk[LK_C_MEAN] = f.c_tip, f.h1, f.h2, f.phi_mean, f.c_mean
         tgrid = np.array([0.0, 1.0])  # never read: fixed shapes take row 0 with w = 0
-        row = np.concatenate(([f.c_tip, f.h1, f.h2, f.phi_mean, f.c_mean], f.phi_m, f.c_m))
+        assert f.sec_phi is not None and f.sec_dphi2 is not None and f.sec_c is not None
+        row = np.concatenate(([f.c_tip, f.h1, f.h2, f.phi_mean, f.c_mean], f.phi_m, f.c_m,
+                              f.sec_phi, f.sec_dphi2, f.sec_c))  # then the mass sections (link.inertia)
         ctab, cdtab = _c(np.vstack((row, row))), np.zeros((1, row.size))
         if link.axial_exact:
             assert f.dphi2 is not None
