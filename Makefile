@@ -72,6 +72,15 @@ validate-faults:
 		--markdown out/validate_faults.md
 	$(PY) -m flexmanip_estimator.validation.faults --family all --json out/validate_faults_family.json
 
+# The model floor (issue 21): the contact model fed the MuJoCo rig's true states (no filter, no noise) on 76 g and
+# 120 g links, against a refined reference (40 segments, half step) and its own discretisation error (56 / quarter);
+# exits 1 when a lateral floor misses its target (4 mN / 6 mN).
+.PHONY: validate-floor
+validate-floor:
+	@scripts/setup.sh test
+	@$(WARM)
+	$(PY) -m flexmanip_estimator.validation.floor --masses 0.076 0.12 | tee out/validate_floor.jsonl
+
 # Reference outputs (flexmanip_estimator/validation/reference.py, test/data/reference/): every input message's
 # outcome and every estimate's λ, (a, b), (ȧ, ḃ), cond of the bundled bags and the 12 dev recordings.
 # `reference-check`: the current code against them (λ to 1e-9 N, (a, b) to 1e-9 m, outcomes and counters exact;

@@ -1,0 +1,162 @@
+"""The model floor: the contact model fed the MuJoCo rig's true states, against its true λ (issue 21).
+
+No filter, no noise: on a burst of the ``vigorous`` scenario the reference rig (:mod:`flexmanip_estimator.sim`,
+a chain of rigid capsules that never imports ``model/``) is stepped; at every F/T sample the model's λ from
+the simulator's true body state (R, V, ω), the applied wrench and the link's modal state is compared with the
+rig's constraint force. (a, b) is the chain's first-mode amplitude: the tip's lateral offset in body axes
+(φ(L_a) = 1, so the model's tip sits where the chain's does and the constraint holds), (ȧ, ḃ) its central
+difference over the simulator's step. What remains is the model's own error: the floor no filter can get under.
+
+The reference is refined (40 segments at the family's end-segment ratio, half the automatic step, as
+:func:`flexmanip_estimator.validation.family.sim_accuracy`); its own discretisation error is the λ difference
+to a finer one (56 segments, a quarter step), reported alongside.
+
+    python -m flexmanip_estimator.validation.floor [--masses 0.076 0.12] [--seconds 2.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from flexmanip_estimator.params import load_params_file
+from flexmanip_estimator.rig import RigParams
+from flexmanip_estimator.sim.config import SimSettings
+from flexmanip_estimator.sim.convergence import graded_growth
+from flexmanip_estimator.sim.rigmodel import RigSim, auto_timestep
+from flexmanip_estimator.sim.scenarios import HandScenario
+
+REPO = Path(__file__).resolve().parents[2]
+PAPER_RIG = REPO / "config" / "paper_rig.yaml"
+END_RATIO = 1.2**19  # the bundled bags' and the family's end-segment ratio
+
+
+def settings(n_segments: int, step_div: float, seconds: float, *, seed: int = 3) -> SimSettings:
+    """The vigorous scenario at full amplitude after a short ramp, ``n_segments`` and auto step / ``step_div``."""
+    base = SimSettings(scenario="vigorous", duration=seconds, hands_off=0.1, ramp=0.3, settle_time=0.3, seed=seed)
+    return dataclasses.replace(base, n_segments=n_segments, growth=graded_growth(n_segments, END_RATIO),
+                               timestep=auto_timestep(base) / step_div)
+
+
+def true_states(rig: RigParams, s: SimSettings) -> dict[str, np.ndarray]:
+    """Step the rig through ``s``'s scenario; at the F/T samples: R, V (body), ω, ab, ab_dot, τ (body), λ."""
+    sim = RigSim(rig, s)
+    m, d, dt = sim.model, sim.data, sim.dt
+    for _ in range(round(s.settle_time / dt)):
+        sim.step()
+    n_steps = round(s.duration / dt)
+    scen = HandScenario(s.scenario, s.duration, hands_off=s.hands_off, ramp=s.ramp, seed=s.seed,
+                        force_scale=s.force_scale, torque_scale=s.torque_scale)
+    times = np.arange(n_steps) * dt
+    env, ff, sp = scen.envelope_many(times), scen.feedforward_many(times), scen.spec
+    com_b = np.asarray(rig.body_first_moment, dtype=float) / rig.body_mass
+    p_ft = np.asarray(rig.input_ft_position, dtype=float)
+    root = rig.link_root
+    L = rig.link_length
+    Rs, Vs, Ws, tip, taus, lam = (np.empty((n_steps, 3, 3)), np.empty((n_steps, 3)), np.empty((n_steps, 3)),
+                                  np.empty((n_steps, 2)), np.empty((n_steps, 6)), np.empty((n_steps, 3)))
+    R9 = np.empty(9)
+    xfrc = d.xfrc_applied[sim.body_id]
+    for k in range(n_steps):
+        p = d.qpos[0:3].copy()
+        mujoco.mju_quat2Mat(R9, d.qpos[3:7])
+        R = R9.reshape(3, 3).copy()
+        v = d.qvel[0:3].copy()
+        om = d.qvel[3:6].copy()
+        e = env[k]
+        if e > 0.0:  # the hand of simulate.run
+            F = e * (ff[k, :3] - sp.lin_damping * v)
+            T = e * (ff[k, 3:] - sp.rot_damping * (R @ om))
+            T[2] -= e * sp.yaw_stiffness * np.arctan2(R[1, 0], R[0, 0])
+        else:
+            F = T = np.zeros(3)
+        p_h = p + R @ p_ft
+        xfrc[:3] = F
+        xfrc[3:] = T + np.cross(p_h - (p + R @ com_b), F)
+        mujoco.mj_step(m, d)
+        # after the step: kinematics and the constraint force of the pre-step state
+        tip_b = R.T @ (sim.points_at(np.array([L]))[0] - p) - root
+        Rs[k], Vs[k], Ws[k], tip[k] = R, R.T @ v, om, tip_b[:2]
+        taus[k, :3] = R.T @ F
+        taus[k, 3:] = R.T @ (T + np.cross(p_h - p, F))  # about the body origin
+        lam[k] = sim.lam()
+    abd = np.empty_like(tip)
+    abd[1:-1] = (tip[2:] - tip[:-2]) / (2.0 * dt)
+    abd[0], abd[-1] = abd[1], abd[-2]
+    stride = max(1, round(1.0 / (s.sensors.ft_rate * dt)))
+    keep = np.arange(0, n_steps, stride)
+    keep = keep[(times[keep] >= s.hands_off + s.ramp) & (keep > 0) & (keep < n_steps - 1)]
+    return {"t": times[keep], "R": Rs[keep], "V": Vs[keep], "w": Ws[keep], "ab": tip[keep], "abd": abd[keep],
+            "tau": taus[keep], "lam": lam[keep], "dt": np.array(dt)}
+
+
+def model_lam(rig: RigParams, st: dict[str, np.ndarray], *, inertia: bool) -> np.ndarray:
+    """The model's λ (world, N) at the true states."""
+    from flexmanip_estimator.model import ContactModel
+
+    cm = ContactModel(rig, inertia=inertia)
+    return cm.solve_batch(st["R"], st["V"], st["w"], st["ab"], st["abd"], st["tau"])["lam"]
+
+
+def rms(e: np.ndarray) -> list[float]:
+    """Per-axis RMS (N)."""
+    return [float(x) for x in np.sqrt(np.mean(e * e, axis=0))]
+
+
+def floor(m_link: float, *, seconds: float = 2.5, check_reference: bool = True,
+          params: Path = PAPER_RIG) -> dict[str, Any]:
+    """The model floor of the shipped rig file with a link of ``m_link`` kg, inertia off and on (N per axis)."""
+    values = load_params_file(params)
+    values["link.mass"] = m_link
+    rig = RigParams.from_params(values)
+    t0 = time.perf_counter()
+    ref = true_states(rig, settings(40, 2.0, seconds))
+    out: dict[str, Any] = {"link_mass": m_link, "seconds": seconds, "n": int(ref["t"].size),
+                           "lam_lateral_std": [float(x) for x in np.std(ref["lam"][:, :2], axis=0)]}
+    for inertia in (False, True):
+        e = model_lam(rig, ref, inertia=inertia) - ref["lam"]
+        r = rms(e)
+        out["inertia" if inertia else "massless"] = {"rms": r, "lateral": float(np.hypot(r[0], r[1]) / np.sqrt(2)),
+                                                      "max_lateral": float(np.abs(e[:, :2]).max())}
+    if check_reference:  # the reference's own discretisation: 40 segments / half step against 56 / quarter
+        fine = true_states(rig, settings(56, 4.0, seconds))
+        n = min(fine["t"].size, ref["t"].size)
+        same = np.abs(fine["t"][:n] - ref["t"][:n]).max() < 1e-9
+        e = fine["lam"][:n] - ref["lam"][:n] if same else np.full((n, 3), np.nan)
+        out["reference_error_rms"] = rms(e)
+        e2 = model_lam(rig, fine, inertia=True)[:n] - fine["lam"][:n]
+        out["inertia_on_finer_reference"] = rms(e2)
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI: the floors as JSON lines; exit 1 if a lateral floor with inertia misses its target."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--masses", type=float, nargs="+", default=[0.076, 0.12])
+    ap.add_argument("--seconds", type=float, default=2.5)
+    ap.add_argument("--no-reference-check", action="store_true")
+    a = ap.parse_args(argv)
+    targets = {0.076: 0.004, 0.12: 0.006}  # N lateral (issue 21)
+    ok = True
+    for ml in a.masses:
+        r = floor(ml, seconds=a.seconds, check_reference=not a.no_reference_check)
+        target = targets.get(round(ml, 3))
+        worst = max(r["inertia"]["rms"][:2])
+        r["target_lateral"] = target
+        r["pass"] = None if target is None else bool(worst <= target)
+        ok = ok and r["pass"] is not False
+        print(json.dumps(r), flush=True)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
