@@ -66,6 +66,12 @@ RANGES: dict[str, tuple[float, float]] = {
     "occlusion_samples": (3.0, 60.0),
     "duration": (8.0, 10.0),
 }
+# the heavy sub-family (issue 21): its own seed and size, links of 60-120 g, h00.. (even dev, odd held-out); the
+# 24 recordings above are not touched by it (their draws and cache keys are the same)
+HEAVY_SEED = 2121
+N_HEAVY = 8
+HEAVY_LINK_MASS = (0.06, 0.12)
+HEAVY_SETS = ("heavy_dev", "heavy_heldout")
 MOCAP_RATES = (100, 120, 150, 180, 200, 240, 250, 300, 360)   # integers: the sim step divides both periods
 FT_RATES = (500, 800, 1000, 1200, 1500, 2000)
 # rigs a user would have, each in both halves: index // 2 for index < 6
@@ -188,8 +194,8 @@ def _losses(rng: np.random.Generator, start: float, stop: float, n: int) -> list
     return sorted(out)
 
 
-def _draw_once(index: int, rng: np.random.Generator, seed: int) -> Draw:
-    arche = ARCHETYPES[index // 2] if index < 2 * len(ARCHETYPES) else ""
+def _draw_once(index: int, rng: np.random.Generator, seed: int, *, heavy: bool = False) -> Draw:
+    arche = "heavy_sub_family" if heavy else (ARCHETYPES[index // 2] if index < 2 * len(ARCHETYPES) else "")
     # --- body: mass, box, CoM offset, full inertia
     m = float(rng.uniform(1.9, 2.1) if arche == "stiff_2kg_short" else rng.uniform(*RANGES["body.mass"]))
     size = np.array([rng.uniform(0.09, 0.22), rng.uniform(0.08, 0.20), rng.uniform(0.06, 0.14)])
@@ -202,7 +208,9 @@ def _draw_once(index: int, rng: np.random.Generator, seed: int) -> Draw:
     else:
         L = float(rng.uniform(*RANGES["link.length"]))
         ei = float(np.exp(rng.uniform(*np.log(RANGES["link.flexural_rigidity"]))))
-    if arche == "heavy_link":
+    if heavy:
+        ml = float(rng.uniform(*HEAVY_LINK_MASS))  # the one draw in place of the family's link mass
+    elif arche == "heavy_link":
         ml = float(rng.uniform(0.07, 0.08))
     elif arche == "massless_link":
         ml = 0.0
@@ -288,6 +296,9 @@ def _draw_once(index: int, rng: np.random.Generator, seed: int) -> Draw:
     params["contact_point.position"] = [float(x) for x in pc + err]
     meta = {"archetype": arche, "noise_level": k, "pc_error_m": float(np.linalg.norm(err)), "seed": seed,
             "weight_N": W}
+    if heavy:
+        return Draw(name=f"h{index:02d}", index=index, set=f"heavy_{split(index)}", rig=rig, params=params,
+                    sim=s.check(), meta=meta)
     return Draw(name=f"f{index:02d}", index=index, set=split(index), rig=rig, params=params, sim=s.check(),
                 meta=meta)
 
@@ -347,6 +358,22 @@ def draw(index: int, seed: int = FAMILY_SEED, *, n: int = N_FAMILY) -> Draw:
     raise RuntimeError(f"family draw {index}: no admissible rig in 20 attempts ({rejected[-1]})")
 
 
+def draw_heavy(index: int, seed: int = HEAVY_SEED) -> Draw:
+    """Recording ``index`` of the heavy sub-family (links of 60-120 g; markers always; redrawn as :func:`draw`)."""
+    if not 0 <= index < N_HEAVY:
+        raise ValueError(f"index {index} outside the heavy sub-family (0..{N_HEAVY - 1})")
+    rejected: list[str] = []
+    for attempt in range(20):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 0x4EA7, index, attempt]))
+        d = _draw_once(index, rng, seed, heavy=True)
+        why = check_draw(d)
+        if why is None:
+            d.meta["rejected"] = rejected
+            return d
+        rejected.append(why)
+    raise RuntimeError(f"heavy draw {index}: no admissible rig in 20 attempts ({rejected[-1]})")
+
+
 def paper_rig_draw(name: str, set_name: str, s: SimSettings, *, archetype: str, noise_level: float, seed: int,
                    sigmas: tuple[float, float, float, float, float]) -> Draw:
     """A recording of the paper rig (P_C exact, no F/T bias, mocap 240 Hz, F/T 1 kHz) with the given sim settings.
@@ -377,9 +404,11 @@ def draw_static(seed: int = FAMILY_SEED) -> Draw:
 
 
 def draws(which: str, seed: int = FAMILY_SEED, n: int = N_FAMILY) -> list[Draw]:
-    """The draws of a set: dev, heldout, all (the family), static."""
+    """The draws of a set: dev, heldout, all (the family), static, heavy_dev, heavy_heldout (:data:`HEAVY_SEED`)."""
     if which == "static":
         return [draw_static(seed)]
+    if which in HEAVY_SETS:  # the heavy sub-family has its own seed
+        return [draw_heavy(i) for i in indices(which.removeprefix("heavy_"), N_HEAVY)]
     return [draw(i, seed, n=n) for i in indices(which, n)]
 
 
