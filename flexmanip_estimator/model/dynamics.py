@@ -29,6 +29,15 @@ form R_e × λ_b. Potential: U = EI/2 (H_φ1 q² + H_φ2 q⁴) - m gᵀR_o - g�
 (eqs. 16-18 plus the link weight, our extension; ``link_weight=False`` or ``link.mass = 0`` is the
 paper). Kinetic energy (eq. 15): T = ½ m V·V - Vᵀ S̃ ω + ½ ωᵀ I ω (massless link).
 
+The link's inertia (``inertia=`` / ``rig.link_inertia``, our extension; ``docs/model.md`` eqs. L0-L5): the
+link's distributed mass m_l at the sections of :func:`~flexmanip_estimator.model.link.inertia_rule` and the tip
+mass m_t at R_e, each element dm at p with J = ∂p/∂(a, b) and G = [I, -p̃, J], add T_L = ½ ∫ |G μ|² dm (L0) to
+eq. (15): M += ∫ Gᵀ G dm (L1, the body-modal coupling blocks), N += ∫ Gᵀ b dm with b = ω×V + ω×(ω×p) + 2 ω×ṗ
++ J̇ (ȧ, ḃ) (L2, Kane's form of the quasi-Lagrange velocity products), and the weight becomes -∫ Gᵀ g_b dm (L3).
+That path (``generic``: inertia with m_l + m_t > 0, or any tip mass) eliminates the constraint instead,
+V̇ = R̃_e ω̇ - H (ä, b̈) - B_b, and solves the SPD 5 × 5 T_rᵀ M T_r (L4) by Cholesky; :meth:`matrices` and
+:meth:`energy` give the same terms per element in numpy (the tests' reference).
+
 Fast path (the numba kernel :func:`flexmanip_estimator.estimation.kernel.model.solve`): the 6 × 6
 body mass matrix is constant per rig and inverted once; the body accelerations are eliminated (Schur
 complement), leaving the symmetric 5 × 5 saddle system ``[[W, H], [Hᵀ, 0]]`` (W = Gᵀ M⁻¹ G,
