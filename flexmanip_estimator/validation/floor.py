@@ -50,8 +50,11 @@ def true_states(rig: RigParams, s: SimSettings) -> dict[str, np.ndarray]:
     """Step the rig through ``s``'s scenario; at the F/T samples: R, V (body), ω, ab, ab_dot, τ (body), λ."""
     sim = RigSim(rig, s)
     m, d, dt = sim.model, sim.data, sim.dt
+    keep_v = 1.0 - dt / s.settle_damping if s.settle_damping > 0 else 1.0  # as simulate.run: relax to rest
     for _ in range(round(s.settle_time / dt)):
         sim.step()
+        if keep_v != 1.0:
+            d.qvel[:] *= keep_v
     n_steps = round(s.duration / dt)
     scen = HandScenario(s.scenario, s.duration, hands_off=s.hands_off, ramp=s.ramp, seed=s.seed,
                         force_scale=s.force_scale, torque_scale=s.torque_scale)
