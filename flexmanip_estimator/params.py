@@ -137,7 +137,7 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _p("link.tip_mass", 0.0, "float", "kg",
        "point mass of the end-effector at the link's tip; its weight, and with link.inertia its inertia, "
        "enter the model", low=0.0),
-    _p("link.inertia", False, "bool", "",
+    _p("link.inertia", True, "bool", "",
        "true: the kinetic energy of the link's distributed mass and of the tip mass enters the equations of "
        "motion (mass-matrix coupling of body and link, velocity-product terms; our extension, docs/model.md); "
        "false: their weight only, as in the paper's massless-link model"),

@@ -69,7 +69,7 @@ class RigParams:
     marker_arclengths: np.ndarray
     link_axial_shortening: str = "second_order"
     link_tip_mass: float = 0.0
-    link_inertia: bool = False
+    link_inertia: bool = True
 
     @property
     def link_root(self) -> np.ndarray:

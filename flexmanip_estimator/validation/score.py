@@ -24,7 +24,7 @@ AXES = ("x", "y", "z")
 MATCH_TOL_NS = 200_000          # estimates carry the F/T stamp itself; 0.2 ms is only float slack
 LAG_MIN_STD = 0.1               # N: lag only where the lateral truth force moves this much
 LAG_MAX_MS = 150
-PAPER_MODEL = {"link.mode_shape": "clamped_free", "link.axial_shortening": "second_order"}
+PAPER_MODEL = {"link.mode_shape": "clamped_free", "link.axial_shortening": "second_order", "link.inertia": False}
 VARIANTS = ("model", "naive", "fit", "paper")
 
 

@@ -1,4 +1,8 @@
-"""ContactModel: physics checks of eqs. (11), (15)-(20), (41), (44) and of the fast solve."""
+"""ContactModel: physics checks of eqs. (11), (15)-(20), (41), (44) and of the fast solve.
+
+The paper's massless-link kinetic energy (``link.inertia: false``): its Newton-Euler and polar-form
+equivalences; the link's inertia is checked in ``test_model_inertia.py``.
+"""
 
 import math
 
@@ -11,7 +15,7 @@ from flexmanip_estimator.model import ContactModel, ModelError
 from flexmanip_estimator.model.rotations import J_d, euler_zyx_to_matrix, skew, so3_exp
 from flexmanip_estimator.rig import RigParams
 
-RIG = RigParams.default()
+RIG = RigParams.from_params({"link.inertia": False})
 G = 9.81
 # a deliberately asymmetric rig: full inertia, CoM offset, tilted gravity, three markers
 RIG2 = RigParams.from_params({
@@ -20,6 +24,7 @@ RIG2 = RigParams.from_params({
     "link.mass": 0.03,
     "gravity": [0.3, -0.2, -9.8],
     "markers.arclengths": [0.252, 0.126, 0.06],
+    "link.inertia": False,
 })
 
 
@@ -290,7 +295,11 @@ def test_mirror_symmetry():
         "gravity": (Mx @ RIG2.gravity).tolist(),
         "markers.arclengths": [0.252, 0.126, 0.06],
     })
-    cm, cmm = ContactModel(RIG2), ContactModel(rigm)
+    for inertia in (False, True):  # the link's inertia (test_model_inertia.py) is mirror-symmetric too
+        _check_mirror(ContactModel(RIG2, inertia=inertia), ContactModel(rigm, inertia=inertia), Mx)
+
+
+def _check_mirror(cm: ContactModel, cmm: ContactModel, Mx: np.ndarray) -> None:
     rng = np.random.default_rng(10)
     for _ in range(5):
         R, V, w, ab, abd, tau = _state(rng)

@@ -37,7 +37,7 @@ def simulate(shape, t_end=10.0, dt=2.5e-3, *, axial="second_order", ab0=(0.02, -
         return np.concatenate((R @ V, Rd.ravel(), abd, s.mu_dot))
 
     x = np.concatenate((Ro, R.ravel(), ab, V, w, abd))
-    E0 = sum(cm.energy(Ro, R, V, w, ab))
+    E0 = sum(cm.energy(Ro, R, V, w, ab, abd))
     n = round(t_end / dt)
     dE = drift = Tmax = qmax = 0.0
     for _ in range(n):
@@ -50,7 +50,7 @@ def simulate(shape, t_end=10.0, dt=2.5e-3, *, axial="second_order", ab0=(0.02, -
         drift = max(drift, np.abs(cm.constraint(Ro, R, ab)).max())  # before projection
         Ro, R, V = _project(cm, co, Ro, R, ab, V, w, abd)
         x = np.concatenate((Ro, R.ravel(), ab, V, w, abd))
-        T, U = cm.energy(Ro, R, V, w, ab)
+        T, U = cm.energy(Ro, R, V, w, ab, abd)
         Tmax = max(Tmax, T)
         qmax = max(qmax, float(np.hypot(*ab)))
         dE = max(dE, abs(T + U - E0))
