@@ -51,7 +51,8 @@ def run(flat: dict[str, Any], events: list[tuple[str, tuple]]) -> dict[str, floa
     from flexmanip_estimator.rig import RigParams
 
     est = Estimator(RigParams.from_params(flat), flat)
-    calls: dict[str, Any] = {"pose": est.on_pose, "twist": est.on_twist, "markers": est.on_markers, "wrench": est.on_wrench}
+    calls: dict[str, Any] = {"pose": est.on_pose, "twist": est.on_twist, "markers": est.on_markers,
+                             "wrench": est.on_wrench}
     tw: list[int] = []
     other = 0
     for kind, args in events:
