@@ -411,9 +411,10 @@ def test_ill_conditioned_is_skipped_and_counted():
 
 
 def _broken_model(mode: str) -> object:
-    """A model whose compiled solve fails: NaN in the body's inverse mass matrix, or one so large that the
-    Schur complement overflows (every solve non-finite either way)."""
-    from flexmanip_estimator.estimation.kernel.model import K_MI
+    """A model whose compiled solve fails: NaN in the body's mass matrix and its inverse, or both so large
+    that the solve overflows (every solve non-finite either way; the closed form reads M6⁻¹, the solve with
+    the link's inertia M6)."""
+    from flexmanip_estimator.estimation.kernel.model import K_M6, K_MI
     from flexmanip_estimator.estimation.kernel.model_data import model_arrays
     from flexmanip_estimator.model.dynamics import ContactModel
 
@@ -421,8 +422,10 @@ def _broken_model(mode: str) -> object:
     M = model_arrays(cm)
     if mode == "non_finite":
         M[-1][K_MI] = math.nan
+        M[-1][K_M6] = math.nan
     else:
         M[-1][K_MI:K_MI + 36] *= 1e300  # overflows in the Schur complement
+        M[-1][K_M6:K_M6 + 36] *= 1e308  # overflows in T_rᵀ M T_r
     return cm
 
 
