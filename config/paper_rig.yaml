@@ -52,7 +52,8 @@
       # RMSE (docs/model.md); the two options below fix them.
       mode_shape: tensioned             # assumed first mode phi(s): clamped_free | cubic | tensioned
       axial_shortening: exact           # second_order (paper, eq. 5) | exact (inextensible to all orders)
-      mass: 0.0152                      # kg, link + end-effector; the paper neglects it (0 reproduces the paper)
+      mass: 0.0152                      # kg, the link's distributed mass (an end-effector: link.tip_mass); its weight
+                                        # and inertia (link.inertia, default true) enter the model; the paper neglects both
     contact_point:
       auto: false                       # true: mean tip marker over the first `auto_samples`
       position: [0.0, 0.0, 0.307]       # P_C in world, m

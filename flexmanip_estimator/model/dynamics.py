@@ -77,7 +77,8 @@ class Solution:
         lam: (3,) λ, force the end-effector applies to the stand, world axes, N.
         lam_body: (3,) λ_b = Rᵀ λ, body axes, N.
         mu_dot: (8,) μ̇ = [V̇_o (m/s², body axes), ω̇ (rad/s², body axes), ä, b̈ (m/s²)].
-        cond: 1-norm condition number of the reduced 5 × 5 saddle matrix (see module doc).
+        cond: 1-norm condition number of the reduced 5 × 5 saddle matrix (see module doc); on the path with
+            the link's inertia (``generic``) of the reduced 5 × 5 mass matrix T_rᵀ M T_r (eq. L4).
         tension: axial link tension implied by this solution, max(0, -λ_b,z), N (what the next
             fixed-point step of the ``tensioned`` shape would use).
     """
