@@ -61,6 +61,19 @@ def test_draw_is_deterministic_and_within_the_ranges():
     assert st.params["contact_point.position"] == st.rig["contact_point.position"]
 
 
+def test_heavy_sub_family_is_its_own_draw():
+    """The heavy sub-family (issue 21): links of 60-120 g, its own seed, h00.., even dev / odd held-out, markers."""
+    dev, held = family.draws("heavy_dev"), family.draws("heavy_heldout")
+    assert [d.name for d in dev] == [f"h{i:02d}" for i in range(0, family.N_HEAVY, 2)]
+    assert [d.name for d in held] == [f"h{i:02d}" for i in range(1, family.N_HEAVY, 2)]
+    for d in dev + held:
+        assert family.HEAVY_LINK_MASS[0] <= d.rig["link.mass"] <= family.HEAVY_LINK_MASS[1]
+        assert d.set == f"heavy_{family.split(d.index)}" and d.sim.sensors.markers
+        assert family.check_draw(d) is None
+        assert d.rig == family.draw_heavy(d.index).rig  # deterministic
+    assert {d.key() for d in dev + held}.isdisjoint({d.key() for d in family.draws("all")})
+
+
 def test_split_is_fixed_and_disjoint():
     dev, held = family.indices("dev"), family.indices("heldout")
     assert set(dev).isdisjoint(held) and sorted(dev + held) == family.indices("all")
