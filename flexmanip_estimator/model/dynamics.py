@@ -90,6 +90,13 @@ class Solution:
     tension: float
 
 
+def _cx(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The cross product a × b over the last axis (3), broadcast (np.cross costs ~40 µs a call here)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
 class ContactModel:
     """The paper's model of one rig, solved for λ (eqs. 19, 20).
 
@@ -302,37 +309,45 @@ class ContactModel:
         Red = H @ qd
         rbar = self.link.mean_position(co, q)
         gb = R.T @ self.g
-        p = self.m * V + np.cross(w, self.S)
-        h = self.I @ w + np.cross(self.S, V)
+        p = self.m * V + _cx(w, self.S)
+        h = self.I @ w + _cx(self.S, V)
         ml = self.m_link
         M = np.zeros((8, 8))
         M[:6, :6] = self.M6
         N = np.zeros(8)
         q2 = float(q @ q)
         if self.generic:  # the link's and tip's weight (eq. L3) and, with inertia, their inertia (eqs. L1, L2)
-            N[:3] = np.cross(w, p) - self.m * gb
-            N[3:6] = np.cross(V, p) + np.cross(w, h) - np.cross(self.S, gb)
+            N[:3] = _cx(w, p) - self.m * gb
+            N[3:6] = _cx(V, p) + _cx(w, h) - _cx(self.S, gb)
             N[6:] = self.link.ei * (co.h1 + 2.0 * co.h2 * q2) * q
             dm, P, J, u1, u2 = self._elements(co, q)
             sg = float(q @ qd)
-            for k in range(dm.size):
-                G = np.hstack([np.eye(3), -skew(P[k]), J[k]])
-                N -= dm[k] * (G.T @ gb)
-                if self.inertia:
-                    pd = J[k] @ qd
-                    bvec = np.cross(w, V) + np.cross(w, np.cross(w, P[k])) + 2.0 * np.cross(w, pd)
-                    bvec[2] += 2.0 * u1[k] * float(qd @ qd) + 4.0 * u2[k] * sg * sg  # J̇ (ȧ, ḃ)
-                    M += dm[k] * (G.T @ G)
-                    N += dm[k] * (G.T @ bvec)
+            # every element at once (a loop over the ~37 elements cost 15 ms a call): G_k = [I, -S(p_k), J_k]
+            n = dm.size
+            G = np.zeros((n, 3, 8))
+            G[:, 0, 0] = G[:, 1, 1] = G[:, 2, 2] = 1.0
+            G[:, 0, 4], G[:, 0, 5] = P[:, 2], -P[:, 1]  # -S(p) = [[0, p_z, -p_y], [-p_z, 0, p_x], [p_y, -p_x, 0]]
+            G[:, 1, 3], G[:, 1, 5] = -P[:, 2], P[:, 0]
+            G[:, 2, 3], G[:, 2, 4] = P[:, 1], -P[:, 0]
+            G[:, :, 6:] = J
+            load = np.broadcast_to(-gb, (n, 3))  # the weight's generalised force, -∫ Gᵀ g_b dm (eq. L3)
+            if self.inertia:
+                pd = J @ qd
+                bvec = _cx(w, V)[None, :] + _cx(w[None, :], _cx(w[None, :], P)) \
+                    + 2.0 * _cx(w[None, :], pd)
+                bvec[:, 2] += 2.0 * u1 * float(qd @ qd) + 4.0 * u2 * sg * sg  # J̇ (ȧ, ḃ)
+                M += np.einsum("k,kia,kib->ab", dm, G, G)  # ∫ Gᵀ G dm (eq. L1)
+                load = load + bvec  # ∫ Gᵀ b dm (eq. L2)
+            N += np.einsum("k,kia,ki->a", dm, G, load)
         else:
-            N[:3] = np.cross(w, p) - (self.m + ml) * gb
-            N[3:6] = np.cross(V, p) + np.cross(w, h) - np.cross(self.S, gb) - ml * np.cross(rbar, gb)
+            N[:3] = _cx(w, p) - (self.m + ml) * gb
+            N[3:6] = _cx(V, p) + _cx(w, h) - _cx(self.S, gb) - ml * _cx(rbar, gb)
             drbar = self.link.mean_jacobian(co, q)
             N[6:] = self.link.ei * (co.h1 + 2.0 * co.h2 * q2) * q - ml * (drbar.T @ gb)
         Ab = np.hstack([np.eye(3), -skew(Re), H])
         A = R @ Ab
         F = A.T.copy()
-        Bb = np.cross(w, V) + np.cross(w, np.cross(w, Re)) + 2.0 * np.cross(w, Red)
+        Bb = _cx(w, V) + _cx(w, _cx(w, Re)) + 2.0 * _cx(w, Red)
         Bb += self.link.tip_acceleration_bias(co, q, qd)  # [0, 0, -c (ȧ² + ḃ²)] (eq. 45c) or its exact form
         return M, N, F, A, R @ Bb
 
