@@ -69,6 +69,16 @@ validate-dev:
 		--commit "$(COMMIT)" --json out/validate_dev.json --markdown out/validate_dev.md; rc=$$?; \
 	[ $$rc -le 1 ] && $(RECORD) json out/validate_dev.json && exit $$rc
 
+# The heavy sub-family (issue 21: links of 60-120 g, its own seed; heavy_dev even indices, heavy_heldout odd), both
+# halves in one record section (the held-out half is only to be looked at once a change is final).
+.PHONY: validate-heavy
+validate-heavy:
+	@scripts/setup.sh test
+	@$(WARM)
+	$(PY) -m flexmanip_estimator.validation heavy_dev heavy_heldout --jobs $(JOBS) --variants model,naive,paper \
+		--commit "$(COMMIT)" --json out/validate_heavy.json --markdown out/validate_heavy.md; rc=$$?; \
+	[ $$rc -le 1 ] && $(RECORD) json out/validate_heavy.json && $(RECORD) readme && exit $$rc
+
 # Sensor faults (issue 20): the long rest then motion (two 70 s MuJoCo recordings, cached in out/family/), the
 # fault-injection table on the bundled vigorous bag (docs/faults.md) and on every family recording; each exits 1
 # when a target is missed.

@@ -80,7 +80,10 @@ def headline_rows(body: str) -> list[str]:
 
 def with_readme_results(readme: str, doc: str) -> str:
     """``readme`` with its results table (``<!-- results:begin/end -->``) rebuilt from ``doc``'s headlines."""
-    rows = headline_rows(section_of(doc, "heldout")) + headline_rows(section_of(doc, "bags"))
+    rows = headline_rows(section_of(doc, "heldout"))
+    if _markers("heavy")[0] in doc:  # the heavy sub-family (issue 21), when recorded
+        rows += headline_rows(section_of(doc, "heavy"))
+    rows += headline_rows(section_of(doc, "bags"))
     begin, end = "<!-- results:begin -->", "<!-- results:end -->"
     i, j = readme.find(begin), readme.find(end)
     if i < 0 or j < i:
@@ -132,17 +135,29 @@ def family_headline(records: Sequence[Mapping[str, Any]], variants: Sequence[str
     return rows
 
 
+def section_name(sets: Sequence[str]) -> str | None:
+    """The record's section of a validation run of ``sets``: heldout, dev, heavy (the heavy sub-family) or None."""
+    if "heldout" in sets:
+        return "heldout"
+    if "dev" in sets:
+        return "dev"
+    if any(x.startswith("heavy") for x in sets):
+        return "heavy"
+    return None
+
+
 def family_section(run: Mapping[str, Any]) -> str:
     """The Markdown of one half from its validation JSON (``python -m flexmanip_estimator.validation``)."""
     from flexmanip_estimator.validation import score
 
     records = [_nan(r) for r in run["records"]]
     variants = list(run["variants"])
-    half = "heldout" if "heldout" in run["sets"] else "dev"
-    title = {"heldout": "Held-out half (odd indices)", "dev": "Development half (even indices)"}[half]
+    half = section_name(run["sets"]) or "dev"
+    title = {"heldout": "Held-out half (odd indices)", "dev": "Development half (even indices)",
+             "heavy": "Heavy links (60-120 g; even indices development, odd held-out)"}[half]
     fam = [r for r in records if r.get("set") != "static"]
     static = [r for r in records if r.get("set") == "static"]
-    make = "make validate" if half == "heldout" else "make validate-dev"
+    make = {"heldout": "make validate", "dev": "make validate-dev", "heavy": "make validate-heavy"}[half]
     out = [f"### {title}", "",
            f"Measured at commit `{run.get('commit', 'unknown')}` on {run.get('measured_at', 'unknown')} by `{make}` "
            f"(seed {run['seed']}, {len(fam)} recordings" + (" + static" if static else "")
@@ -228,7 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.what == "json":
         run = json.loads(Path(a.json).read_text(encoding="utf-8"))
-        section = "heldout" if "heldout" in run["sets"] else "dev" if "dev" in run["sets"] else None
+        section = section_name(run["sets"])
         if section is None:
             print(f"record: {a.json} holds neither half (sets {run['sets']})", file=sys.stderr)
             return 2

@@ -7,6 +7,9 @@ without; the reference's own error 0.34 / 0.27 mN.
 """
 
 import numpy as np
+import pytest
+
+pytest.importorskip("mujoco")  # the reference rig (test-only dependency): skipped on a ROS machine without it
 
 from flexmanip_estimator.params import load_params_file
 from flexmanip_estimator.rig import RigParams
