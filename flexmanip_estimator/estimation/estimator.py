@@ -182,7 +182,8 @@ class Estimator:
         self._last_solution = (cond, q, self._alpha_last, defined, t, R, pos, ab)
         self.counters["estimates"] += 1
         return Estimate(t, o[0:3], q, self._alpha_last, defined, cond, res, ab, o[x0 + KL.M_ABD:x0 + KL.M_ABD + 2],
-                        o[_TAU:_TAU + 6], used, body_rotation=R, body_position=pos, ft_held=kn.ft_held)
+                        o[_TAU:_TAU + 6], used, body_rotation=R, body_position=pos, ft_held=kn.ft_held,
+                        lam_cov=kn.lam_cov, lam_cov_fresh=kn.lam_cov_fresh)
 
     def reset(self) -> None:
         """Drop every buffered sample and filter state (e.g. on a clock jump seen by the node); keeps the tare."""

@@ -111,6 +111,10 @@ class Estimate:
     body_rotation: FloatArray | None = None  # body -> world (3, 3) the estimate used (state filter)
     body_position: FloatArray | None = None  # and its position R_o (3,) world, m
     ft_held: int = 0  # F/T channels predicted across a sensor fault (bits 0-5: fx fy fz mx my mz); 0: measured
+    # λ's covariance (3, 3), world axes, N² (issue 21): the state's propagated to the stamp, through the solve,
+    # plus the smoothed wrench's and the model error's; never NaN. None: the estimator gives none (baselines)
+    lam_cov: FloatArray | None = None
+    lam_cov_fresh: bool = True  # False: this estimate's covariance was not finite, lam_cov is the previous one
 
 
 class ForceEstimate(Protocol):

@@ -16,6 +16,9 @@ class ReplayError(Exception):
     """The replay cannot run (not a bag problem: e.g. the estimator refuses the params); one line."""
 
 
+_NAN33 = np.full((3, 3), np.nan)
+
+
 @dataclass
 class Track:
     """What one estimator produced: the estimates (arrays after :meth:`finish`) and rejections."""
@@ -25,6 +28,7 @@ class Track:
     lam: Any = field(default_factory=list)      # (n, 3) N, world
     q: Any = field(default_factory=list)        # (n,) m (NaN for the baseline)
     alpha: Any = field(default_factory=list)    # (n,) rad
+    lam_cov: Any = field(default_factory=list)  # (n, 3, 3) N², world (NaN: the estimator gives none, the baseline)
     rejections: Counter = field(default_factory=Counter)
     bias: list[float] | None = None
     counters: dict[str, int] = field(default_factory=dict)  # the estimator's own: every input, by reason
@@ -38,6 +42,8 @@ class Track:
         self.lam.append(np.asarray(result.lam, dtype=float))
         self.q.append(float(result.q))
         self.alpha.append(float(result.alpha))
+        cov = getattr(result, "lam_cov", None)
+        self.lam_cov.append(_NAN33 if cov is None else np.asarray(cov, dtype=float))
 
     def finish(self) -> Track:
         """Convert the lists to arrays (idempotent)."""
@@ -45,7 +51,19 @@ class Track:
         self.lam = np.asarray(self.lam, dtype=float).reshape(-1, 3)
         self.q = np.asarray(self.q, dtype=float).reshape(-1)
         self.alpha = np.asarray(self.alpha, dtype=float).reshape(-1)
+        self.lam_cov = np.asarray(self.lam_cov, dtype=float).reshape(-1, 3, 3)
         return self
+
+    @property
+    def has_sigma(self) -> bool:
+        """Whether the estimator gave λ's covariance (the naive baseline does not)."""
+        return bool(len(self.lam_cov)) and bool(np.isfinite(np.asarray(self.lam_cov)[:, 0, 0]).any())
+
+    @property
+    def sigma(self) -> np.ndarray:
+        """(n, 3) 1σ of λ per world axis, N (NaN without a covariance)."""
+        c = np.asarray(self.lam_cov, dtype=float).reshape(-1, 3, 3)
+        return np.sqrt(np.clip(np.diagonal(c, axis1=1, axis2=2), 0.0, None))
 
     @property
     def count(self) -> int:

@@ -167,6 +167,16 @@ class FilterKernel:
         """Bit mask of the F/T channels (fx fy fz mx my mz = bits 0-5) predicted across at the last sample."""
         return int(self.I[L.I_FG_HELD])
 
+    @property
+    def lam_cov(self) -> np.ndarray:
+        """λ's covariance (3, 3) of the last estimate, world axes, N² (a copy; fusion.py: ``lam_cov``)."""
+        return self.F[L.F_OUT_LCOV:L.F_OUT_LCOV + 9].reshape(3, 3).copy()
+
+    @property
+    def lam_cov_fresh(self) -> bool:
+        """False when the last estimate's covariance was not finite (:attr:`lam_cov` is then the previous one)."""
+        return bool(self.I[L.I_LCOV_FRESH])
+
     def out(self, off: int, size: int) -> np.ndarray:
         """A copy of ``F[off:off + size]`` (the F_OUT_* outputs of the last wrench)."""
         return self.F[off:off + size].copy()
@@ -220,6 +230,7 @@ class FilterKernel:
             "ft_faults.estimates_predicted": int(I[L.I_FC_PREDICTED]),
             "ft_faults.no_estimate": int(I[L.I_FC_LOST]),
             "ft_faults.longest_held_s": int(I[L.I_FC_LONGEST]) * 1e-9,
+            "lam_cov_not_finite": int(I[L.I_LCOV_BAD]),
             "contact_point_sigma_m": self.sigma(L.PC, L.PC + 3) if (has_x and I[L.I_PC_FREE]) else 0.0,
         }
         if has_x:

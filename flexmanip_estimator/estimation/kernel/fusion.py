@@ -25,6 +25,8 @@ import math
 from numba import types
 
 from flexmanip_estimator.estimation.kernel.filter import (
+    Q_AB0,
+    Q_W0,
     W_NU6,
     _dyn,
     floor_adaptation,
@@ -72,17 +74,24 @@ from flexmanip_estimator.estimation.kernel.layout import (
     F_C1,
     F_CP,
     F_HEAD,
+    F_JAC,
     F_LASTQ,
+    F_LCOV_X,
+    F_LCOV_Z,
+    F_ME_VAR,
     F_OUT_COND,
     F_OUT_EZ,
     F_OUT_LAM,
     F_OUT_LAMB,
+    F_OUT_LCOV,
     F_OUT_MD,
     F_OUT_POS,
     F_OUT_TAU,
     F_OUT_X,
     F_QSCALE,
+    F_SG_WK,
     F_SM_OUT,
+    F_SM_P00,
     F_TENSION,
     F_X,
     I_ACC_HEAD,
@@ -103,10 +112,15 @@ from flexmanip_estimator.estimation.kernel.layout import (
     I_HAS_POSE,
     I_HAS_X,
     I_INFEASIBLE,
+    I_JAC_COL,
+    I_JAC_N,
     I_LAG,
     I_LATE,
+    I_LCOV_BAD,
+    I_LCOV_FRESH,
     I_MARKER_OUTLIERS,
     I_MARKERS_SEEN,
+    I_ME_N,
     I_NEWEST_FT,
     I_NEWEST_POSE,
     I_PC_FREE,
@@ -125,6 +139,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     I_UPDATES,
     I_WARM,
     I_WARM_DIRTY,
+    JAC_N,
     KIND_MARKERS,
     KIND_POSE,
     KIND_TWIST,
@@ -135,6 +150,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     M_R,
     M_SIZE,
     M_W,
+    NT_FT,
     NT_MARKER0,
     NT_N,
     NT_POS,
@@ -182,7 +198,7 @@ from flexmanip_estimator.estimation.kernel.model import clamp_ab, kinematics, so
 from flexmanip_estimator.estimation.kernel.model_data import MODEL_T
 from flexmanip_estimator.estimation.kernel.noise import nt_init, nt_restart_window, nt_update
 from flexmanip_estimator.estimation.kernel.smoother import sm_reset, sm_update
-from flexmanip_estimator.estimation.kernel.so3 import load33, quat_to_matrix, store33
+from flexmanip_estimator.estimation.kernel.so3 import load33, mul33, quat_to_matrix, so3_exp, store33
 
 SIG_P0 = 0.5e-3  # m: conservative priors of the measurement noise (left within a few samples)
 SIG_R0 = math.radians(0.3)
@@ -253,6 +269,14 @@ def k_reset(M, S):
     I[I_RP_LEN] = 0
     I[I_WARM] = 0
     I[I_WARM_DIRTY] = 1
+    I[I_JAC_N] = 0
+    I[I_JAC_COL] = 0
+    I[I_LCOV_FRESH] = 0
+    I[I_ME_N] = 0
+    for i in range(9):
+        F[F_OUT_LCOV + i] = 0.0
+    for i in range(3):
+        F[F_ME_VAR + i] = 0.0
     sm_reset(F, I, NTF, NTI)
 
 
@@ -528,6 +552,187 @@ def solve_at(M, S, X, o, tau):
     return False, 0.0
 
 
+# ---------------------------------------------------------------- λ's uncertainty (issue 21, part 2)
+# ∂λ_b/∂(δθ, δ(a, b), δω, δ(ȧ, ḃ), τ_b): forward differences of the solve, steps well above rounding (λ ~ 10 N,
+# ε |λ| / h ~ 1e-9) and below the curvature that matters (the state moves by mocap noise, ~1e-4)
+FD_H = (1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-5, 1e-5, 1e-5, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4)
+JAC_PER_SAMPLE = 1  # Jacobian columns refreshed per F/T sample (round robin; all JAC_N at a (re)start)
+
+
+@kernel(b1(MODEL_T, STATE_T, f8_1, f8_1, f8, i8))
+def jac_column(M, S, X, tau, T, k):
+    """Column ``k`` of F_JAC = ∂λ_b/∂(δθ, δ(a, b), δω, δ(ȧ, ḃ), τ_b) at the mean ``X`` (16) and ``tau`` (6).
+
+    A forward difference of the solve of eqs. (19)-(20) at the tension ``T`` the estimate itself was solved at,
+    against that solve's λ_b (F_OUT_LAMB): one extra solve a column. λ is affine in τ for a fixed state
+    (eq. 19's right-hand side), so the six τ columns are exact. A step beyond the link's reach is taken backwards.
+    False if the model refused both (the column is then left as it was).
+    """
+    F = S[S_F]
+    W0 = F_SG_WK
+    Xp = F[W0:W0 + M_FLOATS]
+    tp = F[W0 + 16:W0 + 22]
+    V = F[W0 + 22:W0 + 25]
+    lam = F[W0 + 25:W0 + 28]
+    lamb = F[W0 + 28:W0 + 31]
+    md = F[W0 + 31:W0 + 39]
+    for sgn in (1.0, -1.0):
+        h = sgn * FD_H[k]
+        for i in range(M_FLOATS):
+            Xp[i] = X[i]
+        for i in range(6):
+            tp[i] = tau[i]
+        if k < 3:
+            store33(Xp, M_R, mul33(load33(X, M_R), so3_exp(h if k == 0 else 0.0, h if k == 1 else 0.0,
+                                                             h if k == 2 else 0.0)))
+        elif k < 5:
+            Xp[M_AB + k - 3] += h
+        elif k < 8:
+            Xp[M_W + k - 5] += h
+        elif k < 10:
+            Xp[M_ABD + k - 8] += h
+        else:
+            tp[k - 10] += h
+        ok, _ = velocity(M, T, Xp[M_AB], Xp[M_AB + 1], Xp[M_W], Xp[M_W + 1], Xp[M_W + 2], Xp[M_ABD],
+                         Xp[M_ABD + 1], V)
+        if not ok:
+            continue
+        status, _, _ = solve(M, Xp[M_R:M_R + 9], V, Xp[M_W:M_W + 3], Xp[M_AB:M_AB + 2], Xp[M_ABD:M_ABD + 2], tp,
+                             T, True, lam, lamb, md)
+        if status != 0:
+            continue
+        for i in range(3):
+            F[F_JAC + JAC_N * i + k] = (lamb[i] - F[F_OUT_LAMB + i]) / h
+        return True
+    return False
+
+
+@kernel(b1(MODEL_T, STATE_T, i8, f8_1, f8_1, f8))
+def lam_cov(M, S, t, X, tau, T):
+    """λ's covariance (world axes, N²) at the F/T stamp ``t`` into F_OUT_LCOV; False if it is not finite.
+
+    Σ_λ = R [A (Φ P Φᵀ + Q) Aᵀ + B_s Σ_z B_sᵀ + Σ_me] Rᵀ, with
+
+    * P the filter's error-state covariance at its last correction (the anchor), Φ and Q its constant-velocity
+      transition and white accelerations over t − t_anchor (``filter.propagate_cov``, evaluated here on the
+      10 states λ depends on: P_C does not enter the solve);
+    * A = ∂λ_b/∂(δθ, δ(a, b), δω, δ(ȧ, ḃ)) of the constrained solve (eqs. 19-20) plus −[λ_b]× on δθ
+      (λ = R λ_b, R = R̂ Exp(δθ)); B_s = ∂λ_b/∂τ_b ∂τ_b/∂z the sensor channels mapped by eq. 14 (F_b = R_s f,
+      M_b = R_s m + r × F_b);
+    * Σ_z the F/T smoother's per-channel variance of its output (smoother.py; across a held channel its
+      prediction's, which grows), or the measured raw noise with the smoother off;
+    * Σ_me the model-error variance measured online (:func:`model_error`).
+
+    The Jacobian comes from :func:`jac_column`: all columns at a (re)start, then ``JAC_PER_SAMPLE`` a sample in
+    round robin, each at the sample's own state (it changes slowly: at 1 kHz the whole Jacobian is at most
+    16 ms old). Measured on bags/vigorous (this machine, 2026-12-18): FD of all 16 columns at every mocap
+    correction (240 Hz) cost ~4 extra solves a sample, round robin 1; their σ agree to a few % (the Jacobian
+    moves little in 16 ms), so the round robin is the cost target's choice.
+    """
+    F, I, P, CF, CI, NTF = S[S_F], S[S_I], S[S_P], S[S_CF], S[S_CI], S[S_NTF]
+    if I[I_JAC_N] < JAC_N:
+        for k in range(JAC_N):
+            jac_column(M, S, X, tau, T, k)
+        I[I_JAC_N] = JAC_N
+        I[I_JAC_COL] = 0
+    else:
+        for _ in range(JAC_PER_SAMPLE):
+            jac_column(M, S, X, tau, T, I[I_JAC_COL])
+            I[I_JAC_COL] = (I[I_JAC_COL] + 1) % JAC_N
+    J = F[F_JAC:F_JAC + 3 * JAC_N].reshape((3, JAC_N))
+    W0 = F_SG_WK
+    A = F[W0:W0 + 30].reshape((3, 10))
+    G = F[W0 + 30:W0 + 60].reshape((3, 10))
+    lb0, lb1, lb2 = F[F_OUT_LAMB], F[F_OUT_LAMB + 1], F[F_OUT_LAMB + 2]
+    for i in range(3):
+        for k in range(10):
+            A[i, k] = J[i, k]
+    # + e_k × λ_b on δθ's columns (−[λ_b]×)
+    A[1, 0] -= lb2
+    A[2, 0] += lb1
+    A[0, 1] += lb2
+    A[2, 1] -= lb0
+    A[0, 2] -= lb1
+    A[1, 2] += lb0
+    dt = max(0.0, (t - I[I_T_ANCHOR]) * 1e-9)
+    E = so3_exp(-X[M_W] * dt, -X[M_W + 1] * dt, -X[M_W + 2] * dt)
+    for i in range(3):  # G = A Φ
+        for j in range(3):
+            G[i, TH + j] = A[i, TH] * E[j] + A[i, TH + 1] * E[3 + j] + A[i, TH + 2] * E[6 + j]
+            G[i, W + j] = A[i, W + j] + dt * A[i, TH + j]
+        for j in range(2):
+            G[i, AB + j] = A[i, AB + j]
+            G[i, ABD + j] = A[i, ABD + j] + dt * A[i, AB + j]
+    C = F[W0 + 60:W0 + 69].reshape((3, 3))  # Σ_b
+    qs = F[F_QSCALE]
+    qa, qw = Q_AB0 * qs, Q_W0 * qs
+    d3, d2 = dt**3.0 / 3.0, dt * dt / 2.0
+    for i in range(3):
+        for c in range(i, 3):
+            s = 0.0
+            for k in range(10):
+                gk = 0.0
+                for m in range(10):
+                    gk += P[k, m] * G[c, m]
+                s += G[i, k] * gk
+            for j in range(3):
+                s += qw * (d3 * A[i, TH + j] * A[c, TH + j] + dt * A[i, W + j] * A[c, W + j]
+                           + d2 * (A[i, TH + j] * A[c, W + j] + A[i, W + j] * A[c, TH + j]))
+            for j in range(2):
+                s += qa * (d3 * A[i, AB + j] * A[c, AB + j] + dt * A[i, ABD + j] * A[c, ABD + j]
+                           + d2 * (A[i, AB + j] * A[c, ABD + j] + A[i, ABD + j] * A[c, AB + j]))
+            C[i, c] = s
+            F[F_LCOV_X + 3 * i + c] = s
+            F[F_LCOV_X + 3 * c + i] = s
+    # the wrench: B_s = ∂λ_b/∂z (sensor channels), eq. 14
+    Rs = CF[CF_RS:CF_RS + 9]
+    rx, ry, rz = CF[CF_RPOS], CF[CF_RPOS + 1], CF[CF_RPOS + 2]
+    smooth = CI[CI_SMOOTHING] != 0
+    for i in range(3):
+        bf0, bf1, bf2 = J[i, 10], J[i, 11], J[i, 12]
+        bm0, bm1, bm2 = J[i, 13], J[i, 14], J[i, 15]
+        # the lever arm: M_b = R_s m + r × F_b, so ∂λ_b/∂F_b = B_F + B_M [r]×
+        g0 = bf0 + bm1 * rz - bm2 * ry
+        g1 = bf1 - bm0 * rz + bm2 * rx
+        g2 = bf2 + bm0 * ry - bm1 * rx
+        for c in range(3):
+            G[i, c] = g0 * Rs[c] + g1 * Rs[3 + c] + g2 * Rs[6 + c]
+            G[i, 3 + c] = bm0 * Rs[c] + bm1 * Rs[3 + c] + bm2 * Rs[6 + c]
+    for i in range(3):
+        for c in range(i, 3):
+            s = 0.0
+            for k in range(6):
+                v = F[F_SM_P00 + k] if smooth else NTF[NT_FT, NT_VAR + k]
+                s += G[i, k] * v * G[c, k]
+            C[i, c] += s
+            F[F_LCOV_Z + 3 * i + c] = s
+            F[F_LCOV_Z + 3 * c + i] = s
+    for i in range(3):
+        C[i, i] += F[F_ME_VAR + i]
+        for c in range(i):
+            C[i, c] = C[c, i]
+    # world axes: R Σ_b Rᵀ
+    out = F[F_OUT_LCOV:F_OUT_LCOV + 9]
+    ok = True
+    for i in range(3):
+        for c in range(3):
+            s = 0.0
+            for k in range(3):
+                for m in range(3):
+                    s += X[M_R + 3 * i + k] * C[k, m] * X[M_R + 3 * c + m]
+            G[0, 3 * i + c] = s
+            ok = ok and math.isfinite(s)
+    if not ok:
+        return False
+    for i in range(3):
+        if not G[0, 4 * i] >= 0.0:
+            return False
+    for i in range(3):
+        for c in range(3):
+            out[3 * i + c] = 0.5 * (G[0, 3 * i + c] + G[0, 3 * c + i])
+    return True
+
+
 # ---------------------------------------------------------------- initialisation
 @kernel(types.UniTuple(b1, 2)(MODEL_T, STATE_T, i8, i8))
 def initialise_at(M, S, t, row):
@@ -546,6 +751,7 @@ def initialise_at(M, S, t, row):
         return True, False
     I[I_POSE_UPDATES] = 1
     I[I_WARM] = 0
+    I[I_JAC_N] = 0  # the state jumped: the whole Jacobian again at the next estimate
     set_anchor(S, t, F, F_X)
     return True, True
 
@@ -616,6 +822,7 @@ def restart_after_gap(M, S, t, row):
             for c in range(3):
                 P[PC + k, PC + c] = keep[8 + 3 * k + c]
     I[I_GAP_RESTARTS] += 1
+    I[I_JAC_N] = 0
     return True, True
 
 
@@ -847,10 +1054,14 @@ def at_wrench(M, S, t, tau):
         integrate(S, I[I_T_ANCHOR], X, 0, t)
     for k in range(3):
         X[M_PC + k] = F[F_ANC + M_PC + k]
+    T0 = F[F_TENSION]  # the tension the solve is made at (solve_at moves it to its output)
     ok, ez = solve_at(M, S, X, 0, tau)
     if not ok:
         return R_ILL, False
     F[F_OUT_EZ] = ez
+    I[I_LCOV_FRESH] = 1 if lam_cov(M, S, t, X, tau, T0) else 0
+    if I[I_LCOV_FRESH] == 0:
+        I[I_LCOV_BAD] += 1
     # keep μ̇ (compact the table when it reaches its end)
     if h + n_acc >= AT.shape[0]:
         for r in range(n_acc):

@@ -62,7 +62,18 @@ F_OUT_X = F_OUT_POS + 3  # the mean of the estimate (19)
 # the F/T fault gate (smoother.py): the previous raw packet (6), each channel's first held value (6)
 F_FG_RAW = F_OUT_X + M_SIZE
 F_FG_Z0 = F_FG_RAW + 6
-F_SIZE = F_FG_Z0 + 6
+# λ's uncertainty (fusion.py: lam_cov): ∂λ_b/∂(δθ, δ(a, b), δω, δ(ȧ, ḃ), τ_b) (3 x JAC_N row-major, body axes),
+# the covariance of the last estimate (3 x 3 row-major, world axes, N²), the model-error tracker's
+# running mean of the squared prediction residual per τ channel (6) and scratch memory
+JAC_N = 16
+F_JAC = F_FG_Z0 + 6
+F_OUT_LCOV = F_JAC + 3 * JAC_N
+F_ME_VAR = F_OUT_LCOV + 9
+F_LCOV_X = F_ME_VAR + 3  # the last estimate's state part and wrench part of the covariance (3 x 3 each, body axes)
+F_LCOV_Z = F_LCOV_X + 9
+F_ME_PREV = F_LCOV_Z + 9  # the model-error tracker's memory (8)
+F_SG_WK = F_ME_PREV + 8
+F_SIZE = F_SG_WK + 96
 
 # ---- I: ints (flags are 0/1; stamps in ns)
 I_HAS_X = 0  # the filter has a state
@@ -124,7 +135,12 @@ I_FC_STEPS = I_FC_SAT + 1
 I_FC_PREDICTED = I_FC_STEPS + 1
 I_FC_LONGEST = I_FC_PREDICTED + 1
 I_FC_LOST = I_FC_LONGEST + 1
-I_SIZE = I_FC_LOST + 1
+I_JAC_N = I_FC_LOST + 1  # columns of F_JAC computed since the filter (re)started (JAC_N: complete)
+I_JAC_COL = I_JAC_N + 1  # the next column refreshed (round robin)
+I_LCOV_BAD = I_JAC_COL + 1  # estimates whose covariance was not finite (the previous one kept; /diagnostics)
+I_LCOV_FRESH = I_LCOV_BAD + 1  # 1: F_OUT_LCOV is the last estimate's own (0: the previous one kept)
+I_ME_N = I_LCOV_FRESH + 1  # residuals in the model-error tracker
+I_SIZE = I_ME_N + 1
 
 # ---- CF / CI: settings (EstimatorConfig and the rig), written by api.py, read by the kernels
 CF_LINK_LENGTH = 0  # rig.link_length (the reach rule of initialise)
