@@ -115,6 +115,10 @@ def plot_replay(path: str | Path, data: ReplayData, *, title: str | None = None,
                 sb = thin(b.count)
                 a.plot(*_gaps(tt(b.stamps)[sb], b.lam[sb, k]), color="tab:orange", lw=0.5, alpha=0.45,
                        label=f"{b.name} baseline")
+            if model.finish().has_sigma:  # ±2σ of the published covariance (issue 21)
+                tb, lo2, hi2 = _gaps(tt(model.stamps)[sm], model.lam[sm, k] - 2.0 * model.sigma[sm, k],
+                                     model.lam[sm, k] + 2.0 * model.sigma[sm, k])
+                a.fill_between(tb, lo2, hi2, color=_COLORS[k], alpha=0.22, lw=0, label="±2σ")
             a.plot(*_gaps(tt(model.stamps)[sm], model.lam[sm, k]), color=_COLORS[k], lw=1.0, label="estimate")
             if have_truth:
                 assert data.truth is not None

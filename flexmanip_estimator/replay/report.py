@@ -5,13 +5,48 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from flexmanip_estimator.replay.metrics import compare
+import numpy as np
+
+from flexmanip_estimator.replay.metrics import compare, match_stamps
 from flexmanip_estimator.replay.types import ReplayData, Track
+
+AXES = ("x", "y", "z")
+
+
+def uncertainty_report(data: ReplayData, track: Track) -> dict[str, Any] | None:
+    """λ's covariance over the track (world, N²): median and last 3 x 3, σ percentiles, ±2σ coverage of the truth.
+
+    None when the estimator gives no covariance (the naive baseline).
+    """
+    track.finish()
+    if not track.has_sigma:
+        return None
+    cov = np.asarray(track.lam_cov, dtype=float)
+    sig = track.sigma
+    out: dict[str, Any] = {
+        "lam_cov_median": np.median(cov, axis=0).tolist(), "lam_cov_last": cov[-1].tolist(),
+        "sigma_median": dict(zip(AXES, np.median(sig, axis=0).tolist(), strict=True)),
+        "sigma_p95": dict(zip(AXES, np.percentile(sig, 95, axis=0).tolist(), strict=True)),
+        "units": "N^2 (covariance), N (sigma), world axes"}
+    if data.truth is not None and len(data.truth.stamps):
+        i_e, i_r = match_stamps(track.stamps, data.truth.stamps)
+        frm = data.scored_from_ns
+        if frm is not None:
+            keep = track.stamps[i_e] >= frm
+            i_e, i_r = i_e[keep], i_r[keep]
+        if i_e.size:
+            inside = np.abs(track.lam[i_e] - data.truth.values[i_r]) <= 2.0 * sig[i_e]
+            out["coverage_2sigma_truth"] = dict(zip(AXES, inside.mean(axis=0).tolist(), strict=True))
+    return out
 
 
 def track_report(data: ReplayData, track: Track) -> dict[str, Any]:
-    """Counts and errors of one track against the measured force and the truth."""
+    """Counts and errors of one track against the measured force and the truth; its uncertainty (or null)."""
     out: dict[str, Any] = {"estimates": track.count, "rejections": dict(sorted(track.rejections.items()))}
+    unc = uncertainty_report(data, track)
+    out["uncertainty"] = unc
+    if unc is None:
+        out["uncertainty_note"] = "this estimator gives no covariance (the naive baseline): no σ"
     frm = data.scored_from_ns
     if data.measured is not None:
         c = compare(track.stamps, track.lam, data.measured.stamps, data.measured.values, from_ns=frm)
@@ -54,6 +89,7 @@ def build_report(data: ReplayData) -> dict[str, Any]:
             "note": "bias fx fy fz tx ty tz of the input F/T in its own frame (N, N m), subtracted after the window",
         },
         "topics": dict(data.info.topics),
+        "uncertainty": rep["uncertainty"],
     }
     if "error" in rep:
         out["error"] = rep["error"]

@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -68,6 +69,7 @@ class NodeCounters:
     tare_restarts: int = 0  # tares in progress restarted because a parameter change rebuilt the estimator
     tare_restarted: bool = False  # the tare in progress is such a restart (until the next ~/tare)
     last_estimate: ForceEstimate | None = None  # the last published one
+    sigma_published: int = 0  # ~/estimate_sigma messages (only while subscribed)
 
 
 @dataclass(frozen=True)
@@ -194,6 +196,15 @@ def _input_health(h: Health, inp: Input) -> list[tuple[str, str]]:
     return values
 
 
+def _sigma(est: Any) -> str:
+    """1σ of λ per world axis (N) of an estimate, or ``n/a`` (the naive baseline gives no covariance)."""
+    C = getattr(est, "lam_cov", None)
+    if C is None:
+        return "n/a"
+    d = np.diagonal(np.asarray(C, dtype=float))
+    return _fmt([math.sqrt(v) if v >= 0.0 else math.nan for v in d.tolist()])
+
+
 def _estimator_health(h: Health) -> list[tuple[str, str]]:
     """The health entries shown on the estimator's status (sorted by key; the last estimate's are shown apart)."""
     return [("constraint_error", _fmt(h.constraint_error)), ("contact_point", _fmt(h.contact_point)),
@@ -230,6 +241,9 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
         levels.append((WARN, f"high marker-fit residual {rms * 1e3:.1f} mm"))
     if math.isfinite(cond) and cond > s.cond_warn:
         levels.append((WARN, f"ill-conditioned solve (cond {cond:.3g})"))
+    if est is not None and getattr(est, "lam_cov", None) is not None and not getattr(est, "lam_cov_fresh", True):
+        levels.append((WARN, "the last estimate's covariance was not finite (the previous one kept; "
+                             "~/estimate_sigma skipped it)"))
     levels += [(WARN, w) for w in contact[0]]
     if levels:
         level = max(lv for lv, _ in levels)
@@ -256,7 +270,9 @@ def _estimator_status(c: NodeCounters, since: Mark, dt: float, wrenches_period: 
             ("q", _fmt(est.q)),
             ("alpha_rad", _fmt(est.alpha)),
             ("alpha_defined", _fmt(est.alpha_defined)),
+            ("lambda_sigma_N", _sigma(est)),
         ]
+    values.append(("estimate_sigma_published", str(c.sigma_published)))
     values.append(("tare_requests", str(c.tare_requests)))
     values.append(("tare_restarts", str(c.tare_restarts)))
     if c.diagnostics_errors:

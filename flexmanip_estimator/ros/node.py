@@ -16,7 +16,8 @@ averaging happens in the following wrench callbacks). ``/diagnostics``
 (:mod:`.diagnostics`) reports the tare state, one status per input and one for the
 estimator every ``diagnostics.period``.
 
-Beside each estimate ``~/contact_state`` (Vector3Stamped: F_n, ‖F_t‖, friction-cone margin) is
+Beside each estimate ``~/contact_state`` (Vector3Stamped: F_n, ‖F_t‖, friction-cone margin) and
+``~/estimate_sigma`` (Vector3Stamped: 1σ of λ per axis in the estimate's axes, from ``Estimate.lam_cov``) are
 published, and at most ``visualization.rate`` times per second of estimate stamps
 ``~/visualization`` (MarkerArray in world): :mod:`.outputs`; each only while it has a subscriber.
 
@@ -142,6 +143,10 @@ class ContactForceEstimatorNode(RuntimeParameters):
         # beside the estimate: its contact state (same rate and QoS) and, rate-limited, what to draw
         self._contact = ContactStateOutput(values)
         self._contact_pub = self.create_publisher(Vector3Stamped, "~/contact_state", out_qos)
+        # λ's 1σ per axis in the estimate's axes (issue 21): the estimate's rate and QoS, only while subscribed
+        self._sigma_msg = Vector3Stamped()
+        self._sigma_msg.header.frame_id = self._frame.frame_id
+        self._sigma_pub = self.create_publisher(Vector3Stamped, "~/estimate_sigma", out_qos)
         self._view = LinkView(self.rig, values)
         self._view_pub = self.create_publisher(MarkerArray, "~/visualization", 5)
         self._pose_last: tuple[Any, Any] | None = None  # last body pose (position, quaternion), for the view
@@ -158,7 +163,7 @@ class ContactForceEstimatorNode(RuntimeParameters):
             for kind, inp in enumerate((Input.POSE, Input.TWIST, Input.MARKERS, Input.WRENCH))
         ]
         self._drain.attach(self._subs)
-        self._contact_subscribed = self._view_subscribed = False
+        self._contact_subscribed = self._view_subscribed = self._sigma_subscribed = False
         self._poll_timer = self.create_timer(POLL_PERIOD_S, self._poll)
         self._tare_srv = self.create_service(Trigger, "~/tare", self._on_tare)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -182,6 +187,7 @@ class ContactForceEstimatorNode(RuntimeParameters):
         """
         self._contact_subscribed = self._contact_pub.get_subscription_count() > 0
         self._view_subscribed = self._view_pub.get_subscription_count() > 0
+        self._sigma_subscribed = self._sigma_pub.get_subscription_count() > 0
         self._drain.poll()
 
     @staticmethod
@@ -257,8 +263,24 @@ class ContactForceEstimatorNode(RuntimeParameters):
         if self._contact_subscribed:
             contact.header.stamp = Time(sec=sec, nanosec=nsec)
             self._contact_pub.publish(contact)
+        if self._sigma_subscribed:
+            self._publish_sigma(out, sec, nsec)
         if self._view_subscribed and self._view.due(out.stamp_ns):
             self._publish_view(out, Time(sec=sec, nanosec=nsec))
+
+    def _publish_sigma(self, est: Any, sec: int, nsec: int) -> None:
+        """~/estimate_sigma for one estimate; an estimate without a usable covariance publishes none (warned)."""
+        sig = self._frame.sigma(est)
+        if sig is None:
+            if getattr(est, "lam_cov", None) is not None:  # the naive baseline has none: nothing to warn about
+                self._gate.warn("estimate_sigma", "~/estimate_sigma not published: the estimate's covariance is "
+                                "not finite (filter.lam_cov_not_finite in /diagnostics)")
+            return
+        m = self._sigma_msg
+        m.header.stamp = Time(sec=sec, nanosec=nsec)
+        m.vector.x, m.vector.y, m.vector.z = sig
+        self._sigma_pub.publish(m)
+        self.counters.sigma_published += 1
 
     def _publish_view(self, est: Any, stamp: Any) -> None:
         """~/visualization for one estimate (≤ visualization.rate per second of stamps, off the hot path's budget)."""

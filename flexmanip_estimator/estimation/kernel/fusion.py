@@ -61,6 +61,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     CF_WARM_CP,
     CF_WARM_RATE,
     CI_CP_AUTO,
+    CI_JAC_MODE,
     CI_LAG0,
     CI_LAG_CAP,
     CI_LAG_FIXED,
@@ -78,7 +79,9 @@ from flexmanip_estimator.estimation.kernel.layout import (
     F_LASTQ,
     F_LCOV_X,
     F_LCOV_Z,
-    F_ME_VAR,
+    F_ME_DEN,
+    F_ME_NUM,
+    F_ME_PRE,
     F_OUT_COND,
     F_OUT_EZ,
     F_OUT_LAM,
@@ -114,6 +117,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     I_INFEASIBLE,
     I_JAC_COL,
     I_JAC_N,
+    I_JAC_T,
     I_LAG,
     I_LATE,
     I_LCOV_BAD,
@@ -198,7 +202,7 @@ from flexmanip_estimator.estimation.kernel.model import clamp_ab, kinematics, so
 from flexmanip_estimator.estimation.kernel.model_data import MODEL_T
 from flexmanip_estimator.estimation.kernel.noise import nt_init, nt_restart_window, nt_update
 from flexmanip_estimator.estimation.kernel.smoother import sm_reset, sm_update
-from flexmanip_estimator.estimation.kernel.so3 import load33, mul33, quat_to_matrix, so3_exp, store33
+from flexmanip_estimator.estimation.kernel.so3 import load33, mul33, quat_to_matrix, so3_exp, so3_log, store33
 
 SIG_P0 = 0.5e-3  # m: conservative priors of the measurement noise (left within a few samples)
 SIG_R0 = math.radians(0.3)
@@ -276,7 +280,8 @@ def k_reset(M, S):
     for i in range(9):
         F[F_OUT_LCOV + i] = 0.0
     for i in range(3):
-        F[F_ME_VAR + i] = 0.0
+        F[F_ME_NUM + i] = 0.0
+        F[F_ME_DEN + i] = 0.0
     sm_reset(F, I, NTF, NTI)
 
 
@@ -517,6 +522,98 @@ def trim(S):
         I[I_ACC_LEN] -= j
 
 
+ME_ALPHA = 0.01  # the consistency tracker's running means: over ~100 corrections (0.3-1 s of mocap)
+ME_MIN = 50  # corrections before its scale is used
+ME_MAX = 100.0  # the largest scale of a variance (10x σ): a bound against a burst of bad corrections
+
+
+@kernel(types.void(STATE_T, f8_2))
+def lam_state_jac(S, A):
+    """A (3, 10) = ∂λ_b/∂(δθ, δ(a, b), δω, δ(ȧ, ḃ)) of F_JAC, −[λ_b]× added on δθ (λ = R λ_b, R = R̂ Exp(δθ))."""
+    F = S[S_F]
+    for i in range(3):
+        for k in range(10):
+            A[i, k] = F[F_JAC + JAC_N * i + k]
+    lb0, lb1, lb2 = F[F_OUT_LAMB], F[F_OUT_LAMB + 1], F[F_OUT_LAMB + 2]
+    A[1, 0] -= lb2
+    A[2, 0] += lb1
+    A[0, 1] += lb2
+    A[2, 1] -= lb0
+    A[0, 2] -= lb1
+    A[1, 2] += lb0
+
+
+@kernel(f8(STATE_T, f8_2, i8))
+def lam_state_var(S, A, i):
+    """(A P Aᵀ)_ii on the 10 states λ depends on."""
+    P = S[S_P]
+    s = 0.0
+    for k in range(10):
+        g = 0.0
+        for m in range(10):
+            g += P[k, m] * A[i, m]
+        s += A[i, k] * g
+    return s
+
+
+@kernel(types.void(STATE_T))
+def me_before(S):
+    """Before a correction: keep the predicted mean and λ_b's variance from the state (the consistency tracker)."""
+    F, I = S[S_F], S[S_I]
+    if I[I_JAC_N] < JAC_N:
+        return
+    A = F[F_SG_WK:F_SG_WK + 30].reshape((3, 10))
+    lam_state_jac(S, A)
+    for k in range(M_FLOATS):
+        F[F_ME_PRE + k] = F[F_X + k]
+    for i in range(3):
+        F[F_ME_PRE + 16 + i] = lam_state_var(S, A, i)
+
+
+@kernel(types.void(STATE_T))
+def me_after(S):
+    """After a correction: λ_b's change A δx against its predicted variance A (P⁻ − P⁺) Aᵀ, per axis.
+
+    For a consistent filter E[(A K ν)²] = A K S Kᵀ Aᵀ = A (P⁻ − P⁺) Aᵀ (Mehra's covariance matching, here in
+    λ-space): the ratio of their running means is how much the filter's covariance understates λ's error from the
+    state, in the directions λ depends on (e.g. the link's coordinates when the model's link dynamics are off, which
+    the pose innovations' whiteness does not see). Measured online, from the innovations only.
+    """
+    F, I = S[S_F], S[S_I]
+    if I[I_JAC_N] < JAC_N:
+        return
+    A = F[F_SG_WK:F_SG_WK + 30].reshape((3, 10))
+    dx = F[F_SG_WK + 30:F_SG_WK + 40]
+    lam_state_jac(S, A)
+    R0 = load33(F, F_ME_PRE + M_R)
+    R1 = load33(F, F_X + M_R)
+    d0, d1, d2 = so3_log(mul33((R0[0], R0[3], R0[6], R0[1], R0[4], R0[7], R0[2], R0[5], R0[8]), R1))
+    dx[TH], dx[TH + 1], dx[TH + 2] = d0, d1, d2
+    for j in range(2):
+        dx[AB + j] = F[F_X + M_AB + j] - F[F_ME_PRE + M_AB + j]
+        dx[ABD + j] = F[F_X + M_ABD + j] - F[F_ME_PRE + M_ABD + j]
+    for j in range(3):
+        dx[W + j] = F[F_X + M_W + j] - F[F_ME_PRE + M_W + j]
+    a = ME_ALPHA
+    for i in range(3):
+        dl = 0.0
+        for k in range(10):
+            dl += A[i, k] * dx[k]
+        red = max(0.0, F[F_ME_PRE + 16 + i] - lam_state_var(S, A, i))
+        F[F_ME_NUM + i] += a * (dl * dl - F[F_ME_NUM + i])
+        F[F_ME_DEN + i] += a * (red - F[F_ME_DEN + i])
+    I[I_ME_N] += 1
+
+
+@kernel(f8(STATE_T, i8))
+def me_scale(S, i):
+    """The consistency scale (≥ 1) of λ_b's axis ``i`` state variance: measured / predicted change at corrections."""
+    F, I = S[S_F], S[S_I]
+    if I[I_ME_N] < ME_MIN or not F[F_ME_DEN + i] > 0.0:
+        return 1.0
+    return min(max(F[F_ME_NUM + i] / F[F_ME_DEN + i], 1.0), ME_MAX)
+
+
 @kernel(types.Tuple((b1, f8))(MODEL_T, STATE_T, f8_1, i8, f8_1))
 def solve_at(M, S, X, o, tau):
     """The model (eqs. 19-20) at the mean ``X[o:]`` with input ``tau``: (ok, R_e,z); λ, λ_b, μ̇, cond to F_OUT_*.
@@ -611,7 +708,7 @@ def jac_column(M, S, X, tau, T, k):
 def lam_cov(M, S, t, X, tau, T):
     """λ's covariance (world axes, N²) at the F/T stamp ``t`` into F_OUT_LCOV; False if it is not finite.
 
-    Σ_λ = R [A (Φ P Φᵀ + Q) Aᵀ + B_s Σ_z B_sᵀ + Σ_me] Rᵀ, with
+    Σ_λ = R [D A (Φ P Φᵀ + Q) Aᵀ D + B_s Σ_z B_sᵀ] Rᵀ, with
 
     * P the filter's error-state covariance at its last correction (the anchor), Φ and Q its constant-velocity
       transition and white accelerations over t − t_anchor (``filter.propagate_cov``, evaluated here on the
@@ -621,21 +718,23 @@ def lam_cov(M, S, t, X, tau, T):
       M_b = R_s m + r × F_b);
     * Σ_z the F/T smoother's per-channel variance of its output (smoother.py; across a held channel its
       prediction's, which grows), or the measured raw noise with the smoother off;
-    * Σ_me the model-error variance measured online (:func:`model_error`).
+    * the state part scaled per axis by its consistency measured online at the corrections (:func:`me_scale`).
 
     The Jacobian comes from :func:`jac_column`: all columns at a (re)start, then ``JAC_PER_SAMPLE`` a sample in
-    round robin, each at the sample's own state (it changes slowly: at 1 kHz the whole Jacobian is at most
-    16 ms old). Measured on bags/vigorous (this machine, 2026-12-18): FD of all 16 columns at every mocap
-    correction (240 Hz) cost ~4 extra solves a sample, round robin 1; their σ agree to a few % (the Jacobian
-    moves little in 16 ms), so the round robin is the cost target's choice.
+    round robin (``CI_JAC_MODE`` 0), each at the sample's own state: at 1 kHz the whole Jacobian is at most 16 ms
+    old. Measured on bags/vigorous (2026-12-18, this 2-core machine, best of 3): all 16 columns at every mocap
+    correction (``CI_JAC_MODE`` 1, 240 Hz) cost 34.0 µs of wrench kernel a sample against 24.4 µs for the round
+    robin, and their σ agree (ratio median 1.000 on every axis, 1st-99th percentile 0.94-1.08 lateral, 0.76-1.27
+    axial, in fast transients): the Jacobian moves little in 16 ms, so the round robin is the cost target's choice.
     """
     F, I, P, CF, CI, NTF = S[S_F], S[S_I], S[S_P], S[S_CF], S[S_CI], S[S_NTF]
-    if I[I_JAC_N] < JAC_N:
+    if I[I_JAC_N] < JAC_N or (CI[CI_JAC_MODE] == 1 and I[I_JAC_T] != I[I_T_ANCHOR]):
         for k in range(JAC_N):
             jac_column(M, S, X, tau, T, k)
         I[I_JAC_N] = JAC_N
         I[I_JAC_COL] = 0
-    else:
+        I[I_JAC_T] = I[I_T_ANCHOR]
+    elif CI[CI_JAC_MODE] == 0:
         for _ in range(JAC_PER_SAMPLE):
             jac_column(M, S, X, tau, T, I[I_JAC_COL])
             I[I_JAC_COL] = (I[I_JAC_COL] + 1) % JAC_N
@@ -682,8 +781,12 @@ def lam_cov(M, S, t, X, tau, T):
                 s += qa * (d3 * A[i, AB + j] * A[c, AB + j] + dt * A[i, ABD + j] * A[c, ABD + j]
                            + d2 * (A[i, AB + j] * A[c, ABD + j] + A[i, ABD + j] * A[c, AB + j]))
             C[i, c] = s
-            F[F_LCOV_X + 3 * i + c] = s
-            F[F_LCOV_X + 3 * c + i] = s
+    # the state part scaled by the consistency measured at the corrections (me_after): D C D, D = diag(√s)
+    for i in range(3):
+        for c in range(i, 3):
+            C[i, c] *= math.sqrt(me_scale(S, i) * me_scale(S, c))
+            F[F_LCOV_X + 3 * i + c] = C[i, c]
+            F[F_LCOV_X + 3 * c + i] = C[i, c]
     # the wrench: B_s = ∂λ_b/∂z (sensor channels), eq. 14
     Rs = CF[CF_RS:CF_RS + 9]
     rx, ry, rz = CF[CF_RPOS], CF[CF_RPOS + 1], CF[CF_RPOS + 2]
@@ -708,7 +811,6 @@ def lam_cov(M, S, t, X, tau, T):
             F[F_LCOV_Z + 3 * i + c] = s
             F[F_LCOV_Z + 3 * c + i] = s
     for i in range(3):
-        C[i, i] += F[F_ME_VAR + i]
         for c in range(i):
             C[i, c] = C[c, i]
     # world axes: R Σ_b Rᵀ
@@ -965,6 +1067,7 @@ def apply_sample(M, S, t, row):
         I[I_LATE] += 1
         return True
     move_anchor(S, t)
+    me_before(S)
     sp, sr, sm = sigmas(S)
     if kind == KIND_POSE:
         gap = t - (I[I_T_LASTPOSE] if I[I_HAS_LASTPOSE] else t)
@@ -1005,6 +1108,7 @@ def apply_sample(M, S, t, row):
         Pm = PF[row, 0:3 * n].reshape((n, 3))
         if not update_markers(M, S, T, Pm, sm):
             return False
+    me_after(S)
     set_anchor(S, t, F, F_X)
     return True
 
