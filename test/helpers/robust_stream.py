@@ -183,6 +183,8 @@ class Ledger:
             assert np.isfinite(r.lam).all() and np.isfinite(r.tau).all(), r
             assert math.isfinite(r.q) and math.isfinite(r.alpha) and math.isfinite(r.cond), r
             assert np.isfinite(r.ab).all() and np.isfinite(r.ab_dot).all(), r
+            # λ's covariance (issue 21; the fit baseline gives none): never NaN, whatever the input
+            assert isinstance(self.est, FitEstimator) or (r.lam_cov is not None and np.isfinite(r.lam_cov).all()), r
             self.estimates.append(r)
         else:
             assert r is None and kind != "wrench"

@@ -77,19 +77,49 @@ def test_plot_csv_and_out_bag(work, capsys):
     assert rc == 0, err
     assert png.stat().st_size > 10_000
     rows = csv.read_text().splitlines()
-    assert rows[0].startswith("stamp_ns,t_s,lam_x,lam_y,lam_z")
+    head = rows[0].split(",")
+    assert head[:7] == ["stamp_ns", "t_s", "lam_x", "lam_y", "lam_z", "q", "alpha"]
+    assert head[7:] == ["sigma_x", "sigma_y", "sigma_z"] + [f"cov_{a}{b}" for a in "xyz" for b in "xyz"]
     assert len(rows) - 1 >= 1400
-    lam_z = float(rows[-1].split(",")[4])
-    assert lam_z == pytest.approx(-fx.MASS * fx.G, abs=1e-6)
+    last = [float(v) for v in rows[-1].split(",")]
+    assert last[4] == pytest.approx(-fx.MASS * fx.G, abs=1e-6)
+    # λ's uncertainty: σ = √ of the covariance's diagonal, a symmetric positive 3 x 3, every row
+    cov = np.array(last[10:19]).reshape(3, 3)
+    np.testing.assert_allclose(cov, cov.T, atol=1e-15)
+    assert np.all(np.linalg.eigvalsh(cov) > 0)
+    np.testing.assert_allclose(last[7:10], np.sqrt(np.diag(cov)), rtol=1e-8)
+    assert all("" not in r.split(",") for r in rows[1:])
     from rosbags.highlevel import AnyReader
 
     with AnyReader([ob]) as r:
-        assert [c.topic for c in r.connections] == ["/flexmanip/contact_wrench/estimate"]
-        msgs = list(r.messages())
-        assert len(msgs) == len(rows) - 1
-        m = r.deserialize(msgs[-1][2], "geometry_msgs/msg/WrenchStamped")
+        topics = [c.topic for c in r.connections]
+        assert topics == ["/flexmanip/contact_wrench/estimate", "/contact_force_estimator/estimate_sigma"]
+        est = [m for m in r.messages() if m[0].topic == topics[0]]
+        sig = [m for m in r.messages() if m[0].topic == topics[1]]
+        assert len(est) == len(sig) == len(rows) - 1
+        m = r.deserialize(est[-1][2], "geometry_msgs/msg/WrenchStamped")
         assert m.header.frame_id == "world"
         assert m.wrench.force.z == pytest.approx(-fx.MASS * fx.G, abs=1e-6)
+        s = r.deserialize(sig[-1][2], "geometry_msgs/msg/Vector3Stamped")
+        assert (s.header.stamp.sec, s.header.stamp.nanosec, s.header.frame_id) == (
+            m.header.stamp.sec, m.header.stamp.nanosec, "world")
+        assert [s.vector.x, s.vector.y, s.vector.z] == pytest.approx(last[7:10], rel=1e-8)
+
+
+def test_json_uncertainty_and_the_naive_baseline_has_none(work, capsys):
+    """The report's uncertainty: 3 x 3 covariances and σ for the model; null (with a note) for the naive baseline."""
+    js = work / "unc.json"
+    rc, _, err = run([work / "rest_mcap", "--params", work / "params.yaml", "--json", js], capsys)
+    assert rc == 0, err
+    rep = json.loads(js.read_text())
+    u = rep["uncertainty"]
+    for key in ("lam_cov_median", "lam_cov_last"):
+        c = np.array(u[key])
+        assert c.shape == (3, 3) and np.all(np.linalg.eigvalsh(c) > 0)
+    assert all(u["sigma_median"][a] > 0 for a in "xyz")
+    assert set(u["coverage_2sigma_truth"]) == {"x", "y", "z"}
+    nv = rep["baselines"]["naive"]
+    assert nv["uncertainty"] is None and "no covariance" in nv["uncertainty_note"]
 
 
 def test_no_measured_topic_still_replays_to_csv(tmp_path, capsys):

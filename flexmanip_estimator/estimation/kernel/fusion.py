@@ -49,6 +49,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     CF_BIAS,
     CF_COND_MAX,
     CF_CP_SIGMA,
+    CF_FG_RATE,
     CF_HANG_T,
     CF_L_INIT,
     CF_LINK_LENGTH,
@@ -104,6 +105,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     I_FC_LOST,
     I_FC_PREDICTED,
     I_FG_HELD,
+    I_FG_RUN_T,
     I_GAP_RESTARTS,
     I_HAS_ANCHOR,
     I_HAS_CP,
@@ -600,6 +602,8 @@ def me_after(S):
         for k in range(10):
             dl += A[i, k] * dx[k]
         red = max(0.0, F[F_ME_PRE + 16 + i] - lam_state_var(S, A, i))
+        if not (math.isfinite(dl) and math.isfinite(red)):
+            continue  # a Jacobian being refreshed after a non-finite column: the statistics keep their memory
         F[F_ME_NUM + i] += a * (dl * dl - F[F_ME_NUM + i])
         F[F_ME_DEN + i] += a * (red - F[F_ME_DEN + i])
     I[I_ME_N] += 1
@@ -611,7 +615,8 @@ def me_scale(S, i):
     F, I = S[S_F], S[S_I]
     if I[I_ME_N] < ME_MIN or not F[F_ME_DEN + i] > 0.0:
         return 1.0
-    return min(max(F[F_ME_NUM + i] / F[F_ME_DEN + i], 1.0), ME_MAX)
+    r = F[F_ME_NUM + i] / F[F_ME_DEN + i]
+    return min(r, ME_MAX) if r > 1.0 else 1.0  # NaN: 1
 
 
 @kernel(types.Tuple((b1, f8))(MODEL_T, STATE_T, f8_1, i8, f8_1))
@@ -654,6 +659,7 @@ def solve_at(M, S, X, o, tau):
 # ε |λ| / h ~ 1e-9) and below the curvature that matters (the state moves by mocap noise, ~1e-4)
 FD_H = (1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-5, 1e-5, 1e-5, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4)
 JAC_PER_SAMPLE = 1  # Jacobian columns refreshed per F/T sample (round robin; all JAC_N at a (re)start)
+HELD_DT = 1e-3  # s: the interval a held F/T sample stands for (the bags' and the family's F/T: 0.8-1.5 kHz)
 
 
 @kernel(b1(MODEL_T, STATE_T, f8_1, f8_1, f8, i8))
@@ -716,8 +722,10 @@ def lam_cov(M, S, t, X, tau, T):
     * A = ∂λ_b/∂(δθ, δ(a, b), δω, δ(ȧ, ḃ)) of the constrained solve (eqs. 19-20) plus −[λ_b]× on δθ
       (λ = R λ_b, R = R̂ Exp(δθ)); B_s = ∂λ_b/∂τ_b ∂τ_b/∂z the sensor channels mapped by eq. 14 (F_b = R_s f,
       M_b = R_s m + r × F_b);
-    * Σ_z the F/T smoother's per-channel variance of its output (smoother.py; across a held channel its
-      prediction's, which grows), or the measured raw noise with the smoother off;
+    * Σ_z the F/T smoother's per-channel variance of its output (smoother.py), or the measured raw noise with the
+      smoother off; a channel predicted across a fault (I_FG_HELD) adds (r h)² / 3, r its gate's rate bound
+      (CF_FG_RATE: the fastest change the gate lets through beyond the prediction) and h the time it has been held
+      (plus HELD_DT, the sample it replaces): its truth is anywhere within ±r h of the prediction, uniformly;
     * the state part scaled per axis by its consistency measured online at the corrections (:func:`me_scale`).
 
     The Jacobian comes from :func:`jac_column`: all columns at a (re)start, then ``JAC_PER_SAMPLE`` a sample in
@@ -791,6 +799,7 @@ def lam_cov(M, S, t, X, tau, T):
     Rs = CF[CF_RS:CF_RS + 9]
     rx, ry, rz = CF[CF_RPOS], CF[CF_RPOS + 1], CF[CF_RPOS + 2]
     smooth = CI[CI_SMOOTHING] != 0
+    held = I[I_FG_HELD]
     for i in range(3):
         bf0, bf1, bf2 = J[i, 10], J[i, 11], J[i, 12]
         bm0, bm1, bm2 = J[i, 13], J[i, 14], J[i, 15]
@@ -806,6 +815,9 @@ def lam_cov(M, S, t, X, tau, T):
             s = 0.0
             for k in range(6):
                 v = F[F_SM_P00 + k] if smooth else NTF[NT_FT, NT_VAR + k]
+                if (held >> k) & 1:  # predicted across a fault: the truth may have moved as fast as the gate allows
+                    h = (t - I[I_FG_RUN_T + k]) * 1e-9 + HELD_DT
+                    v += (CF[CF_FG_RATE + k] * h) ** 2.0 / 3.0
                 s += G[i, k] * v * G[c, k]
             C[i, c] += s
             F[F_LCOV_Z + 3 * i + c] = s
