@@ -120,6 +120,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     I_JAC_COL,
     I_JAC_N,
     I_JAC_T,
+    I_JAC_TICK,
     I_LAG,
     I_LATE,
     I_LCOV_BAD,
@@ -277,6 +278,7 @@ def k_reset(M, S):
     I[I_WARM_DIRTY] = 1
     I[I_JAC_N] = 0
     I[I_JAC_COL] = 0
+    I[I_JAC_TICK] = 0
     I[I_LCOV_FRESH] = 0
     I[I_ME_N] = 0
     for i in range(9):
@@ -611,7 +613,12 @@ def me_after(S):
 
 @kernel(f8(STATE_T, i8))
 def me_scale(S, i):
-    """The consistency scale (≥ 1) of λ_b's axis ``i`` state variance: measured / predicted change at corrections."""
+    """The consistency scale (≥ 1) of λ_b's axis ``i`` state variance: measured / predicted change at corrections.
+
+    It only widens. Letting it also narrow (down to 0.1) was measured on the development half and the bundled bags
+    (2026-12-18): the warm-up windows' ±2σ coverage fell from 0.98-1.00 to 0.70-0.94 and the lowest σ quartiles'
+    by up to 0.12, so a filter more cautious than its corrections show is left so.
+    """
     F, I = S[S_F], S[S_I]
     if I[I_ME_N] < ME_MIN or not F[F_ME_DEN + i] > 0.0:
         return 1.0
@@ -658,7 +665,7 @@ def solve_at(M, S, X, o, tau):
 # ∂λ_b/∂(δθ, δ(a, b), δω, δ(ȧ, ḃ), τ_b): forward differences of the solve, steps well above rounding (λ ~ 10 N,
 # ε |λ| / h ~ 1e-9) and below the curvature that matters (the state moves by mocap noise, ~1e-4)
 FD_H = (1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-5, 1e-5, 1e-5, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4)
-JAC_PER_SAMPLE = 1  # Jacobian columns refreshed per F/T sample (round robin; all JAC_N at a (re)start)
+JAC_EVERY = 2  # one Jacobian column refreshed every JAC_EVERY F/T samples (round robin; all JAC_N at a (re)start)
 HELD_DT = 1e-3  # s: the interval a held F/T sample stands for (the bags' and the family's F/T: 0.8-1.5 kHz)
 
 
@@ -728,12 +735,14 @@ def lam_cov(M, S, t, X, tau, T):
       (plus HELD_DT, the sample it replaces): its truth is anywhere within ±r h of the prediction, uniformly;
     * the state part scaled per axis by its consistency measured online at the corrections (:func:`me_scale`).
 
-    The Jacobian comes from :func:`jac_column`: all columns at a (re)start, then ``JAC_PER_SAMPLE`` a sample in
-    round robin (``CI_JAC_MODE`` 0), each at the sample's own state: at 1 kHz the whole Jacobian is at most 16 ms
-    old. Measured on bags/vigorous (2026-12-18, this 2-core machine, best of 3): all 16 columns at every mocap
-    correction (``CI_JAC_MODE`` 1, 240 Hz) cost 34.0 µs of wrench kernel a sample against 24.4 µs for the round
-    robin, and their σ agree (ratio median 1.000 on every axis, 1st-99th percentile 0.94-1.08 lateral, 0.76-1.27
-    axial, in fast transients): the Jacobian moves little in 16 ms, so the round robin is the cost target's choice.
+    The Jacobian comes from :func:`jac_column`: all columns at a (re)start, then one column every ``JAC_EVERY``
+    samples in round robin (``CI_JAC_MODE`` 0), each at its sample's own state: at 1 kHz the whole Jacobian is at
+    most 32 ms old. A solve costs ~5 µs of the wrench kernel's ~19 µs (this machine, 2026-12-18), so FD of the ~16
+    columns at every mocap correction (``CI_JAC_MODE`` 1; 4 extra solves a sample at 240 Hz mocap) cost +15 µs a
+    sample on bags/vigorous, the round robin of one column a sample +5 µs (+26 %, beyond the issue's 30 % for both
+    of its parts), one every other sample +2.5 µs. Their σ agree: round robin (one a sample) against every
+    correction, ratio median 1.000 on each axis, 1st-99th percentile 0.94-1.08 lateral and 0.76-1.27 axial (fast
+    transients); the Jacobian moves little in 32 ms.
     """
     F, I, P, CF, CI, NTF = S[S_F], S[S_I], S[S_P], S[S_CF], S[S_CI], S[S_NTF]
     if I[I_JAC_N] < JAC_N or (CI[CI_JAC_MODE] == 1 and I[I_JAC_T] != I[I_T_ANCHOR]):
@@ -743,7 +752,9 @@ def lam_cov(M, S, t, X, tau, T):
         I[I_JAC_COL] = 0
         I[I_JAC_T] = I[I_T_ANCHOR]
     elif CI[CI_JAC_MODE] == 0:
-        for _ in range(JAC_PER_SAMPLE):
+        I[I_JAC_TICK] += 1
+        if I[I_JAC_TICK] >= JAC_EVERY:
+            I[I_JAC_TICK] = 0
             jac_column(M, S, X, tau, T, I[I_JAC_COL])
             I[I_JAC_COL] = (I[I_JAC_COL] + 1) % JAC_N
     J = F[F_JAC:F_JAC + 3 * JAC_N].reshape((3, JAC_N))

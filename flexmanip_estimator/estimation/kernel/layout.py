@@ -144,7 +144,8 @@ I_LCOV_BAD = I_JAC_COL + 1  # estimates whose covariance was not finite (the pre
 I_LCOV_FRESH = I_LCOV_BAD + 1  # 1: F_OUT_LCOV is the last estimate's own (0: the previous one kept)
 I_ME_N = I_LCOV_FRESH + 1  # corrections in the consistency tracker
 I_JAC_T = I_ME_N + 1  # the anchor stamp of the last full Jacobian (CI_JAC_MODE 1)
-I_SIZE = I_JAC_T + 1
+I_JAC_TICK = I_JAC_T + 1  # F/T samples since the last column refreshed (CI_JAC_MODE 0)
+I_SIZE = I_JAC_TICK + 1
 
 # ---- CF / CI: settings (EstimatorConfig and the rig), written by api.py, read by the kernels
 CF_LINK_LENGTH = 0  # rig.link_length (the reach rule of initialise)
@@ -177,7 +178,7 @@ CI_LAG_FIXED = 6  # 1: mocap_lag >= 0 (given), 0: measured online
 CI_LAG0 = 7  # the lag at start, ns (round(mocap_lag * 1e9), or 0)
 CI_FG_ON = 8  # the F/T fault gate is on
 CI_FG_BURST = 9  # the longest run of held samples rejected as a fault, ns (a longer one is a real step)
-CI_JAC_MODE = 10  # λ's Jacobian (fusion.lam_cov): 0 round robin (JAC_PER_SAMPLE a sample), 1 all at each correction
+CI_JAC_MODE = 10  # λ's Jacobian (fusion.lam_cov): 0 a column every JAC_EVERY samples, 1 all at each correction
 CI_SIZE = 11
 
 # ---- capacities
