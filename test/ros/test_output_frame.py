@@ -151,3 +151,18 @@ def test_through_node_runs_the_node_in_world_axes(tmp_path: Path) -> None:
         assert values["output_frame"] == "world" and values["body.mass"] == 2.0
     finally:
         copy.unlink()
+
+
+def test_sigma_in_the_published_axes() -> None:
+    """~/estimate_sigma's σ: √diag of lam_cov in world, of Rᵀ Σ R in body axes; None without a usable covariance."""
+    C = np.array([[4e-4, 1e-4, 0.0], [1e-4, 9e-4, -2e-4], [0.0, -2e-4, 2.5e-3]])
+    R = _rotation(90.0, 2)  # body x = world y
+    est = SimpleNamespace(lam_cov=C, body_rotation=R, lam_cov_fresh=True)
+    world = OutputFrame(defaults())
+    np.testing.assert_allclose(world.sigma(est), np.sqrt(np.diag(C)))
+    body = OutputFrame({**defaults(), "output_frame": "body"})
+    np.testing.assert_allclose(body.sigma(est), [0.03, 0.02, 0.05])  # σ_y, σ_x, σ_z of world
+    assert world.sigma(SimpleNamespace(lam_cov=None)) is None  # the naive baseline: no σ
+    assert world.sigma(SimpleNamespace(lam_cov=C, lam_cov_fresh=False)) is None
+    assert world.sigma(SimpleNamespace(lam_cov=np.full((3, 3), np.nan), lam_cov_fresh=True)) is None
+    assert body.sigma(SimpleNamespace(lam_cov=C, body_rotation=None, lam_cov_fresh=True)) is None

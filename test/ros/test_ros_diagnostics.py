@@ -114,3 +114,31 @@ def test_unknown_values_are_absent_and_numbers_parse() -> None:
     assert "marker_residual" not in st["arm markers"][2]
     assert "constraint_error" not in st["estimator"][2]
     assert float(st["estimator"][2]["filter.process_noise_scale"]) == 0.5
+
+
+def test_current_sigma_and_a_stale_covariance() -> None:
+    """The estimator's status reports the last estimate's σ per world axis (lambda_sigma_N; n/a for the naive
+    baseline, which has no covariance) and WARNs when that estimate's covariance was not its own (not finite)."""
+    import numpy as np
+
+    from flexmanip_estimator.estimation.interface import Estimate
+
+    def est(**kw) -> Estimate:
+        z3 = np.zeros(3)
+        return Estimate(1, z3, 0.0, 0.0, False, 1.0, np.zeros(0), np.zeros(2), np.zeros(2), np.zeros(6), **kw)
+
+    c = diag.NodeCounters()
+    for st_in in c.inputs.values():
+        st_in.received, st_in.last_rx, st_in.publishers = 100, 9.99, 1
+    c.published = 10
+    c.last_estimate = est(lam_cov=np.diag([4e-4, 9e-4, 2.5e-3]))
+    arr, _ = diag.build(10.0, Time(), c, diag.Mark(9.0), health=None, counters={}, s=FILTER)
+    level, _, values = _by_name(arr)["estimator"]
+    assert values["lambda_sigma_N"] == "[0.02, 0.03, 0.05]" and level == DiagnosticStatus.OK
+    c.last_estimate = est(lam_cov=np.diag([4e-4, 9e-4, 2.5e-3]), lam_cov_fresh=False)
+    arr, _ = diag.build(10.0, Time(), c, diag.Mark(9.0), health=None, counters={}, s=FILTER)
+    level, msg, _ = _by_name(arr)["estimator"]
+    assert level == DiagnosticStatus.WARN and "covariance was not finite" in msg
+    c.last_estimate = est()  # lam_cov None: a baseline
+    arr, _ = diag.build(10.0, Time(), c, diag.Mark(9.0), health=None, counters={}, s=FILTER)
+    assert _by_name(arr)["estimator"][2]["lambda_sigma_N"] == "n/a"

@@ -740,9 +740,10 @@ def lam_cov(M, S, t, X, tau, T):
     most 32 ms old. A solve costs ~5 µs of the wrench kernel's ~19 µs (this machine, 2026-12-18), so FD of the ~16
     columns at every mocap correction (``CI_JAC_MODE`` 1; 4 extra solves a sample at 240 Hz mocap) cost +15 µs a
     sample on bags/vigorous, the round robin of one column a sample +5 µs (+26 %, beyond the issue's 30 % for both
-    of its parts), one every other sample +2.5 µs. Their σ agree: round robin (one a sample) against every
-    correction, ratio median 1.000 on each axis, 1st-99th percentile 0.94-1.08 lateral and 0.76-1.27 axial (fast
-    transients); the Jacobian moves little in 32 ms.
+    of its parts), one every other sample +2.5 µs (wrench kernel +17 %). Their σ agree: against every correction,
+    the ratio of σ is median 1.000-1.006 per axis; 1st-99th percentile 0.88-1.14 lateral and 0.69-1.42 axial (fast
+    transients) with a column every other sample, 0.94-1.08 and 0.76-1.27 with one a sample: the Jacobian moves
+    little in 32 ms.
     """
     F, I, P, CF, CI, NTF = S[S_F], S[S_I], S[S_P], S[S_CF], S[S_CI], S[S_NTF]
     if I[I_JAC_N] < JAC_N or (CI[CI_JAC_MODE] == 1 and I[I_JAC_T] != I[I_T_ANCHOR]):
