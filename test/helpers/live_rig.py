@@ -113,6 +113,9 @@ class Rig(Node):
         self._contact_rx: list[int] = []  # time.time_ns() each of self.contact was received at
         self.views: list[tuple[int, MarkerArray]] = []
         self._watching = False
+        self.sigma: list[tuple[int, tuple[float, float, float], str]] = []  # ~/estimate_sigma: stamp, σ, frame
+        self._sigma_rx: list[int] = []
+        self._sigma_watched = False
         self.publish_pose = True
         self.marker_points: np.ndarray | None = None  # (2, 3) world markers instead of the straight link's
         self.body_position: np.ndarray | None = None  # body position in world instead of the origin
@@ -135,6 +138,26 @@ class Rig(Node):
                                      QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
             self.create_subscription(MarkerArray, "/contact_force_estimator/visualization", self._on_view, 100)
         assert wait_for(lambda: self.contact and self.views, timeout=20.0), "no ~/contact_state or ~/visualization"
+
+    def watch_sigma(self) -> None:
+        """Subscribe to ~/estimate_sigma (once, kept: see watch_outputs) and wait until it delivers."""
+        if not self._sigma_watched:
+            self._sigma_watched = True
+            self.create_subscription(Vector3Stamped, "/contact_force_estimator/estimate_sigma", self._on_sigma,
+                                     QoSProfile(depth=10000, reliability=ReliabilityPolicy.RELIABLE))
+        assert wait_for(lambda: self.sigma, timeout=20.0), "no ~/estimate_sigma"
+
+    def _on_sigma(self, msg: Vector3Stamped) -> None:
+        v = msg.vector
+        with self.lock:
+            self.sigma.append((_ns(msg.header.stamp), (v.x, v.y, v.z), msg.header.frame_id))
+            self._sigma_rx.append(time.time_ns())
+
+    def sigma_since(self, stamp_ns: int) -> list[tuple[int, tuple[float, float, float], str]]:
+        """The ~/estimate_sigma messages stamped ``stamp_ns`` or later (from the list's tail, as contact_since)."""
+        with self.lock:
+            i = bisect.bisect_left(self._sigma_rx, stamp_ns)
+            return [c for c in self.sigma[i:] if c[0] >= stamp_ns]
 
     def _on_contact(self, msg: Vector3Stamped) -> None:
         v = msg.vector

@@ -148,8 +148,12 @@ def test_outputs_are_one_file_per_bag_in_the_named_directory(multi, jobs):
     for name, rep in reps.items():
         rows = (d / f"csv{jobs}" / f"{name}.csv").read_text().splitlines()
         assert rows[0].startswith("stamp_ns,") and len(rows) - 1 == rep["estimates"]
-        with AnyReader([d / f"ob{jobs}" / name]) as r:
-            assert sum(1 for _ in r.messages()) == rep["estimates"]
+        with AnyReader([d / f"ob{jobs}" / name]) as r:  # the estimates and their σ (issue 21), one each
+            n = {}
+            for c, _, _ in r.messages():
+                n[c.topic] = n.get(c.topic, 0) + 1
+            assert n == {"/flexmanip/contact_wrench/estimate": rep["estimates"],
+                         "/contact_force_estimator/estimate_sigma": rep["estimates"]}
     # the two bags' files are not the same file twice
     g, v = ((d / f"csv{jobs}" / f"{n}.csv").read_text() for n in ("gentle", "vigorous"))
     assert g != v

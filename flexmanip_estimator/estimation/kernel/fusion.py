@@ -80,9 +80,6 @@ from flexmanip_estimator.estimation.kernel.layout import (
     F_LASTQ,
     F_LCOV_X,
     F_LCOV_Z,
-    F_ME_DEN,
-    F_ME_NUM,
-    F_ME_PRE,
     F_OUT_COND,
     F_OUT_EZ,
     F_OUT_LAM,
@@ -127,7 +124,6 @@ from flexmanip_estimator.estimation.kernel.layout import (
     I_LCOV_FRESH,
     I_MARKER_OUTLIERS,
     I_MARKERS_SEEN,
-    I_ME_N,
     I_NEWEST_FT,
     I_NEWEST_POSE,
     I_PC_FREE,
@@ -205,7 +201,7 @@ from flexmanip_estimator.estimation.kernel.model import clamp_ab, kinematics, so
 from flexmanip_estimator.estimation.kernel.model_data import MODEL_T
 from flexmanip_estimator.estimation.kernel.noise import nt_init, nt_restart_window, nt_update
 from flexmanip_estimator.estimation.kernel.smoother import sm_reset, sm_update
-from flexmanip_estimator.estimation.kernel.so3 import load33, mul33, quat_to_matrix, so3_exp, so3_log, store33
+from flexmanip_estimator.estimation.kernel.so3 import load33, mul33, quat_to_matrix, so3_exp, store33
 
 SIG_P0 = 0.5e-3  # m: conservative priors of the measurement noise (left within a few samples)
 SIG_R0 = math.radians(0.3)
@@ -280,12 +276,8 @@ def k_reset(M, S):
     I[I_JAC_COL] = 0
     I[I_JAC_TICK] = 0
     I[I_LCOV_FRESH] = 0
-    I[I_ME_N] = 0
     for i in range(9):
         F[F_OUT_LCOV + i] = 0.0
-    for i in range(3):
-        F[F_ME_NUM + i] = 0.0
-        F[F_ME_DEN + i] = 0.0
     sm_reset(F, I, NTF, NTI)
 
 
@@ -526,10 +518,6 @@ def trim(S):
         I[I_ACC_LEN] -= j
 
 
-ME_ALPHA = 0.01  # the consistency tracker's running means: over ~100 corrections (0.3-1 s of mocap)
-ME_MIN = 50  # corrections before its scale is used
-ME_MAX = 100.0  # the largest scale of a variance (10x σ): a bound against a burst of bad corrections
-
 
 @kernel(types.void(STATE_T, f8_2))
 def lam_state_jac(S, A):
@@ -545,86 +533,6 @@ def lam_state_jac(S, A):
     A[2, 1] -= lb0
     A[0, 2] -= lb1
     A[1, 2] += lb0
-
-
-@kernel(f8(STATE_T, f8_2, i8))
-def lam_state_var(S, A, i):
-    """(A P Aᵀ)_ii on the 10 states λ depends on."""
-    P = S[S_P]
-    s = 0.0
-    for k in range(10):
-        g = 0.0
-        for m in range(10):
-            g += P[k, m] * A[i, m]
-        s += A[i, k] * g
-    return s
-
-
-@kernel(types.void(STATE_T))
-def me_before(S):
-    """Before a correction: keep the predicted mean and λ_b's variance from the state (the consistency tracker)."""
-    F, I = S[S_F], S[S_I]
-    if I[I_JAC_N] < JAC_N:
-        return
-    A = F[F_SG_WK:F_SG_WK + 30].reshape((3, 10))
-    lam_state_jac(S, A)
-    for k in range(M_FLOATS):
-        F[F_ME_PRE + k] = F[F_X + k]
-    for i in range(3):
-        F[F_ME_PRE + 16 + i] = lam_state_var(S, A, i)
-
-
-@kernel(types.void(STATE_T))
-def me_after(S):
-    """After a correction: λ_b's change A δx against its predicted variance A (P⁻ − P⁺) Aᵀ, per axis.
-
-    For a consistent filter E[(A K ν)²] = A K S Kᵀ Aᵀ = A (P⁻ − P⁺) Aᵀ (Mehra's covariance matching, here in
-    λ-space): the ratio of their running means is how much the filter's covariance understates λ's error from the
-    state, in the directions λ depends on (e.g. the link's coordinates when the model's link dynamics are off, which
-    the pose innovations' whiteness does not see). Measured online, from the innovations only.
-    """
-    F, I = S[S_F], S[S_I]
-    if I[I_JAC_N] < JAC_N:
-        return
-    A = F[F_SG_WK:F_SG_WK + 30].reshape((3, 10))
-    dx = F[F_SG_WK + 30:F_SG_WK + 40]
-    lam_state_jac(S, A)
-    R0 = load33(F, F_ME_PRE + M_R)
-    R1 = load33(F, F_X + M_R)
-    d0, d1, d2 = so3_log(mul33((R0[0], R0[3], R0[6], R0[1], R0[4], R0[7], R0[2], R0[5], R0[8]), R1))
-    dx[TH], dx[TH + 1], dx[TH + 2] = d0, d1, d2
-    for j in range(2):
-        dx[AB + j] = F[F_X + M_AB + j] - F[F_ME_PRE + M_AB + j]
-        dx[ABD + j] = F[F_X + M_ABD + j] - F[F_ME_PRE + M_ABD + j]
-    for j in range(3):
-        dx[W + j] = F[F_X + M_W + j] - F[F_ME_PRE + M_W + j]
-    a = ME_ALPHA
-    for i in range(3):
-        dl = 0.0
-        for k in range(10):
-            dl += A[i, k] * dx[k]
-        red = max(0.0, F[F_ME_PRE + 16 + i] - lam_state_var(S, A, i))
-        if not (math.isfinite(dl) and math.isfinite(red)):
-            continue  # a Jacobian being refreshed after a non-finite column: the statistics keep their memory
-        F[F_ME_NUM + i] += a * (dl * dl - F[F_ME_NUM + i])
-        F[F_ME_DEN + i] += a * (red - F[F_ME_DEN + i])
-    I[I_ME_N] += 1
-
-
-@kernel(f8(STATE_T, i8))
-def me_scale(S, i):
-    """The consistency scale (≥ 1) of λ_b's axis ``i`` state variance: measured / predicted change at corrections.
-
-    It only widens. Letting it also narrow (down to 0.1) was measured on the development half and the bundled bags
-    (2026-12-18): the warm-up windows' ±2σ coverage fell from 0.98-1.00 to 0.70-0.94 and the lowest σ quartiles'
-    by up to 0.12, so a filter more cautious than its corrections show is left so.
-    """
-    F, I = S[S_F], S[S_I]
-    if I[I_ME_N] < ME_MIN or not F[F_ME_DEN + i] > 0.0:
-        return 1.0
-    r = F[F_ME_NUM + i] / F[F_ME_DEN + i]
-    return min(r, ME_MAX) if r > 1.0 else 1.0  # NaN: 1
-
 
 @kernel(types.Tuple((b1, f8))(MODEL_T, STATE_T, f8_1, i8, f8_1))
 def solve_at(M, S, X, o, tau):
@@ -721,7 +629,7 @@ def jac_column(M, S, X, tau, T, k):
 def lam_cov(M, S, t, X, tau, T):
     """λ's covariance (world axes, N²) at the F/T stamp ``t`` into F_OUT_LCOV; False if it is not finite.
 
-    Σ_λ = R [D A (Φ P Φᵀ + Q) Aᵀ D + B_s Σ_z B_sᵀ] Rᵀ, with
+    Σ_λ = R [A (Φ P Φᵀ + Q) Aᵀ + B_s Σ_z B_sᵀ] Rᵀ, with
 
     * P the filter's error-state covariance at its last correction (the anchor), Φ and Q its constant-velocity
       transition and white accelerations over t − t_anchor (``filter.propagate_cov``, evaluated here on the
@@ -732,8 +640,13 @@ def lam_cov(M, S, t, X, tau, T):
     * Σ_z the F/T smoother's per-channel variance of its output (smoother.py), or the measured raw noise with the
       smoother off; a channel predicted across a fault (I_FG_HELD) adds (r h)² / 3, r its gate's rate bound
       (CF_FG_RATE: the fastest change the gate lets through beyond the prediction) and h the time it has been held
-      (plus HELD_DT, the sample it replaces): its truth is anywhere within ±r h of the prediction, uniformly;
-    * the state part scaled per axis by its consistency measured online at the corrections (:func:`me_scale`).
+      (plus HELD_DT, the sample it replaces): its truth is anywhere within ±r h of the prediction, uniformly.
+
+    No model-error term: the model's own error (the link's inertia, part 1 of issue 21) is invisible to this
+    filter's innovations (the heavy body hides a 20 mN error in its kinematics). A λ-space covariance-matching scale
+    of the state part (the λ change at each correction against its predicted variance) was built and measured
+    (2026-12-18): ≤ 2 % on σ of the development half and the bundled bags, and on the noise-free live test rig,
+    where both are near zero, 10x σ from their ratio; it was taken out.
 
     The Jacobian comes from :func:`jac_column`: all columns at a (re)start, then one column every ``JAC_EVERY``
     samples in round robin (``CI_JAC_MODE`` 0), each at its sample's own state: at 1 kHz the whole Jacobian is at
@@ -801,12 +714,8 @@ def lam_cov(M, S, t, X, tau, T):
                 s += qa * (d3 * A[i, AB + j] * A[c, AB + j] + dt * A[i, ABD + j] * A[c, ABD + j]
                            + d2 * (A[i, AB + j] * A[c, ABD + j] + A[i, ABD + j] * A[c, AB + j]))
             C[i, c] = s
-    # the state part scaled by the consistency measured at the corrections (me_after): D C D, D = diag(√s)
-    for i in range(3):
-        for c in range(i, 3):
-            C[i, c] *= math.sqrt(me_scale(S, i) * me_scale(S, c))
-            F[F_LCOV_X + 3 * i + c] = C[i, c]
-            F[F_LCOV_X + 3 * c + i] = C[i, c]
+            F[F_LCOV_X + 3 * i + c] = s
+            F[F_LCOV_X + 3 * c + i] = s
     # the wrench: B_s = ∂λ_b/∂z (sensor channels), eq. 14
     Rs = CF[CF_RS:CF_RS + 9]
     rx, ry, rz = CF[CF_RPOS], CF[CF_RPOS + 1], CF[CF_RPOS + 2]
@@ -1091,7 +1000,6 @@ def apply_sample(M, S, t, row):
         I[I_LATE] += 1
         return True
     move_anchor(S, t)
-    me_before(S)
     sp, sr, sm = sigmas(S)
     if kind == KIND_POSE:
         gap = t - (I[I_T_LASTPOSE] if I[I_HAS_LASTPOSE] else t)
@@ -1132,7 +1040,6 @@ def apply_sample(M, S, t, row):
         Pm = PF[row, 0:3 * n].reshape((n, 3))
         if not update_markers(M, S, T, Pm, sm):
             return False
-    me_after(S)
     set_anchor(S, t, F, F_X)
     return True
 

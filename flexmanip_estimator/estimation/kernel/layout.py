@@ -63,17 +63,12 @@ F_OUT_X = F_OUT_POS + 3  # the mean of the estimate (19)
 F_FG_RAW = F_OUT_X + M_SIZE
 F_FG_Z0 = F_FG_RAW + 6
 # λ's uncertainty (fusion.py: lam_cov): ∂λ_b/∂(δθ, δ(a, b), δω, δ(ȧ, ḃ), τ_b) (3 x JAC_N row-major, body axes),
-# the covariance of the last estimate (3 x 3 row-major, world axes, N²); the consistency tracker of the state part
-# (fusion.me_before / me_after): running means of the squared λ_b change at the corrections and of its predicted
-# variance (3 each), the mean and those variances before the correction (16 + 3); the last estimate's state part
-# and wrench part (3 x 3 each, body axes); scratch memory
+# the covariance of the last estimate (3 x 3 row-major, world axes, N²), its state part and wrench part (3 x 3 each,
+# body axes), scratch memory
 JAC_N = 16
 F_JAC = F_FG_Z0 + 6
 F_OUT_LCOV = F_JAC + 3 * JAC_N
-F_ME_NUM = F_OUT_LCOV + 9
-F_ME_DEN = F_ME_NUM + 3
-F_ME_PRE = F_ME_DEN + 3
-F_LCOV_X = F_ME_PRE + 19
+F_LCOV_X = F_OUT_LCOV + 9
 F_LCOV_Z = F_LCOV_X + 9
 F_SG_WK = F_LCOV_Z + 9
 F_SIZE = F_SG_WK + 96
@@ -142,8 +137,7 @@ I_JAC_N = I_FC_LOST + 1  # columns of F_JAC computed since the filter (re)starte
 I_JAC_COL = I_JAC_N + 1  # the next column refreshed (round robin)
 I_LCOV_BAD = I_JAC_COL + 1  # estimates whose covariance was not finite (the previous one kept; /diagnostics)
 I_LCOV_FRESH = I_LCOV_BAD + 1  # 1: F_OUT_LCOV is the last estimate's own (0: the previous one kept)
-I_ME_N = I_LCOV_FRESH + 1  # corrections in the consistency tracker
-I_JAC_T = I_ME_N + 1  # the anchor stamp of the last full Jacobian (CI_JAC_MODE 1)
+I_JAC_T = I_LCOV_FRESH + 1  # the anchor stamp of the last full Jacobian (CI_JAC_MODE 1)
 I_JAC_TICK = I_JAC_T + 1  # F/T samples since the last column refreshed (CI_JAC_MODE 0)
 I_SIZE = I_JAC_TICK + 1
 
