@@ -653,7 +653,8 @@ def lam_cov(M, S, t, X, tau, T):
     most 32 ms old. A solve costs ~5 µs of the wrench kernel's ~19 µs (this machine, 2026-12-18), so FD of the ~16
     columns at every mocap correction (``CI_JAC_MODE`` 1; 4 extra solves a sample at 240 Hz mocap) cost +15 µs a
     sample on bags/vigorous, the round robin of one column a sample +5 µs (+26 %, beyond the issue's 30 % for both
-    of its parts), one every other sample +2.5 µs (wrench kernel +17 %). Their σ agree: against every correction,
+    of its parts), one every other sample +2.5 µs (wrench kernel 17.2 -> 20.9 µs CPU, +21 %, best of 3 alternating
+    runs against 86ae423; every entry point per F/T sample +18 %). Their σ agree: against every correction,
     the ratio of σ is median 1.000-1.006 per axis; 1st-99th percentile 0.88-1.14 lateral and 0.69-1.42 axial (fast
     transients) with a column every other sample, 0.94-1.08 and 0.76-1.27 with one a sample: the Jacobian moves
     little in 32 ms.
