@@ -467,3 +467,42 @@ def test_bad_parameter_stops_startup_with_one_line(tmp_path: Path) -> None:
     assert "body.mass" in text
     assert "Traceback" not in text
     assert len([line for line in text.splitlines() if "body.mass" in line]) == 1
+
+
+def _sigma_published(rig: Rig, after_ns: int) -> tuple[int, str]:
+    """(estimate_sigma_published, lambda_sigma_N) of the first /diagnostics received after ``after_ns``."""
+    assert wait_for(lambda: rig.latest_diag(after_ns), timeout=15.0), "no /diagnostics"
+    d = rig.latest_diag(after_ns)
+    values = {kv.key: kv.value for kv in d["contact_force_estimator: estimator"].values}
+    return int(values["estimate_sigma_published"]), values["lambda_sigma_N"]
+
+
+def test_estimate_sigma_only_while_subscribed(live) -> None:
+    """~/estimate_sigma (issue 21): nothing published without a subscriber (the node's own counter stands still over
+    1.2 s of estimates); with one, a σ beside every input wrench's estimate, same stamp and frame, finite and small
+    at rest, and the counter moves. /diagnostics reports the current σ. (The subscription is kept, as watch_outputs
+    keeps its own: destroying it while the fixture's executor spins raced rclpy's guard condition and stopped that
+    executor.)"""
+    rig, _, _ = live
+    n0, sig_diag = _sigma_published(rig, time.time_ns())
+    if not rig._sigma_watched:  # (a rerun in the same module keeps the subscription)
+        time.sleep(1.2)
+        n1, _ = _sigma_published(rig, time.time_ns())
+        assert n1 == n0, "published without a subscriber"
+    s = _vector(sig_diag)
+    assert s.shape == (3,) and np.all((s > 0) & (s < 0.1)), sig_diag
+    rig.watch_sigma()
+    t0 = time.time_ns() + int(0.2 * NS)
+    time.sleep(1.2)
+    t1 = time.time_ns()
+    assert wait_for(lambda: rig.sigma_since(t1), timeout=15.0), "no ~/estimate_sigma"
+    sig = [x for x in rig.sigma_since(t0) if x[0] < t1]
+    sent = set(rig.sent_wrench_between(t0, t1))
+    stamps = {x[0] for x in sig}
+    print(f"\n{len(stamps)} σ for {len(sent)} input wrenches")
+    assert stamps <= sent and len(stamps) >= 0.9 * len(sent)  # one per estimate, the wrench's stamp
+    for _, v, frame in sig:
+        assert frame == "world"
+        assert all(0.0 < x < 0.1 for x in v), v
+    c1, _ = _sigma_published(rig, time.time_ns())
+    assert c1 >= n0 + len(stamps)
