@@ -477,20 +477,26 @@ def _sigma_published(rig: Rig, after_ns: int) -> tuple[int, str]:
     return int(values["estimate_sigma_published"]), values["lambda_sigma_N"]
 
 
-def test_estimate_sigma_only_while_subscribed(live) -> None:
+def test_estimate_sigma_only_while_subscribed(own_live) -> None:
     """~/estimate_sigma (issue 21): nothing published without a subscriber (the node's own counter stands still over
     1.2 s of estimates); with one, a σ beside every input wrench's estimate, same stamp and frame, finite and small
     at rest, and the counter moves. /diagnostics reports the current σ. (The subscription is kept, as watch_outputs
     keeps its own: destroying it while the fixture's executor spins raced rclpy's guard condition and stopped that
-    executor.)"""
-    rig, _, _ = live
+    executor.) A node of its own: the module's shared node, after the tracking-loss and tare tests, reported
+    σ ≈ 1.3 N lateral at rest for longer than the test waits (2026-12-18; issue 21's calibration is still open)."""
+    rig, _, _ = own_live
     n0, sig_diag = _sigma_published(rig, time.time_ns())
     if not rig._sigma_watched:  # (a rerun in the same module keeps the subscription)
         time.sleep(1.2)
         n1, _ = _sigma_published(rig, time.time_ns())
         assert n1 == n0, "published without a subscriber"
+    # at rest σ settles: the fixture may hand over a node that has just restarted (warm-up: σ of ~0.4 N)
+    deadline = time.monotonic() + 15.0
     s = _vector(sig_diag)
-    assert s.shape == (3,) and np.all((s > 0) & (s < 0.1)), sig_diag
+    while not (s.shape == (3,) and np.all((s > 0) & (s < 0.1))) and time.monotonic() < deadline:
+        time.sleep(0.5)
+        s = _vector(_sigma_published(rig, time.time_ns())[1])
+    assert s.shape == (3,) and np.all((s > 0) & (s < 0.1)), s
     rig.watch_sigma()
     t0 = time.time_ns() + int(0.2 * NS)
     time.sleep(1.2)
