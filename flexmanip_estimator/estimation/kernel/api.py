@@ -70,7 +70,7 @@ class FilterKernel:
             (f, (L.F_SIZE,)), (i, (L.I_SIZE,)), (f, (L.NX, L.NX)),
             (f, (L.NT_MARKER0 + n, L.NTF_WIDTH)), (i, (L.NT_MARKER0 + n, L.NTI_WIDTH)),
             (i, (L.PQ_CAP, 4)), (f, (L.PQ_CAP, width)),
-            (i, (L.ACC_CAP,)), (f, (L.ACC_CAP, 8)),
+            (i, (L.ACC_CAP,)), (f, (L.ACC_CAP, L.ACC_W)),
             (i, (L.RP_CAP,)), (f, (L.RP_CAP, 12)),
             (f, (n,)), (i, (n,)),
             (f, (L.CF_SIZE,)), (i, (L.CI_SIZE,)),

@@ -43,6 +43,8 @@ from flexmanip_estimator.estimation.kernel.jit import b1, f8, f8_1, f8_2, i8, i8
 from flexmanip_estimator.estimation.kernel.layout import (
     AB,
     ABD,
+    AC_TAU,
+    AC_X,
     ACC_KEEP,
     CF_BIAS,
     CF_COND_MAX,
@@ -194,6 +196,7 @@ REINIT_GAP_NS = 500_000_000  # a pose this long after the last one starts the fi
 TWIST_SIG_V = 0.05  # m/s, rad/s: conservative noise of a tracker's twist (it only speeds up the warm-up)
 TWIST_SIG_W = 0.1
 FIT_RESIDUAL_MAX = 5e-3  # m: contact_point.auto's marker fit
+RESOLVE_NS = 50_000_000  # a head re-integrated over this long re-solves the kept μ̇ on its own chain
 
 
 # ---------------------------------------------------------------- reset
@@ -528,6 +531,54 @@ def solve_at(M, S, X, o, tau):
     return False, 0.0
 
 
+@kernel(types.void(MODEL_T, STATE_T, i8, f8_1, i8, i8))
+def integrate_chain(M, S, t0, X, o, T):
+    """:func:`integrate`, re-solving the kept μ̇ at the chain's own states when the horizon is long.
+
+    A μ̇ kept at F/T stamp s was solved at the head then, predicted from the anchor of that time, up to a
+    lag older than the current one. Reusing it after a correction is exact enough over a short horizon
+    (integrate's note); over a long one the corrections are no longer small and the reused μ̇ make the
+    head a delayed feedback through the link's stiffness: at a fixed lag of 0.15 s and more on bags/gentle
+    the head's (a, b) oscillated with growing amplitude (×2 per ~0.1 s, |λ| up to 1e217 N). From
+    ``RESOLVE_NS`` on (longer than any measured lag, ``mocap_lag_max`` <= 0.03 s by default), each kept
+    μ̇ whose state is not the chain's is solved again at the chain's state with its own τ, and kept.
+    """
+    if T - t0 < RESOLVE_NS:
+        integrate(S, t0, X, o, T)
+        return
+    I, AT, AM, WK = S[S_I], S[S_AT], S[S_AM], S[S_WK]
+    F = S[S_F]
+    h, n = I[I_ACC_HEAD], I[I_ACC_LEN]
+    j = acc_bisect(S, t0)
+    t = t0
+    zero = WK[0:8]
+    md = F[F_OUT_MD:F_OUT_MD + 8]
+    while t < T:
+        t_next = AT[h + j + 1] if j + 1 < n else T
+        t_next = min(t_next, T)
+        if t_next > t:
+            if j >= 0:
+                row = AM[h + j]
+                if t == AT[h + j]:
+                    same = True
+                    for k in range(M_FLOATS):
+                        if X[o + k] != row[AC_X + k]:
+                            same = False
+                            break
+                    if not same and solve_at(M, S, X, o, row[AC_TAU:AC_TAU + 6])[0]:
+                        for k in range(8):
+                            row[k] = md[k]
+                        for k in range(M_FLOATS):
+                            row[AC_X + k] = X[o + k]
+                step_mean(X, o, row, 0, (t_next - t) * 1e-9)
+            else:
+                for k in range(8):
+                    zero[k] = 0.0
+                step_mean(X, o, zero, 0, (t_next - t) * 1e-9)
+            t = t_next
+        j += 1
+
+
 # ---------------------------------------------------------------- initialisation
 @kernel(types.UniTuple(b1, 2)(MODEL_T, STATE_T, i8, i8))
 def initialise_at(M, S, t, row):
@@ -844,7 +895,7 @@ def at_wrench(M, S, t, tau):
     else:
         for k in range(M_FLOATS):
             X[k] = F[F_ANC + k]
-        integrate(S, I[I_T_ANCHOR], X, 0, t)
+        integrate_chain(M, S, I[I_T_ANCHOR], X, 0, t)
     for k in range(3):
         X[M_PC + k] = F[F_ANC + M_PC + k]
     ok, ez = solve_at(M, S, X, 0, tau)
@@ -855,13 +906,17 @@ def at_wrench(M, S, t, tau):
     if h + n_acc >= AT.shape[0]:
         for r in range(n_acc):
             AT[r] = AT[h + r]
-            for c in range(8):
+            for c in range(AM.shape[1]):
                 AM[r, c] = AM[h + r, c]
         h = 0
         I[I_ACC_HEAD] = 0
     AT[h + n_acc] = t
     for c in range(8):
         AM[h + n_acc, c] = F[F_OUT_MD + c]
+    for c in range(6):
+        AM[h + n_acc, AC_TAU + c] = tau[c]
+    for c in range(M_FLOATS):
+        AM[h + n_acc, AC_X + c] = X[c]
     I[I_ACC_LEN] = n_acc + 1
     for k in range(M_FLOATS):
         F[F_HEAD + k] = X[k]

@@ -164,6 +164,7 @@ PQ_CAP = 4098  # pending mocap samples
 PQ_KEEP = 4096  # kept when nothing drives the filter (no F/T for seconds)
 ACC_CAP = 8200  # accelerations since the anchor
 ACC_KEEP = 8192  # kept before the anchor is moved to the head
+AC_TAU, AC_X, ACC_W = 8, 14, 30  # AM row: μ̇ (8) | τ it was solved with (6) | the mean it was solved at (16)
 DL_CAP = 256  # arrival delays over which the lag's maximum is taken
 RP_CAP = 16  # recent poses
 PK_T, PK_RANK, PK_SEQ, PK_KIND = 0, 1, 2, 3  # key columns; kinds below (rank = kind: same-stamp order)
