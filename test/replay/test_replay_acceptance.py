@@ -134,6 +134,23 @@ def test_through_node_same_estimates_as_offline(through_node):
         f"(max {rep['max_abs_diff_vs_offline']:.3g} N)")
 
 
+def test_through_node_accuracy(through_node):
+    """The node's estimates (fixed lag ALIGNMENT_LAGS) against the measured force, within the offline bars.
+
+    Node == offline bit for bit, so an offline defect reaches the topic unseen by the tests above: at a fixed
+    lag of 0.25 s the estimates diverged to |λ| ~1e217 N (RMSE inf here) until the kept accelerations were
+    re-solved on long chains (kernel/fusion.py: integrate_chain). Measured 2026-12-18 (first THROUGH_NODE_S s,
+    x/y/z): gentle 34/36/22 mN, occluded_noisy 100/94/61 mN, vigorous 31/28/21 mN; bars 2x MEASURED.
+    """
+    bag, _, rep = through_node
+    err = rep.get("error")
+    assert err is not None, f"{bag.name}: no measured contact wrench matched"
+    m = MEASURED[bag.name]
+    fails = [f"RMSE {ax} {err[ax]['rmse']:.4f} > {2 * m['rmse'][i]:.4f}" for i, ax in enumerate(("x", "y", "z"))
+             if not err[ax]["rmse"] <= 2 * m["rmse"][i]]
+    assert not fails, f"{bag.name} through the node: " + "; ".join(fails)
+
+
 def test_through_node_waits_for_a_publisher_on_each_input() -> None:
     """The through-node player plays only once the node's /diagnostics list a publisher on all four inputs."""
     from types import SimpleNamespace as NS
