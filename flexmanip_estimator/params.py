@@ -262,8 +262,11 @@ PARAMETERS: tuple[ParamSpec, ...] = (
     _p("estimator.mocap_lag", -1.0, "float", "s",
        "filter: an estimate at F/T stamp t uses mocap samples stamped at or before t - lag and predicts the rest "
        "with the model; negative: measured online (largest mocap arrival delay seen + 2 ms, in 5 ms steps), so "
-       "that live and replayed estimates agree", low=-1.0, high=1.0, read_only=False),
-    _p("estimator.mocap_lag_max", 0.03, "float", "s", "cap of the measured mocap lag", low=0.0, high=1.0,
+       "that live and replayed estimates agree. Supported up to 0.5 s: the error grows with the open-loop "
+       "horizon (bundled bags, lateral RMSE against the true force 5-6 mN at 0.02 s, 15-17 mN at 0.25 s, "
+       "17-18 mN at 0.4 s) and so does the cost (every mocap sample re-solves the model at each F/T stamp of "
+       "the lag, about 0.75 s of CPU per s of bags/vigorous at 0.4 s)", low=-1.0, high=0.5, read_only=False),
+    _p("estimator.mocap_lag_max", 0.03, "float", "s", "cap of the measured mocap lag", low=0.0, high=0.5,
        read_only=False),
     _p("estimator.warmup_rate_sigma", 0.1, "float", "m/s",
        "filter: no estimate until the standard deviation of the modal rates (a_dot, b_dot) is below this",
