@@ -507,8 +507,11 @@ def test_estimate_sigma_only_while_subscribed(own_live) -> None:
     stamps = {x[0] for x in sig}
     print(f"\n{len(stamps)} σ for {len(sent)} input wrenches")
     assert stamps <= sent and len(stamps) >= 0.9 * len(sent)  # one per estimate, the wrench's stamp
-    for _, v, frame in sig:
-        assert frame == "world"
-        assert all(0.0 < x < 0.1 for x in v), v
+    assert all(frame == "world" for _, _, frame in sig)
+    v = np.array([x[1] for x in sig], dtype=float)
+    # σ is finite and positive on every axis; small at rest, though a mocap sample that arrives late (load)
+    # lengthens the prediction and σ with it (seen: 0.18 N lateral in a full run), so the median is bounded
+    assert np.all(np.isfinite(v) & (v > 0.0)) and np.all(v < 1.0), v.max(axis=0)
+    assert np.all(np.median(v, axis=0) < 0.1), np.median(v, axis=0)
     c1, _ = _sigma_published(rig, time.time_ns())
     assert c1 >= n0 + len(stamps)
