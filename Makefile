@@ -26,9 +26,7 @@ PYTEST_WORKERS ?= 2
 
 test:
 	@scripts/setup.sh test
-	$(PY) -m ruff check .
-	$(PY) -m mypy
-	@$(WARM)
+	@$(WARM) & warm=$$!; $(PY) -m ruff check . && $(PY) -m mypy; rc=$$?; wait $$warm && exit $$rc
 	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile $(TESTS_PARALLEL)
 	$(PY) -m pytest -q $(TESTS_SERIAL)
 

@@ -33,8 +33,15 @@ if [ ! -x "$venv/bin/python" ]; then
   fi
 fi
 echo "setup: installing ${reqs[*]} into $venv" >&2
-"$venv/bin/python" -m pip install -q --disable-pip-version-check "${reqs[@]/#/-r}"
-# The package itself, editable, so that its console scripts exist in the venv.
-"$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e .
+# uv installs the same pinned requirements in seconds where pip takes a minute or more (a fresh CI machine);
+# pip is the fallback when uv cannot be installed.
+if "$venv/bin/python" -m pip install -q --disable-pip-version-check uv 2>/dev/null && [ -x "$venv/bin/uv" ]; then
+  "$venv/bin/uv" pip install -q --python "$venv/bin/python" "${reqs[@]/#/-r}"
+  # The package itself, editable, so that its console scripts exist in the venv.
+  "$venv/bin/uv" pip install -q --python "$venv/bin/python" --no-deps -e .
+else
+  "$venv/bin/python" -m pip install -q --disable-pip-version-check "${reqs[@]/#/-r}"
+  "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e .
+fi
 rm -f "$venv"/.installed-"$what"-*
 touch "$stamp"
