@@ -16,12 +16,17 @@ demo:
 	@$(WARM)
 	$(PY) -m flexmanip_estimator.replay.cli $(BAG) --params $(PARAMS) --json out/demo.json --plot out/demo.png
 
-# pytest in two runs: the folders whose tests only compute (no live ROS node, no timing) run on PYTEST_WORKERS
-# processes (pytest-xdist, one test file per worker at a time); the folders with live nodes, players and bag
+# pytest in two runs: the tests that only compute (no live ROS node, no timing) run on PYTEST_WORKERS
+# processes (pytest-xdist, one test file per worker at a time); the files with live nodes, players and bag
 # replays through a node run alone afterwards, so they never share the machine with the suite itself.
-# test/package/test_readme.py checks that every test folder is in exactly one of the two lists.
-TESTS_PARALLEL := test/model test/estimation test/baselines test/sim test/validation
-TESTS_SERIAL := test/ros test/replay test/package
+# test/package/test_make_test.py checks that every test file is in exactly one of the two lists.
+TESTS_PARALLEL := test/model test/estimation test/baselines test/sim test/validation \
+	test/replay/test_plot.py test/replay/test_replay_bulk.py test/replay/test_robust_replay.py \
+	test/package/test_benchmark_doc.py test/package/test_interfaces_doc.py test/package/test_make_test.py \
+	test/package/test_package_xml.py test/package/test_params_paper_rig.py test/package/test_readme.py \
+	test/package/test_robust_security.py
+TESTS_SERIAL := test/ros test/replay/test_replay_acceptance.py test/replay/test_replay_cli.py \
+	test/replay/test_replay_multi.py test/package/test_package_colcon.py test/package/test_launch_file.py
 PYTEST_WORKERS ?= 2
 
 test:

@@ -9,22 +9,33 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 def _list(name: str) -> list[str]:
-    m = re.search(rf"^{name}\s*:=\s*(.*)$", (REPO / "Makefile").read_text(encoding="utf-8"), flags=re.M)
+    text = (REPO / "Makefile").read_text(encoding="utf-8").replace("\\\n", " ")
+    m = re.search(rf"^{name}\s*:=\s*(.*)$", text, flags=re.M)
     assert m, f"no {name} in the Makefile"
     return m.group(1).split()
 
 
-def test_every_test_folder_runs_once() -> None:
-    parallel, serial = _list("TESTS_PARALLEL"), _list("TESTS_SERIAL")
-    folders = sorted(str(p.parent.relative_to(REPO)) for p in REPO.glob("test/*/test_*.py"))
-    assert sorted(parallel + serial) == sorted(set(folders)), (parallel, serial)
-    assert not set(parallel) & set(serial)
+def _files(entries: list[str]) -> list[str]:
+    """The test files an entry list runs: a folder's test_*.py, or a file itself."""
+    out = []
+    for e in entries:
+        p = REPO / e
+        assert p.exists(), e
+        out += [str(f.relative_to(REPO)) for f in sorted(p.glob("test_*.py"))] if p.is_dir() else [e]
+    return out
+
+
+def test_every_test_file_runs_once() -> None:
+    parallel, serial = _files(_list("TESTS_PARALLEL")), _files(_list("TESTS_SERIAL"))
+    every = sorted(str(p.relative_to(REPO)) for p in REPO.glob("test/*/test_*.py"))
+    assert sorted(parallel + serial) == every, sorted(set(every) ^ set(parallel + serial))
     assert not list(REPO.glob("test/test_*.py")), "a test file at the top of test/ would run in neither list"
 
 
-def test_no_live_node_in_the_parallel_folders() -> None:
+def test_no_live_node_in_the_parallel_list() -> None:
     """Live nodes and players (ROS, timing) only run where nothing else of the suite runs beside them."""
-    for folder in _list("TESTS_PARALLEL"):
-        for f in (REPO / folder).glob("test_*.py"):
-            text = f.read_text(encoding="utf-8")
-            assert not re.search(r"^\s*(import rclpy|from rclpy|from helpers\.(ros|live_rig|player))", text, re.M), f
+    live = re.compile(r"^\s*(import rclpy|from rclpy|from helpers\.(ros|live_rig|player)|.*run_through_node)", re.M)
+    for f in _files(_list("TESTS_PARALLEL")):
+        if f.endswith("test_make_test.py"):  # its own pattern
+            continue
+        assert not live.search((REPO / f).read_text(encoding="utf-8")), f
