@@ -16,9 +16,11 @@ demo:
 	@$(WARM)
 	$(PY) -m flexmanip_estimator.replay.cli $(BAG) --params $(PARAMS) --json out/demo.json --plot out/demo.png
 
-# pytest in two runs: the tests that only compute (no live ROS node, no timing) run on PYTEST_WORKERS
-# processes (pytest-xdist, one test file per worker at a time); the files with live nodes, players and bag
-# replays through a node run alone afterwards, so they never share the machine with the suite itself.
+# pytest in two runs at once: the tests that only compute (no live ROS node, no timing) on PYTEST_WORKERS processes
+# (pytest-xdist, one test file per worker at a time) at nice 19, beside the files with live nodes, players and bag
+# replays through a node at normal priority: the live tests mostly wait (real-time playback, discovery), and the
+# computing ones take only the CPU they leave, so the live tests never see more than what a busy process costs.
+# The computing run's output is printed after the live run's.
 # test/package/test_make_test.py checks that every test file is in exactly one of the two lists.
 TESTS_PARALLEL := test/model test/estimation test/baselines test/sim test/validation \
 	test/replay/test_plot.py test/replay/test_replay_bulk.py test/replay/test_robust_replay.py \
@@ -32,8 +34,10 @@ PYTEST_WORKERS ?= 2
 test:
 	@scripts/setup.sh test
 	@$(WARM) & warm=$$!; $(PY) -m ruff check . && $(PY) -m mypy; rc=$$?; wait $$warm && exit $$rc
-	$(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile $(TESTS_PARALLEL)
-	$(PY) -m pytest -q $(TESTS_SERIAL)
+	@mkdir -p out
+	@nice -n 19 $(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile $(TESTS_PARALLEL) > out/test_computing.log 2>&1 & \
+	par=$$!; $(PY) -m pytest -q $(TESTS_SERIAL); live=$$?; wait $$par; comp=$$?; cat out/test_computing.log; \
+	echo "make test: live tests exit $$live, computing tests exit $$comp"; [ $$live -eq 0 ] && [ $$comp -eq 0 ]
 
 bench:
 	@scripts/setup.sh test
