@@ -18,10 +18,14 @@ def main(argv: list[str] | None = None) -> int:
                                 description="Compile the estimation kernels into the disk cache (or load them "
                                             "from it) and say how long it took and where the cache is.")
     p.add_argument("--warm", action="store_true", help="fill the cache (the default action; for Makefiles)")
-    p.parse_args(argv)
+    p.add_argument("--helper", action="store_true",
+                   help="a helper of a shared cold compile (coop.py): compile what it claims, print nothing")
+    args = p.parse_args(argv)
     from flexmanip_estimator.estimation.kernel import jit
 
     info = jit.load_info()
+    if args.helper:
+        return 0
     print(info.describe(), flush=True)
     if not jit.DISABLED and info.cache_dir is None:
         print("kernels: not cached; set FLEXMANIP_NUMBA_CACHE to a writable directory", file=sys.stderr)

@@ -219,7 +219,7 @@ RESOLVE_NS = 50_000_000  # a head re-integrated over this long re-solves the kep
 
 
 # ---------------------------------------------------------------- reset
-@kernel(types.void(MODEL_T, STATE_T))
+@kernel(types.void(MODEL_T, STATE_T), inline=True)
 def k_reset(M, S):
     """Forget everything but the settings and the counters of /diagnostics (time reset, start)."""
     F, I, P = S[S_F], S[S_I], S[S_P]
@@ -344,7 +344,7 @@ def pq_bound(S):
         I[I_PQ_LEN] -= 1
 
 
-@kernel(types.void(MODEL_T, STATE_T, i8, f8, f8, f8, f8, f8, f8, f8, f8))
+@kernel(types.void(MODEL_T, STATE_T, i8, f8, f8, f8, f8, f8, f8, f8, f8), inline=True)
 def k_pose(M, S, t, px, py, pz, qx, qy, qz, qw, nq):
     """A validated body pose; the quaternion (x, y, z, w) is divided by its norm ``nq`` here."""
     I, PF, RPT, RPF = S[S_I], S[S_PF], S[S_RPT], S[S_RPF]
@@ -367,7 +367,7 @@ def k_pose(M, S, t, px, py, pz, qx, qy, qz, qw, nq):
     pq_bound(S)
 
 
-@kernel(types.void(MODEL_T, STATE_T, i8, f8_2, b1))
+@kernel(types.void(MODEL_T, STATE_T, i8, f8_2, b1), inline=True)
 def k_markers(M, S, t, P, visible):
     """Validated marker positions (n, 3), NaN rows occluded; ``visible``: whether any row is."""
     PF = S[S_PF]
@@ -380,7 +380,7 @@ def k_markers(M, S, t, P, visible):
         pq_bound(S)
 
 
-@kernel(types.void(MODEL_T, STATE_T, i8, b1, f8, f8, f8, f8, f8, f8))
+@kernel(types.void(MODEL_T, STATE_T, i8, b1, f8, f8, f8, f8, f8, f8), inline=True)
 def k_twist(M, S, t, world, vx, vy, vz, wx, wy, wz):
     """A validated twist; it corrects the velocities during the warm-up only (see filter.py)."""
     PF = S[S_PF]
@@ -1005,7 +1005,7 @@ def auto_contact_point(M, S, t, row):
 
 
 # ---------------------------------------------------------------- corrections
-@kernel(b1(MODEL_T, STATE_T, i8, i8))
+@kernel(b1(MODEL_T, STATE_T, i8, i8), inline=True)
 def apply_sample(M, S, t, row):
     """Apply the pending sample of row ``row`` (stamp ``t``) to the filter; False if the model refused it."""
     F, I, CI, PK, PF, WK = S[S_F], S[S_I], S[S_CI], S[S_PK], S[S_PF], S[S_WK]
@@ -1107,7 +1107,7 @@ def warm_check(S):
 
 
 # ---------------------------------------------------------------- the F/T step
-@kernel(types.Tuple((i8, b1))(MODEL_T, STATE_T, i8, f8_1))
+@kernel(types.Tuple((i8, b1))(MODEL_T, STATE_T, i8, f8_1), inline=True)
 def at_wrench(M, S, t, tau):
     """Drive the filter to the F/T stamp ``t`` with ``tau`` (6): (reason code, estimate computed)."""
     F, I, PK, AT, AM, CI = S[S_F], S[S_I], S[S_PK], S[S_AT], S[S_AM], S[S_CI]
@@ -1185,7 +1185,7 @@ def at_wrench(M, S, t, tau):
     return R_OK, True
 
 
-@kernel(i8(MODEL_T, STATE_T, i8, f8, f8, f8, f8, f8, f8))
+@kernel(i8(MODEL_T, STATE_T, i8, f8, f8, f8, f8, f8, f8), inline=True)
 def k_wrench(M, S, t, fx, fy, fz, mx, my, mz):
     """One F/T sample (sensor frame, raw) -> the estimate's reason code; λ and the state to F_OUT_*.
 

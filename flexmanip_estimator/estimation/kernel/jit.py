@@ -29,6 +29,10 @@ each node a test starts); the ~15 entry points take a fraction of it. Without th
 cache) every kernel is compiled from its explicit signature first, as callers must see them; a start that
 finds an entry point missing from a stamped cache removes the stamp, so the next start compiles in full.
 
+A cold (or incomplete) cache is compiled by several processes together (coop.py): this one, the helpers
+it starts (``FLEXMANIP_KERNEL_JOBS``, default the usable CPUs up to 4) and any other process that starts
+on the same cache; each kernel is compiled once, by the process that claims it first.
+
 ``NUMBA_DISABLE_JIT=1`` runs the kernels as plain Python (debugging, coverage): slow, same results.
 """
 
@@ -50,12 +54,14 @@ import numba
 from numba import types
 from numba.core import caching
 
+from flexmanip_estimator.estimation.kernel import coop
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 KERNEL_DIR = Path(__file__).resolve().parent
 DISABLED: bool = bool(int(os.environ.get("NUMBA_DISABLE_JIT", "0") or "0"))
 #: files of this package that define no kernel (the Python side, the warm-up command): not in the hash
-NOT_KERNELS = frozenset({"api.py", "__main__.py"})
+NOT_KERNELS = frozenset({"api.py", "__main__.py", "coop.py"})
 #: every kernel module (imported by :func:`load_info`)
 MODULES = ("so3", "model", "noise", "smoother", "filter", "fusion")
 
@@ -193,7 +199,28 @@ if CACHE_DIR is not None:
 
 KERNELS: list[Any] = []  # every dispatcher compiled or loaded at import, in decoration order
 DEFERRED: list[Any] = []  # the kernels left uncompiled at import (LAZY: not entry points)
+INLINED: list[Any] = []  # compiled only inside their callers (``kernel(inline=True)``)
 _seconds = [0.0]  # summed time of the decorations (compile or cache load)
+#: a helper process of a shared cold compile (coop.py): it compiles what it claims and loads nothing else
+HELPER: bool = os.environ.get(coop.HELPER_ENV, "") == "1"
+#: a cache that is not complete is compiled together with any other process that starts on it (coop.py)
+COOP: coop.Coop | None = None
+if CACHE_DIR is not None and not LAZY and not DISABLED:
+    try:
+        COOP = coop.Coop(CACHE_DIR)
+    except OSError:
+        COOP = None
+    if COOP is not None and not HELPER and coop.jobs() > 1:
+        COOP.spawn_helpers(coop.jobs() - 1, CACHE_DIR.parent, KERNEL_DIR.parents[2])
+
+
+def _compile_own(d: Any, signature: Any) -> None:
+    """Compile (or load from the cache) a kernel that was left pending, then close it."""
+    t0 = time.perf_counter()
+    d.compile(signature)
+    d.disable_compile()
+    _seconds[0] += time.perf_counter() - t0
+    KERNELS.append(d)
 
 
 def _by_signature(d: Any, signature: Any) -> Callable[..., Any]:
@@ -205,19 +232,31 @@ def _by_signature(d: Any, signature: Any) -> Callable[..., Any]:
     """
 
     def first_call(*args: Any, **kws: Any) -> Any:
-        d.compile(signature)
-        d.disable_compile()
+        if COOP is not None and id(d) in COOP.pending:  # another process compiles it: wait, load
+            COOP.wait(d, _compile_own)
+        else:
+            d.compile(signature)
+            d.disable_compile()
         return d.__call__
 
     return first_call
 
 
-def kernel(signature: Any) -> Callable[[F], F]:
+def kernel(signature: Any, inline: bool = False) -> Callable[[F], F]:
     """``@kernel(sig)``: numba.njit with an explicit signature, cached, no compilation after it.
 
     With a complete cache (:data:`LAZY`) a kernel that is no entry point is not loaded (module doc).
     ``error_model="numpy"``: a division by zero gives inf/NaN instead of raising, the callers check
-    finiteness where the Python reference raised (same outcome).
+    finiteness where the Python reference raised (same outcome). On a cache that is not complete the
+    kernel is compiled by whichever process claims it first (:data:`COOP`, coop.py).
+
+    ``inline=True``, for a thin kernel with one caller (``k_wrench`` between ``e_wrench`` and
+    ``at_wrench``): numba inlines its IR into the caller and never compiles it on its own. Every compiled
+    kernel links everything it calls and optimises that closure again, so each link of a chain of
+    one-caller kernels cost a compile of the whole chain below it (k_wrench 5-8 s of a cold compile).
+    Not for large kernels with large closures: numba's IR inlining grows faster than the code it saves
+    (all 44 one-caller kernels inlined took e_wrench from 5 to 160 s). A direct call from Python (a test)
+    compiles it by its signature, as a deferred kernel.
     """
 
     def deco(fn: F) -> F:
@@ -225,6 +264,28 @@ def kernel(signature: Any) -> Callable[[F], F]:
             return fn
         opts: dict[str, Any] = {"cache": CACHE_DIR is not None, "error_model": "numpy", "nogil": True}
         d: Any
+        if inline:
+            d = numba.njit(inline="always", **opts)(fn)
+            d._compile_for_args = _by_signature(d, signature)
+            INLINED.append(d)
+            if COOP is not None:
+                COOP.inlined[id(fn)] = d
+            return d
+        claimed = False
+        if COOP is not None:
+            k = coop.key(fn)
+            if COOP.done(k):  # compiled by another process before this one got here: load it below
+                COOP.loaded += 1
+            else:
+                if not COOP.claim(k):  # another process compiles it
+                    d = numba.njit(**opts)(fn)
+                    d._compile_for_args = _by_signature(d, signature)
+                    COOP.pending[id(d)] = (d, signature, k)
+                    if is_entry_point(fn) and not HELPER:  # Python calls it: ready when the import returns
+                        COOP.wait(d, _compile_own)
+                    return d
+                claimed = True
+                COOP.ready(fn, _compile_own)
         if LAZY and not is_entry_point(fn):
             d = numba.njit(**opts)(fn)
             d._compile_for_args = _by_signature(d, signature)  # a direct call from Python
@@ -235,6 +296,8 @@ def kernel(signature: Any) -> Callable[[F], F]:
         d.disable_compile()
         _seconds[0] += time.perf_counter() - t0
         KERNELS.append(d)
+        if claimed:
+            COOP.mark_done(coop.key(fn))  # type: ignore[union-attr]
         if LAZY and sum(d.stats.cache_misses.values()):  # an entry point missing: compile all next time
             (CACHE_DIR / COMPLETE).unlink(missing_ok=True)  # type: ignore[operator]
         return d
@@ -251,11 +314,13 @@ class LoadInfo:
     hits: int  #: signatures loaded from the disk cache
     misses: int  #: signatures compiled (not in the cache, or no cache)
     cache_dir: Path | None
+    shared: int = 0  #: kernels another process compiled for this cold cache, loaded here (coop.py)
+    processes: int = 0  #: this process and the helpers it started, for a cold cache (coop.py)
 
     @property
     def warm(self) -> bool:
-        """Every kernel came from the disk cache."""
-        return self.kernels > 0 and self.misses == 0
+        """Every kernel came from the disk cache (none compiled, here or by another process for this start)."""
+        return self.kernels > 0 and self.misses == 0 and self.shared == 0
 
     def describe(self) -> str:
         """One line for a log."""
@@ -266,6 +331,9 @@ class LoadInfo:
             state = "warm cache"
         elif self.hits == 0:
             state = "cold cache, compiled" if self.cache_dir else "compiled"
+            if self.shared:
+                state += f" together with other processes ({self.shared} compiled by them"
+                state += f", {self.processes - 1} started here)" if self.processes > 1 else ")"
         else:
             state = f"cache partly warm ({self.hits} loaded, {self.misses} compiled)"
         return f"kernels: {self.kernels} ready in {self.seconds:.2f} s ({state}; {where})"
@@ -275,14 +343,19 @@ def load_info() -> LoadInfo:
     """Import every kernel module (compiling or loading them now if not yet done) and say how it went."""
     for m in MODULES:
         importlib.import_module(f"{__package__}.{m}")
-    hits = sum(sum(d.stats.cache_hits.values()) for d in KERNELS)
+    shared = processes = 0
+    if COOP is not None:
+        COOP.finish(_compile_own, helper=HELPER)
+        shared, processes = COOP.loaded, 1 + len(COOP.helpers)
+    hits = sum(sum(d.stats.cache_hits.values()) for d in KERNELS) - shared
     misses = sum(sum(d.stats.cache_misses.values()) for d in KERNELS)
-    if CACHE_DIR is not None and not LAZY:  # every kernel compiled or loaded by its signature: complete
+    if CACHE_DIR is not None and not LAZY and not HELPER:  # every kernel compiled or loaded: complete
         try:
             (CACHE_DIR / COMPLETE).write_text(f"{len(KERNELS)} kernels\n")
         except OSError:
             pass
-    return LoadInfo(len(KERNELS), _seconds[0], hits, misses, CACHE_DIR)
+    waited = COOP.waited_s if COOP is not None else 0.0
+    return LoadInfo(len(KERNELS), _seconds[0] + waited, hits, misses, CACHE_DIR, shared, processes)
 
 
 # common types of the signatures
