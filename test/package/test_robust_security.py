@@ -24,8 +24,9 @@ FORBIDDEN_CALLS = {
     "subprocess.getoutput", "subprocess.getstatusoutput",
 }
 FORBIDDEN_IMPORTS = {"pickle", "marshal", "shelve", "dill", "cloudpickle"}
-# the only module that may start a process: the replay's --through-node, starting the node with an argv list
-SUBPROCESS_ALLOWED = {"replay/through_node.py"}
+# the only modules that may start a process, each with a fixed argv list and no shell: the replay's
+# --through-node (the node) and a cold kernel compile's helpers (python -m ...estimation.kernel --helper)
+SUBPROCESS_ALLOWED = {"replay/through_node.py", "estimation/kernel/coop.py"}
 
 
 def _name(node: ast.AST) -> str:
@@ -97,6 +98,13 @@ def test_through_node_command_is_an_argv_list():
     assert isinstance(cmd, list) and cmd[-4:-2] == ["--params-file", "/tmp/p.yaml; rm -rf /"]
     src = (PKG / "replay/through_node.py").read_text(encoding="utf-8")
     assert "shell=True" not in src
+
+
+def test_kernel_helper_command_is_fixed():
+    """The cold compile's helpers: this interpreter, a fixed module and flag, no shell, nothing from outside."""
+    src = (PKG / "estimation/kernel/coop.py").read_text(encoding="utf-8")
+    assert '[sys.executable, "-m", "flexmanip_estimator.estimation.kernel", "--helper"]' in src
+    assert "shell=True" not in src and src.count("subprocess.Popen(") == 1
 
 
 def test_rosbags_reads_metadata_safely():
