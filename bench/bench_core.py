@@ -64,29 +64,9 @@ def bag_params(bag: Path) -> Path:
 
 def bag_stream(bag: Path, flat: dict[str, Any], seconds: float) -> list[tuple[str, tuple]]:
     """(kind, estimator-call args) in log-time order for the first ``seconds`` of the bag."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
+    from flexmanip_estimator.replay.bag import estimator_calls
 
-    from flexmanip_estimator.io import convert
-
-    roles = {flat["topics.body_pose"]: "pose", flat["topics.body_twist"]: "twist",
-             flat["topics.markers"]: "markers", flat["topics.input_wrench"]: "wrench"}
-    out: list[tuple[str, tuple]] = []
-    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        conns = [c for c in reader.connections if c.topic in roles]
-        stop = reader.start_time + int(seconds * 1e9)
-        for conn, _, data in reader.messages(connections=conns, stop=stop):
-            kind = roles[conn.topic]
-            msg = reader.deserialize(data, conn.msgtype)
-            if kind == "pose":
-                out.append((kind, convert.pose_from_msg(msg)))
-            elif kind == "twist":
-                out.append((kind, convert.twist_from_msg(msg)))
-            elif kind == "markers":
-                out.append((kind, convert.markers_from_msg(msg)))
-            else:
-                out.append((kind, convert.wrench_from_msg(msg)))
-    return out
+    return estimator_calls(bag, flat, seconds)
 
 
 def rest_stream(flat: dict[str, Any], seconds: float, *, t0_ns: int = 1_700_000_000_000_000_000) -> list:

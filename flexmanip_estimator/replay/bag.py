@@ -210,3 +210,29 @@ class BagReader:
                     raise BagError(
                         f"bag {self.path} is truncated or corrupt: topic {self.topics[role]} has {seen[role]} of "
                         f"{declared[role]} messages the metadata declares")
+
+
+def estimator_calls(bag: Path, flat: Mapping[str, Any], seconds: float) -> list[tuple[str, tuple]]:
+    """(kind, Estimator-call arguments) in log order for the first ``seconds`` of ``bag``, pre-converted.
+
+    ``kind`` is pose, twist, markers or wrench (``Estimator.on_<kind>``); the topics are ``flat``'s
+    ``topics.*``. For timing the estimator alone (``bench/bench_core.py``, ``validation.inertia_cost``):
+    rosbags reads and deserializes, :mod:`flexmanip_estimator.io.convert` converts, once.
+    """
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from flexmanip_estimator.io import convert
+
+    kinds = {"pose": "pose", "twist": "twist", "markers": "markers", "input_wrench": "wrench"}
+    roles = {flat[ROLE_PARAMS[r]]: k for r, k in kinds.items()}
+    fns = {"pose": convert.pose_from_msg, "twist": convert.twist_from_msg, "markers": convert.markers_from_msg,
+           "wrench": convert.wrench_from_msg}
+    out: list[tuple[str, tuple]] = []
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        conns = [c for c in reader.connections if c.topic in roles]
+        stop = reader.start_time + int(seconds * 1e9)
+        for conn, _, data in reader.messages(connections=conns, stop=stop):
+            kind = roles[conn.topic]
+            out.append((kind, fns[kind](reader.deserialize(data, conn.msgtype))))
+    return out

@@ -20,29 +20,9 @@ from typing import Any
 import numpy as np
 
 from flexmanip_estimator.params import load_params_file
+from flexmanip_estimator.replay.bag import estimator_calls
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def stream(bag: Path, flat: dict[str, Any], seconds: float) -> list[tuple[str, tuple]]:
-    """(kind, Estimator-call args) in log order for the first ``seconds`` of ``bag``."""
-    from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
-
-    from flexmanip_estimator.io import convert
-
-    roles = {flat["topics.body_pose"]: "pose", flat["topics.body_twist"]: "twist",
-             flat["topics.markers"]: "markers", flat["topics.input_wrench"]: "wrench"}
-    fns = {"pose": convert.pose_from_msg, "twist": convert.twist_from_msg, "markers": convert.markers_from_msg,
-           "wrench": convert.wrench_from_msg}
-    out: list[tuple[str, tuple]] = []
-    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
-        conns = [c for c in reader.connections if c.topic in roles]
-        stop = reader.start_time + int(seconds * 1e9)
-        for conn, _, data in reader.messages(connections=conns, stop=stop):
-            kind = roles[conn.topic]
-            out.append((kind, fns[kind](reader.deserialize(data, conn.msgtype))))
-    return out
 
 
 def run(flat: dict[str, Any], events: list[tuple[str, tuple]]) -> dict[str, float]:
@@ -77,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     bag = Path(a.bag)
     flat = load_params_file(bag.parent / f"{bag.name}.params.yaml")
-    events = stream(bag, flat, a.seconds)
+    events = estimator_calls(bag, flat, a.seconds)
     settings = {"off": {**flat, "link.inertia": False}, "on": {**flat, "link.inertia": True}}
     run(settings["on"], events[: len(events) // 10])  # warm-up (imports, kernels)
     best: dict[str, dict[str, float]] = {}
