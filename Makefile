@@ -24,7 +24,8 @@ demo:
 # test/package/test_make_test.py checks that every test file is in exactly one of the two lists.
 TESTS_PARALLEL := test/model test/estimation test/baselines test/sim test/validation \
 	test/replay/test_plot.py test/replay/test_replay_bulk.py test/replay/test_robust_replay.py \
-	test/package/test_benchmark_doc.py test/package/test_interfaces_doc.py test/package/test_make_test.py \
+	test/package/test_benchmark_doc.py test/package/test_interfaces_doc.py test/package/test_layout.py \
+	test/package/test_make_test.py \
 	test/package/test_package_xml.py test/package/test_params_paper_rig.py test/package/test_readme.py \
 	test/package/test_robust_security.py
 TESTS_SERIAL := test/ros test/replay/test_replay_acceptance.py test/replay/test_replay_cli.py \

@@ -54,7 +54,6 @@ from visualization_msgs.msg import MarkerArray
 from flexmanip_estimator.estimation.interface import ContactEstimator, Input, Reason, Rejection
 from flexmanip_estimator.io import cdr, convert
 from flexmanip_estimator.io.feed import convert_any, dispatch
-from flexmanip_estimator.model.rotations import matrix_to_quat
 from flexmanip_estimator.params import NODE_NAME, ParamError
 from flexmanip_estimator.rig import RigParams
 from flexmanip_estimator.ros import diagnostics
@@ -284,24 +283,14 @@ class ContactForceEstimatorNode(RuntimeParameters):
 
     def _publish_view(self, est: Any, stamp: Any) -> None:
         """~/visualization for one estimate (≤ visualization.rate per second of stamps, off the hot path's budget)."""
-        if self._pose_last is None:
-            return
         try:
-            R_est, p_est = getattr(est, "body_rotation", None), getattr(est, "body_position", None)
-            if R_est is not None and p_est is not None:  # what the estimator believes (state filter)
-                p, q = p_est, matrix_to_quat(R_est)
-            else:
-                p, q = self._pose_last
-            pts = self._markers_last
-            tau = getattr(est, "tau", None)
-            arr = self._view.update(
-                stamp, ab=getattr(est, "ab", (0.0, 0.0)), position=p, quat=q, markers_world=pts,
-                contact_point=getattr(self.estimator, "contact_point", None), lam=est.lam,
-                force_body=(0.0, 0.0, 0.0) if tau is None else tau[:3])
+            arr = self._view.of_estimate(stamp, est, self._pose_last, self._markers_last,
+                                         getattr(self.estimator, "contact_point", None))
         except Exception as exc:  # a drawing problem must never cost an estimate
             self._gate.warn("visualization", f"~/visualization not published: {exc!r}")
             return
-        self._view_pub.publish(arr)
+        if arr is not None:
+            self._view_pub.publish(arr)
 
     # --- rejections -------------------------------------------------------------------------
     def _count_exception(self, inp: Input, exc: Exception) -> None:

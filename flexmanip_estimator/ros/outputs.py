@@ -25,7 +25,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from flexmanip_estimator.centreline import Centreline
 from flexmanip_estimator.contact import contact_state, unit_normal
-from flexmanip_estimator.model.rotations import quat_to_matrix
+from flexmanip_estimator.model.rotations import matrix_to_quat, quat_to_matrix
 from flexmanip_estimator.rig import RigParams
 
 FORCE_SCALE = 0.01  # m of arrow per N of force (the hanging rig's 13.7 N: 0.14 m, about half the link)
@@ -134,6 +134,25 @@ class LinkView:
             return False
         self.next_ns = stamp_ns + self.period_ns
         return True
+
+    def of_estimate(self, stamp: Time, est: Any, pose_last: tuple[Any, Any] | None, markers_world: Any,
+                    contact_point: Any) -> MarkerArray | None:
+        """:meth:`update` for one estimate; None before any pose.
+
+        The body is drawn where the estimator believes it is (the state filter's R, R_o), else at the last
+        pose (``pose_last``: position, quaternion).
+        """
+        if pose_last is None:
+            return None
+        R_est, p_est = getattr(est, "body_rotation", None), getattr(est, "body_position", None)
+        if R_est is not None and p_est is not None:
+            p, q = p_est, matrix_to_quat(R_est)
+        else:
+            p, q = pose_last
+        tau = getattr(est, "tau", None)
+        return self.update(stamp, ab=getattr(est, "ab", (0.0, 0.0)), position=p, quat=q, markers_world=markers_world,
+                           contact_point=contact_point, lam=est.lam,
+                           force_body=(0.0, 0.0, 0.0) if tau is None else tau[:3])
 
     def update(self, stamp: Time, *, ab: ArrayLike, position: ArrayLike, quat: ArrayLike,
                markers_world: np.ndarray | None, contact_point: ArrayLike | None,
