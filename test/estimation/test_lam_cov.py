@@ -5,6 +5,9 @@
 * the state part against the filter's own propagation (``filter.propagate_cov``) exactly, and against a
   Monte-Carlo of the nonlinear solve over states drawn from that covariance;
 * the wrench part against the F/T map (``WrenchMap.tau``) and the smoother's variances;
+* the covariance-matching factor on the state part (``cm_scale``): its formula, that it only ever shrinks σ, that it
+  does in the warm-up where the pose innovations show the filter too cautious, and the warm-up coverage of a bundled
+  bag that it brought into the target;
 * through the Estimator on a noisy recording of the model's own motion: σ grows in the warm-up, in a marker
   occlusion, across a tracking loss and across an F/T fault (paired with the same recording undamaged);
 * never NaN: a NaN in the filter's covariance keeps the previous covariance, flagged and counted.
@@ -21,8 +24,8 @@ from flexmanip_estimator.estimation.config import EstimatorConfig
 from flexmanip_estimator.estimation.estimator import Estimate, Estimator
 from flexmanip_estimator.estimation.kernel import layout as L
 from flexmanip_estimator.estimation.kernel.api import FilterKernel, KernelSettings
-from flexmanip_estimator.estimation.kernel.filter import propagate_cov
-from flexmanip_estimator.estimation.kernel.fusion import FD_H, jac_column, lam_cov, lam_state_jac
+from flexmanip_estimator.estimation.kernel.filter import ADAPT_ALPHA, propagate_cov
+from flexmanip_estimator.estimation.kernel.fusion import CM_Z, FD_H, cm_scale, jac_column, lam_cov, lam_state_jac
 from flexmanip_estimator.estimation.kernel.model import solve, velocity
 from flexmanip_estimator.estimation.wrench import WrenchMap
 from flexmanip_estimator.model import ContactModel
@@ -113,6 +116,7 @@ def test_state_part_is_the_filters_propagation_and_matches_monte_carlo():
     k.P[...] = P0
     k.F[L.F_QSCALE] = 0.3
     k.F[L.F_SM_P00:L.F_SM_P00 + 6] = 0.0  # the smoother's variance: no wrench part
+    assert k.F[L.F_CM_R] < 0.0 and cm_scale(k.S) == 1.0  # no pose yet: no covariance matching
     t = T0 + 10**9
     k.I[L.I_T_ANCHOR] = t - round(DT * 1e9)
     k.I[L.I_JAC_N] = 0
@@ -161,6 +165,40 @@ def test_wrench_part_is_the_sensor_map_of_the_smoothers_variance():
     np.testing.assert_allclose(got, B @ np.diag(var) @ B.T, rtol=1e-5, atol=1e-12)
 
 
+def test_cm_scale_is_the_covariance_matching_factor_and_never_inflates():
+    """cm_scale = 1 + d c_r / (6 (6 − c_r)), d = C0 − 6 + CM_Z sd_C0 < 0 (else 1), at least 1 − c_r / 6; and it
+    scales the state part of λ's covariance, not the wrench part."""
+    _, _, k, X, T = _setup(rig_params())
+    F = k.F
+
+    def at(c0: float, cr: float, v: float) -> float:
+        F[L.F_C0], F[L.F_CM_R], F[L.F_CM_V] = c0, cr, v
+        return cm_scale(k.S)
+
+    sd = np.sqrt(12.0 * ADAPT_ALPHA / (2.0 - ADAPT_ALPHA))
+    assert at(4.0, 3.0, 12.0) == pytest.approx(1.0 + (4.0 - 6.0 + CM_Z * sd) * 3.0 / 18.0, rel=1e-12)
+    assert at(6.0, 3.0, 12.0) == 1.0  # consistent
+    assert at(6.0 - 0.5 * CM_Z * sd, 5.0, 12.0) == 1.0  # below 6 by less than its noise
+    assert at(9.0, 3.0, 12.0) == 1.0  # too confident: never inflated here (the process noise adapts)
+    assert at(1.0, 0.0, 12.0) == 1.0  # noise-free: the state carries the innovations, nothing to learn
+    assert at(0.0, 5.0, 0.0) == pytest.approx(1.0 / 6.0)  # κ ≥ 0: the floor
+    assert at(6.0, -1.0, 12.0) == 1.0  # no pose yet
+    # the state part only: the wrench part is as without
+    t = T0 + 10**9
+    k.I[L.I_T_ANCHOR] = t - round(DT * 1e9)
+    k.I[L.I_JAC_N] = 0
+    k.P[...] = _random_spd(np.random.default_rng(3))
+    parts = []
+    for c0 in (6.0, 4.0):
+        F[L.F_C0], F[L.F_CM_R], F[L.F_CM_V] = c0, 3.0, 12.0
+        assert lam_cov(k.M, k.S, t, X, TAU.copy(), T)
+        parts.append((F[L.F_LCOV_X:L.F_LCOV_X + 9].copy(), F[L.F_LCOV_Z:L.F_LCOV_Z + 9].copy()))
+    s = at(4.0, 3.0, 12.0)
+    assert s < 0.8
+    np.testing.assert_allclose(parts[1][0], s * parts[0][0], rtol=1e-12)
+    np.testing.assert_array_equal(parts[1][1], parts[0][1])
+
+
 # ---------------------------------------------------------------- through the Estimator
 SECONDS = 2.6
 WIN = (1.6, 1.8)  # s: the damaged window (after the warm-up, the smoother and the lag settled)
@@ -180,11 +218,15 @@ def rec_markers():
                   marker_sigma=1e-4)
 
 
-def _run(events) -> dict[int, Estimate]:
+def _run(events, *, matching: bool = True) -> dict[int, Estimate]:
+    """Estimates by stamp; ``matching=False``: cm_scale held at 1 (C0's measured variance set to 1e30 before every
+    F/T sample: C0's confidence limit then never below 6)."""
     est = Estimator(RigParams.from_params(rig_params()), rig_params())
     call = {"pose": est.on_pose, "twist": est.on_twist, "markers": est.on_markers, "wrench": est.on_wrench}
     out = {}
     for _, kind, args in events:
+        if not matching and kind == "wrench":
+            est._kernel.F[L.F_CM_V] = 1e30
         r = call[kind](*args)
         if isinstance(r, Estimate):
             assert np.isfinite(r.lam_cov).all() and r.lam_cov_fresh
@@ -229,11 +271,51 @@ def test_sigma_is_calibrated_and_shrinks_after_the_warm_up(rec, clean):
     cover = np.mean(np.abs(e) <= 2 * s, axis=0)
     rmse = np.sqrt(np.mean(e * e, axis=0))
     print("coverage of ±2σ after 1.2 s:", np.round(cover, 3), "median σ / RMSE:", np.round(s_late / rmse, 2))
-    # measured 2026-12-18: coverage 0.986 / 0.993 / 0.991, median σ / RMSE 1.15 / 1.26 / 1.47 (the filter's
+    # measured 2026-12-18: coverage 0.986 / 0.993 / 0.991, median σ / RMSE 1.15 / 1.26 / 1.47 (0.983 / 0.991 / 0.990,
+    # 1.13 / 1.25 / 1.47 with the covariance matching, cm_scale) (the filter's
     # white-acceleration process noise is a little conservative on the model's own motion); bounds: the target's
     # floor, and σ / RMSE under 2.5 (about 2x the measured)
     assert np.all((cover >= 0.90) & (cover < 1.0)), cover
     assert np.all(s_late < 2.5 * rmse), s_late / rmse
+
+
+def test_covariance_matching_shrinks_sigma_in_the_warm_up_only_and_never_grows_it(rec, clean):
+    """Paired with cm_scale held at 1: σ is never larger; in the warm-up (0.25-1 s: the pose innovations' NIS
+    average ~5.2 against 6, the noise's share c_r 3.7-4.5 of 6) the lateral σ is smaller, by 3 % or more in the
+    median; settled (after 1.5 s, c_r ~5.3) it is within 1 % in the median.
+
+    Measured 2026-12-18 (median σ ratio x / y / z): 0-0.25 s 0.958 / 0.958 / 0.998, 0.25-0.5 s 0.925 / 0.925 / 0.980,
+    0.5-1 s 0.928 / 0.928 / 0.974, 0.25-1 s 0.927 / 0.927 / 0.977, after 1.5 s 1.000 (this recording is the model's
+    own motion: its filter is nearly consistent, so the factor is small; on the family's development half the
+    factor, on the variance, has a median of 0.65-1.00 per recording in the warm-up window, 1.00 elsewhere)."""
+    off = _run(rec.events, matching=False)
+    common = sorted(t for t in clean if t in off)
+    ratio = np.array([_sigma(clean[t]) / _sigma(off[t]) for t in common])
+    assert np.all(ratio <= 1.0 + 1e-12), ratio.max()
+    warm = np.array([_in(t, 0.25, 1.0) for t in common])
+    late = np.array([_in(t, 1.5, SECONDS) for t in common])
+    print("\nσ / σ without matching, warm-up 0.25-1 s:", np.round(np.median(ratio[warm], axis=0), 3),
+          "after 1.5 s:", np.round(np.median(ratio[late], axis=0), 3))
+    assert np.all(np.median(ratio[warm], axis=0)[:2] < 0.97)
+    assert np.all(np.median(ratio[late], axis=0) > 0.99)
+
+
+def test_warm_up_sigma_of_a_bundled_bag_is_not_over_inflated():
+    """bags/vigorous through the calibration scorer (``validation.calibration``): ±2σ coverage in the warm-up window
+    (the first second of estimates) ≤ 0.99 on every axis, and overall within the target [0.90, 0.99].
+
+    Measured 2026-12-18: warm-up coverage x / y / z 0.998 / 1.000 / 0.979 without the covariance matching (c9cbcb5:
+    σ about twice the error laterally while the filter's process noise is still at its prior), 0.940 / 0.985 / 0.979
+    with it; overall 0.944 / 0.960 / 0.965."""
+    from flexmanip_estimator.validation.calibration import COVER_HI, COVER_LO, recordings, score_recording
+
+    rec = score_recording(recordings(["bundled"], "", ["vigorous"])[0])
+    for ax, a in rec["axes"].items():
+        print(f"\n{ax}: coverage {a['coverage']:.3f}, warm-up {a['windows']['warmup']:.3f} "
+              f"({a['window_n']['warmup']} estimates)")
+        assert a["window_n"]["warmup"] >= 100
+        assert a["windows"]["warmup"] <= COVER_HI, ax
+        assert COVER_LO <= a["coverage"] <= COVER_HI, ax
 
 
 def test_sigma_grows_in_a_marker_occlusion(rec_markers):

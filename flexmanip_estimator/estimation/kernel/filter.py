@@ -35,6 +35,8 @@ from flexmanip_estimator.estimation.kernel.layout import (
     CI_N_MARKERS,
     F_C0,
     F_C1,
+    F_CM_R,
+    F_CM_V,
     F_EPREV,
     F_QSCALE,
     I_HAS_EPREV,
@@ -74,6 +76,7 @@ ADAPT_ALPHA, ADAPT_GAIN = 0.02, 0.2
 # T / √Λ, Λ = √(q T³) / σ (the tracking index), so TAU_MAX bounds q ≥ T σ² / TAU_MAX⁴, with σ the pose's
 # measured rotation noise: a long rest cannot adapt it away from what the next motion needs.
 TAU_MAX = 0.1  # s: a vehicle changes its rotation rate within this (attitude bandwidth >= 10 rad/s)
+CM_V0 = 12.0  # the variance of a χ²(6): the NIS terms of a consistent filter, the prior of F_CM_V
 SV0, SW0 = 0.5, 2.0  # m/s, rad/s: the velocities' σ at initialisation (unknown)
 
 # scratch memory WK (the dynamic part after W_DYN is sized by the number of markers n)
@@ -466,12 +469,19 @@ def update_pose(M, S, T, Y, yo, sig_p, sig_r):
         return False, True
     c00 = 0.0
     c01 = 0.0
+    cr = 0.0
     for i in range(6):
+        cr += rn[i] / e[i]
         ei = nu[i] / math.sqrt(e[i])
         c00 += ei * ei
         c01 += ei * F[F_EPREV + i]
         e[i] = ei
     a = ADAPT_ALPHA
+    # λ's covariance matching (fusion.cm_scale): the spread of the NIS terms about their average, and the noise part
+    # of the same innovations averaged alike (the first one taken as is: F_C0's prior, a consistent filter, then
+    # weighs as much in both)
+    F[F_CM_V] += a * ((c00 - F[F_C0]) ** 2.0 - F[F_CM_V])
+    F[F_CM_R] = cr if F[F_CM_R] < 0.0 else F[F_CM_R] + a * (cr - F[F_CM_R])
     F[F_C0] += a * (c00 - F[F_C0])
     if I[I_HAS_EPREV]:
         F[F_C1] += a * (c01 - F[F_C1])
@@ -693,6 +703,8 @@ def reset_adaptation(S):
     F[F_QSCALE] = 1.0
     F[F_C0] = 6.0
     F[F_C1] = 0.0
+    F[F_CM_R] = -1.0
+    F[F_CM_V] = CM_V0
     I[I_HAS_EPREV] = 0
 
 

@@ -25,6 +25,8 @@ import math
 from numba import types
 
 from flexmanip_estimator.estimation.kernel.filter import (
+    ADAPT_ALPHA,
+    CM_V0,
     Q_AB0,
     Q_W0,
     W_NU6,
@@ -76,6 +78,8 @@ from flexmanip_estimator.estimation.kernel.layout import (
     F_ANC,
     F_C0,
     F_C1,
+    F_CM_R,
+    F_CM_V,
     F_CP,
     F_HEAD,
     F_JAC,
@@ -240,6 +244,8 @@ def k_reset(M, S):
     F[F_QSCALE] = 1.0
     F[F_C0] = 6.0
     F[F_C1] = 0.0
+    F[F_CM_R] = -1.0
+    F[F_CM_V] = CM_V0
     I[I_HAS_EPREV] = 0
     nt_init(NTF, NTI, NT_POS, 3, 0, 0.02, SIG_P0**2.0)
     nt_init(NTF, NTI, NT_QUAT, 4, 0, 0.02, 3.0 / 16.0 * SIG_R0**2.0)
@@ -577,6 +583,7 @@ def solve_at(M, S, X, o, tau):
 # ε |λ| / h ~ 1e-9) and below the curvature that matters (the state moves by mocap noise, ~1e-4)
 FD_H = (1e-6, 1e-6, 1e-6, 1e-6, 1e-6, 1e-5, 1e-5, 1e-5, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3, 1e-4, 1e-4, 1e-4)
 JAC_EVERY = 2  # one Jacobian column refreshed every JAC_EVERY F/T samples (round robin; all JAC_N at a (re)start)
+CM_Z = 1.0  # cm_scale: C0 at its upper confidence limit, one standard error above its average
 HELD_DT = 1e-3  # s: the interval a held F/T sample stands for (the bags' and the family's F/T: 0.8-1.5 kHz)
 
 
@@ -628,11 +635,48 @@ def jac_column(M, S, X, tau, T, k):
     return False
 
 
+@kernel(f8(STATE_T))
+def cm_scale(S):
+    """The factor s_cm ≤ 1 on λ's state part: the filter's actual over its claimed posterior covariance (eq. CM).
+
+    Where the pose innovations show the filter significantly too cautious; 1 where they do not. Covariance
+    matching (Mehra 1972, Myers & Tapley 1976): an accepted pose's innovation ν has the predicted covariance
+    S = H P⁻ Hᵀ + R. F_C0 averages the NIS terms Σ ν_i² / S_ii (6 for a consistent filter; the whiteness
+    test's average, ADAPT_ALPHA), c_r = F_CM_R the noise's share Σ r_i / S_ii of the same innovations. With the
+    measured noise R right, the state part H P⁻ Hᵀ is in truth κ times what the filter claims,
+
+        κ = (C0 − c_r) / (6 − c_r),
+
+    and the gain p / (p + r) applied to such a prior leaves the posterior error at (1 − g)² κ p + g² r = p⁺ (κ (1 − g)
+    + g), g = p / (p + r) the state's share of the innovation (scalar update). Pooled over the six channels
+    (1 − g = c_r / 6):
+
+        s_cm = 1 + (C0 − 6) c_r / (6 (6 − c_r)),   at least 1 − c_r / 6 (κ ≥ 0).
+
+    The filter's share of the innovations is small once it has settled (c_r ≈ 5.3-5.6 on the development half), so
+    C0's noise (sd_C0 = √(F_CM_V α / (2 − α)), F_CM_V the measured variance of its terms, prior that of a χ²(6))
+    is amplified by up to ~15x: C0 enters at its upper confidence limit, C0 + CM_Z sd_C0, and only a filter
+    significantly too cautious is scaled (s_cm ≤ 1). The filter too confident (C0 > 6: model error) is the business
+    of the process-noise adaptation, and on a noise-free rig (c_r → 0) s_cm → 1 whatever C0. Measured 2026-12-18
+    (offline on the development half, the same estimates, only this factor changed; quartiles / windows within
+    the target of 144 / 93): none 107 / 56; two-sided without the confidence limit 104 / 74 (q1 too confident:
+    the noise selected); shrink-only at CM_Z 1: 117 / 68, at CM_Z 2: 114 / 64.
+    """
+    F = S[S_F]
+    cr = F[F_CM_R]
+    if not (cr >= 0.0 and cr < 6.0):
+        return 1.0
+    d = F[F_C0] - 6.0 + CM_Z * math.sqrt(max(F[F_CM_V], 0.0) * ADAPT_ALPHA / (2.0 - ADAPT_ALPHA))
+    if not d < 0.0:
+        return 1.0
+    return max(1.0 + d * cr / (6.0 * (6.0 - cr)), 1.0 - cr / 6.0)
+
+
 @kernel(b1(MODEL_T, STATE_T, i8, f8_1, f8_1, f8))
 def lam_cov(M, S, t, X, tau, T):
     """λ's covariance (world axes, N²) at the F/T stamp ``t`` into F_OUT_LCOV; False if it is not finite.
 
-    Σ_λ = R [A (Φ P Φᵀ + Q) Aᵀ + B_s Σ_z B_sᵀ] Rᵀ, with
+    Σ_λ = R [s_cm A (Φ P Φᵀ + Q) Aᵀ + B_s Σ_z B_sᵀ] Rᵀ, with
 
     * P the filter's error-state covariance at its last correction (the anchor), Φ and Q its constant-velocity
       transition and white accelerations over t − t_anchor (``filter.propagate_cov``, evaluated here on the
@@ -644,6 +688,9 @@ def lam_cov(M, S, t, X, tau, T):
       smoother off; a channel predicted across a fault (I_FG_HELD) adds (r h)² / 3, r its gate's rate bound
       (CF_FG_RATE: the fastest change the gate lets through beyond the prediction) and h the time it has been held
       (plus HELD_DT, the sample it replaces): its truth is anywhere within ±r h of the prediction, uniformly.
+
+    * s_cm ≤ 1 the covariance-matching factor of :func:`cm_scale` (eq. CM of docs/model.md), measured from the pose
+      innovations: it takes the state part down where they show the filter significantly too cautious (the warm-up).
 
     No model-error term: the model's own error (the link's inertia, part 1 of issue 21) is invisible to this
     filter's innovations (the heavy body hides a 20 mN error in its kinematics). A λ-space covariance-matching scale
@@ -703,6 +750,7 @@ def lam_cov(M, S, t, X, tau, T):
     qs = F[F_QSCALE]
     qa, qw = Q_AB0 * qs, Q_W0 * qs
     d3, d2 = dt**3.0 / 3.0, dt * dt / 2.0
+    scm = cm_scale(S)
     for i in range(3):
         for c in range(i, 3):
             s = 0.0
@@ -717,6 +765,7 @@ def lam_cov(M, S, t, X, tau, T):
             for j in range(2):
                 s += qa * (d3 * A[i, AB + j] * A[c, AB + j] + dt * A[i, ABD + j] * A[c, ABD + j]
                            + d2 * (A[i, AB + j] * A[c, ABD + j] + A[i, ABD + j] * A[c, AB + j]))
+            s *= scm
             C[i, c] = s
             F[F_LCOV_X + 3 * i + c] = s
             F[F_LCOV_X + 3 * c + i] = s

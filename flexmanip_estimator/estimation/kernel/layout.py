@@ -70,7 +70,11 @@ F_JAC = F_FG_Z0 + 6
 F_OUT_LCOV = F_JAC + 3 * JAC_N
 F_LCOV_X = F_OUT_LCOV + 9
 F_LCOV_Z = F_LCOV_X + 9
-F_SG_WK = F_LCOV_Z + 9
+# λ's covariance matching (fusion.cm_scale): the pose innovations' noise share Σ r_i / S_ii averaged as F_C0 is
+# (< 0: no pose yet), and the variance of F_C0's terms about it (filter.update_pose)
+F_CM_R = F_LCOV_Z + 9
+F_CM_V = F_CM_R + 1
+F_SG_WK = F_CM_V + 1
 F_SIZE = F_SG_WK + 96
 
 # ---- I: ints (flags are 0/1; stamps in ns)
