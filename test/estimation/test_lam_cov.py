@@ -358,6 +358,39 @@ def test_sigma_grows_across_an_ft_fault(rec, clean):
     assert ratio[2] > 2.0 and np.all(ratio > 1.05)
 
 
+@pytest.mark.xfail(strict=True, reason="known, not fixed (2026-12-18): the process-noise scale stays at its cap after "
+                   "a biased phase on a noise-free rig (the whiteness test has no innovations to learn from)")
+def test_sigma_at_rest_comes_back_after_a_biased_phase_and_a_tare():
+    """The live test rig (noise-free, hanging at rest, helpers/rest.py): 0.5 s with an F/T bias (0.8, −0.5, 2.0 N,
+    0.01, 0.02, −0.03 N m, as test_node_live's tare test), a tare, then 10 s at rest: lateral σ back under 0.1 N.
+
+    Measured 2026-12-18 (in process): this sequence, σ x / y 335 / 335 mN 10 s after the tare; with 3 s of rest and
+    1 s of bias, 3.6 / 3.6 mN at rest before, 304 mN in the biased phase, then 356 mN for as long as the rest lasted
+    (20 s tried); the live node showed ~1.3 N for > 15 s after its
+    tracking-loss and tare tests (test_node_live.test_estimate_sigma_only_while_subscribed). The cause is in the
+    filter, not in λ's covariance: the bias drives the process-noise scale F_QSCALE to its cap 1e4 (the model's
+    accelerations are wrong while it lasts), and at noise-free rest the innovations are exactly zero (their NIS
+    average 1e-19), so the whiteness statistic that would bring the scale down has nothing to measure; the velocities'
+    covariance stays at the cap's (σ_ω 1.6 rad/s, σ_(ȧ, ḃ) 0.35 m/s), and σ with it: 205 mN of the 356 is the
+    posterior, the rest the prediction to the F/T stamp. The covariance matching of λ's state part (cm_scale) sees the
+    filter 1e19x too cautious but can take only the noise's share of the posterior off (the update's gain is near 1
+    here: s_cm = 0.84). A fix belongs to the process-noise adaptation (the mean's path)."""
+    from helpers.rest import feed_rest
+
+    rig = RigParams.from_params({})
+    est = Estimator(rig, {"max_input_age": 0.05, "tare.window": 0.3})
+    bias = np.array([0.8, -0.5, 2.0, 0.01, 0.02, -0.03])
+    feed_rest(est, rig, 0, 1000)
+    feed_rest(est, rig, 1000, 1500, bias=bias)
+    est.tare(0.3)
+    res = feed_rest(est, rig, 1500, 11500, bias=bias)
+    last = [r for r in res[-100:] if isinstance(r, Estimate)]
+    assert last
+    s = np.median([_sigma(e) for e in last], axis=0)
+    print("\nσ at rest 10 s after the tare (mN):", np.round(1e3 * s, 1))
+    assert np.all(s[:2] < 0.1), s
+
+
 def test_a_bad_covariance_never_reaches_the_estimate(rec):
     """A NaN in λ's Jacobian (what a solve gone non-finite would leave): the estimate keeps the previous (finite)
     covariance, flagged (lam_cov_fresh) and counted (filter.lam_cov_not_finite); λ itself is untouched."""
