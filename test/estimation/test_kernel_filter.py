@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers.kernel_state import moving_mean
 from helpers.synthetic_rig import rig_params
 from scipy.spatial.transform import Rotation
 
@@ -34,13 +35,7 @@ def _kernel(shape="tensioned", axial="exact"):
 
 
 def _mean(rig) -> np.ndarray:
-    X = np.zeros(L.M_SIZE)
-    X[L.M_R:L.M_R + 9] = Rotation.from_rotvec([0.2, -0.15, 0.4]).as_matrix().ravel()
-    X[L.M_AB:L.M_AB + 2] = (0.03, -0.02)
-    X[L.M_W:L.M_W + 3] = (0.4, -0.3, 0.2)
-    X[L.M_ABD:L.M_ABD + 2] = (0.05, 0.02)
-    X[L.M_PC:L.M_PC + 3] = rig.contact_point
-    return X
+    return moving_mean(rig.contact_point)
 
 
 def _pose(k, X):

@@ -1,4 +1,4 @@
-"""λ's covariance (issue 21 part 2; kernel/fusion.py: jac_column, lam_cov, me_*): the numerics and the behaviour.
+"""λ's covariance (issue 21 part 2; kernel/fusion.py: jac_column, lam_cov, cm_scale): the numerics and the behaviour.
 
 * ∂λ/∂(δθ, δ(a, b), δω, δ(ȧ, ḃ)) and ∂λ/∂τ of the kernel's forward differences against central differences of
   the readable model (``ContactModel.solve``, an independent implementation), in world axes;
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from helpers.kernel_state import moving_mean
 from helpers.synthetic_rig import T0, record, rig_params
 from scipy.spatial.transform import Rotation
 
@@ -39,12 +40,7 @@ def _setup(params: dict):
     rig = RigParams.from_params(params)
     model = ContactModel(rig)
     k = FilterKernel(model, rig, KernelSettings.of(EstimatorConfig()))
-    X = np.zeros(L.M_SIZE)
-    X[L.M_R:L.M_R + 9] = Rotation.from_rotvec([0.2, -0.15, 0.4]).as_matrix().ravel()
-    X[L.M_AB:L.M_AB + 2] = (0.03, -0.02)
-    X[L.M_W:L.M_W + 3] = (0.4, -0.3, 0.2)
-    X[L.M_ABD:L.M_ABD + 2] = (0.05, 0.02)
-    X[L.M_PC:L.M_PC + 3] = rig.contact_point
+    X = moving_mean(rig.contact_point)
     T = float(model.link.hanging_tension)
     # the estimate's own solve: λ_b to F_OUT_LAMB (jac_column differences against it)
     V = np.zeros(3)
