@@ -6,13 +6,14 @@ The node logs one INFO line, ``estimating <estimate topic> from <inputs> ...``, 
 timestamp (system clock) minus the system time just before ``Popen``: interpreter start, imports
 (numba and the kernels: compiled, or loaded from the disk cache), parameters, the Estimator,
 the ROS entities. ``VmRSS`` is read from ``/proc/<pid>/status`` right after the line, and the
-process's CPU time so far (``cpu_s``, utime + stime): on a shared machine the wall time is the
-target, the CPU time says how much of it was the node's own work.
+process's CPU time so far (``cpu_s``, utime + stime; ``cpu_children_s``, that of the cold compile's helper
+processes, kernel/coop.py): on a shared machine the wall time is the target, the CPU time says how much of
+it was the node's own work.
 
 - ``warm``: the kernels' disk cache as the bench left it (the core benchmark imported them before);
   ``repeats`` runs, the best and all of them reported;
 - ``cold``: ``FLEXMANIP_NUMBA_CACHE`` = a new empty temporary directory (removed afterwards), so every
-  kernel is compiled (one run: about a minute of CPU);
+  kernel is compiled (one run: about a minute of CPU, shared with the helper processes the node starts);
 - baselines in the same run: ``passthrough_node.py --mocap`` and ``--raw`` (their ``ready:`` line).
 
 Every process runs on its own remapped topics in the bench's private ROS domain and is stopped with
@@ -64,6 +65,8 @@ def time_to_ready(cmd: list[str], marker: str, *, env: dict[str, str] | None = N
                 out["rss_kib"] = common.vm_rss_kib(p.pid)
                 try:  # CPU of the process until then: start-up's own cost, less sensitive to the machine's load
                     out["cpu_s"] = common.cpu_ticks(p.pid) / common.CLK_TCK
+                    # a cold start's compile helpers (kernel/coop.py), waited for before the kernels are ready
+                    out["cpu_children_s"] = common.children_cpu_ticks(p.pid) / common.CLK_TCK
                 except OSError:
                     pass
                 break

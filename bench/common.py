@@ -51,6 +51,13 @@ def cpu_ticks(pid: int) -> int:
     return int(fields[11]) + int(fields[12])
 
 
+def children_cpu_ticks(pid: int) -> int:
+    """cutime + cstime of a process: the CPU of the children it has waited for (the cold compile's helpers)."""
+    with open(f"/proc/{pid}/stat", encoding="ascii") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return int(fields[13]) + int(fields[14])
+
+
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 

@@ -472,7 +472,8 @@ def headline(res: dict[str, Any]) -> dict[str, tuple[float | None, str]]:
     for key in ("warm", "cold"):
         r = st.get(key) or {}
         if "seconds" in r:
-            out[f"start_{key}"] = (r["seconds"], f"{r['seconds']:.2f} s (CPU {_f(r.get('cpu_s'), '.1f')} s)")
+            helpers = f" + {r['cpu_children_s']:.1f} s in helpers" if r.get("cpu_children_s") else ""
+            out[f"start_{key}"] = (r["seconds"], f"{r['seconds']:.2f} s (CPU {_f(r.get('cpu_s'), '.1f')} s{helpers})")
     if (st.get("warm") or {}).get("rss_kib"):
         pt = (st.get("ptm_single") or {}).get("rss_kib")
         out["rss"] = (None, f"{st['warm']['rss_kib'] / 1024:.0f} / " + (f"{pt / 1024:.0f}" if pt else "-") + " MiB")
