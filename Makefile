@@ -36,8 +36,8 @@ test:
 	@scripts/setup.sh test
 	@$(WARM) & warm=$$!; $(PY) -m ruff check . && $(PY) -m mypy; rc=$$?; wait $$warm && exit $$rc
 	@mkdir -p out
-	@nice -n 19 $(PY) -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile $(TESTS_PARALLEL) > out/test_computing.log 2>&1 & \
-	par=$$!; $(PY) -m pytest -q $(TESTS_SERIAL); live=$$?; wait $$par; comp=$$?; cat out/test_computing.log; \
+	@nice -n 19 $(PY) -m pytest -q --durations=10 -n $(PYTEST_WORKERS) --dist loadfile $(TESTS_PARALLEL) > out/test_computing.log 2>&1 & \
+	par=$$!; $(PY) -m pytest -q --durations=10 $(TESTS_SERIAL); live=$$?; wait $$par; comp=$$?; cat out/test_computing.log; \
 	echo "make test: live tests exit $$live, computing tests exit $$comp"; [ $$live -eq 0 ] && [ $$comp -eq 0 ]
 
 bench:
