@@ -237,3 +237,28 @@ def test_deferred_kernels_keep_their_signature() -> None:
         assert len(so3.so3_exp.signatures) == 1, so3.so3_exp.signatures  # no int specialisation compiled
         with pytest.raises(TypeError):
             so3.so3_exp("a", 0.2, 0.3)
+
+
+def test_old_kernel_folders_are_pruned(tmp_path: Path) -> None:
+    """A new complete cache deletes the other hash folders not started from for PRUNE_DAYS, nothing else."""
+    import time
+
+    old = time.time() - (jit.PRUNE_DAYS + 1) * 86400
+    keep = tmp_path / "0123456789abcdef"
+    used = tmp_path / "fedcba9876543210"  # another checkout's, started from yesterday
+    stale = tmp_path / "00000000000000aa"  # last started from 15 days ago (its stamp)
+    stale_no_stamp = tmp_path / "00000000000000bb"  # a cold compile that never completed, 15 days ago
+    other = tmp_path / "not-a-hash-folder"
+    for d in (keep, used, stale, stale_no_stamp, other):
+        d.mkdir()
+        (d / "kernel.nbi").write_bytes(b"x")
+    for d in (keep, used, stale):
+        (d / jit.COMPLETE).write_text("90 kernels\n")
+    os.utime(used / jit.COMPLETE, (time.time() - 86400,) * 2)
+    os.utime(stale / jit.COMPLETE, (old, old))
+    os.utime(stale_no_stamp, (old, old))
+    os.utime(other, (old, old))
+    gone = jit.prune_old_caches(keep)
+    assert sorted(gone) == sorted([stale, stale_no_stamp])
+    assert keep.is_dir() and used.is_dir() and other.is_dir()
+    assert not stale.exists() and not stale_no_stamp.exists()

@@ -41,6 +41,7 @@ from __future__ import annotations
 import hashlib
 import importlib
 import os
+import shutil
 import stat
 import sys
 import tempfile
@@ -147,6 +148,39 @@ ENTRY_POINTS: dict[str, frozenset[str]] = {
 }
 COMPLETE = ".complete"  # stamp in CACHE_DIR: every kernel of this hash is in the cache
 LAZY: bool = CACHE_DIR is not None and (CACHE_DIR / COMPLETE).is_file()
+PRUNE_DAYS = 14.0  # another hash's folder not started from for this long is deleted when a new one completes
+if LAZY:
+    try:  # the stamp's mtime says when this folder was last used (prune_old_caches)
+        os.utime(CACHE_DIR / COMPLETE)  # type: ignore[operator]
+    except OSError:
+        pass
+
+
+def prune_old_caches(keep: Path, days: float = PRUNE_DAYS) -> list[Path]:
+    """Delete the other kernel-hash folders beside ``keep`` not used for ``days`` (returns them).
+
+    Every edit of a kernel source or numba upgrade compiles into a new folder (~30 MB); a start from a
+    folder touches its ``.complete`` stamp, so a folder another checkout or install still starts from is
+    kept. Only folders named like a hash (16 hex digits) are considered.
+    """
+    cutoff = time.time() - days * 86400.0
+    gone: list[Path] = []
+    try:
+        siblings = list(keep.parent.iterdir())
+    except OSError:
+        return gone
+    for d in siblings:
+        if d == keep or len(d.name) != 16 or any(c not in "0123456789abcdef" for c in d.name) or d.is_symlink():
+            continue
+        try:
+            stamp = d / COMPLETE
+            used = stamp.stat().st_mtime if stamp.exists() else d.stat().st_mtime
+        except OSError:
+            continue
+        if used < cutoff and d.is_dir():
+            shutil.rmtree(d, ignore_errors=True)
+            gone.append(d)
+    return gone
 
 
 def is_entry_point(fn: Callable[..., Any]) -> bool:
@@ -210,8 +244,13 @@ if CACHE_DIR is not None and not LAZY and not DISABLED:
         COOP = coop.Coop(CACHE_DIR)
     except OSError:
         COOP = None
-    if COOP is not None and not HELPER and coop.jobs() > 1:
+_spawned = [HELPER]  # the helpers are started by the first kernel this process decorates, at most once
+
+
+def _spawn_helpers() -> None:
+    if not _spawned[0] and COOP is not None and CACHE_DIR is not None and coop.jobs() > 1:
         COOP.spawn_helpers(coop.jobs() - 1, CACHE_DIR.parent, KERNEL_DIR.parents[2])
+    _spawned[0] = True
 
 
 def _compile_own(d: Any, signature: Any) -> None:
@@ -273,6 +312,7 @@ def kernel(signature: Any, inline: bool = False) -> Callable[[F], F]:
             return d
         claimed = False
         if COOP is not None:
+            _spawn_helpers()
             k = coop.key(fn)
             if COOP.done(k):  # compiled by another process before this one got here: load it below
                 COOP.loaded += 1
@@ -354,6 +394,7 @@ def load_info() -> LoadInfo:
             (CACHE_DIR / COMPLETE).write_text(f"{len(KERNELS)} kernels\n")
         except OSError:
             pass
+        prune_old_caches(CACHE_DIR)
     waited = COOP.waited_s if COOP is not None else 0.0
     return LoadInfo(len(KERNELS), _seconds[0] + waited, hits, misses, CACHE_DIR, shared, processes)
 
