@@ -17,7 +17,8 @@ sample and corrected at every mocap sample with whatever evidence is there:
 
 Error state (13): δθ (R = R̂ Exp(δθ), body axes), δa, δb, δω, δȧ, δḃ, δP_C. The covariance uses the
 kinematic (constant-velocity) transition between mocap samples with white accelerations q (m²/s³,
-rad²/s³), scaled online until the pose innovations are white (their lag-1 autocorrelation is zero).
+rad²/s³), scaled online until the pose innovations are white (the mean of their six components' lag-1
+autocorrelations, trimmed by the largest and the smallest, is zero).
 Every array is the caller's (``S``, layout.py); nothing is allocated.
 """
 
@@ -37,6 +38,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     F_C1,
     F_EPREV,
     F_QSCALE,
+    F_RHO,
     I_HAS_EPREV,
     I_HAS_X,
     I_MARKER_OUTLIERS,
@@ -414,7 +416,8 @@ def update_pose(M, S, T, Y, yo, sig_p, sig_r):
 
     The pose innovations' whiteness tunes the process noise (Mehra 1970): an optimal filter's are white;
     one that trusts the model too little (q too large) has negatively correlated successive innovations,
-    one that trusts it too much (model error, q too small) positively correlated ones.
+    one that trusts it too much (model error, q too small) positively correlated ones. Per component, and the
+    mean of the middle four of the six decides: a slow bias of the measurement model in one component does not.
     """
     F, I, WK = S[S_F], S[S_I], S[S_WK]
     n = S[S_CI][CI_N_MARKERS]
@@ -464,21 +467,30 @@ def update_pose(M, S, T, Y, yo, sig_p, sig_r):
     I[I_POSE_REJECT_RUN] = 0
     if not kalman(M, S, T, Hm, 6, nu, rn, PHt, Si):
         return False, True
-    c00 = 0.0
-    c01 = 0.0
+    # the whiteness statistic per component and its mean over the middle four of the six (issue 21). An error of the
+    # measurement model that varies slowly (an error of P_C, the link's shape between the markers and the pose) keeps
+    # a component correlated at every lag, which no white q removes; in the pooled ratio of before it raised q for
+    # all of them (a 0.4 mm slow height bias drove q to its clamp, 1e7x; test_whiteness_bias.py). The trimmed mean
+    # follows the components the process noise explains (the median of the six did too, but its noise let q wander
+    # 3.4x between two seeds of a long rest, test_ft_faults.py).
+    a = ADAPT_ALPHA
+    has_prev = I[I_HAS_EPREV] != 0
     for i in range(6):
         ei = nu[i] / math.sqrt(e[i])
-        c00 += ei * ei
-        c01 += ei * F[F_EPREV + i]
+        F[F_C0 + i] += a * (ei * ei - F[F_C0 + i])
+        if has_prev:
+            F[F_C1 + i] += a * (ei * F[F_EPREV + i] - F[F_C1 + i])
         e[i] = ei
-    a = ADAPT_ALPHA
-    F[F_C0] += a * (c00 - F[F_C0])
-    if I[I_HAS_EPREV]:
-        F[F_C1] += a * (c01 - F[F_C1])
+        r = F[F_C1 + i] / max(F[F_C0 + i], 1e-12)
+        j = i
+        while j > 0 and F[F_RHO + j - 1] > r:  # insertion into the sorted ratios
+            F[F_RHO + j] = F[F_RHO + j - 1]
+            j -= 1
+        F[F_RHO + j] = r
     for i in range(6):
         F[F_EPREV + i] = e[i]
     I[I_HAS_EPREV] = 1
-    rho = F[F_C1] / max(F[F_C0], 1e-12)
+    rho = 0.25 * (F[F_RHO + 1] + F[F_RHO + 2] + F[F_RHO + 3] + F[F_RHO + 4])  # the six trimmed by one each side
     F[F_QSCALE] = min(max(F[F_QSCALE] * math.exp(ADAPT_GAIN * rho), 1e-6), 1e4)
     return True, True
 
@@ -691,8 +703,9 @@ def reset_adaptation(S):
     """
     F, I = S[S_F], S[S_I]
     F[F_QSCALE] = 1.0
-    F[F_C0] = 6.0
-    F[F_C1] = 0.0
+    for i in range(6):
+        F[F_C0 + i] = 1.0
+        F[F_C1 + i] = 0.0
     I[I_HAS_EPREV] = 0
 
 

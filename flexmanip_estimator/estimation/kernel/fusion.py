@@ -74,8 +74,6 @@ from flexmanip_estimator.estimation.kernel.layout import (
     CI_TIP_INDEX,
     DL_CAP,
     F_ANC,
-    F_C0,
-    F_C1,
     F_CP,
     F_HEAD,
     F_JAC,
@@ -108,7 +106,6 @@ from flexmanip_estimator.estimation.kernel.layout import (
     I_GAP_RESTARTS,
     I_HAS_ANCHOR,
     I_HAS_CP,
-    I_HAS_EPREV,
     I_HAS_FT,
     I_HAS_HEAD,
     I_HAS_LASTPOSE,
@@ -237,10 +234,7 @@ def k_reset(M, S):
     I[I_MARKER_OUTLIERS] = 0
     I[I_POSE_REJECT_RUN] = 0
     I[I_UPDATES] = 0
-    F[F_QSCALE] = 1.0
-    F[F_C0] = 6.0
-    F[F_C1] = 0.0
-    I[I_HAS_EPREV] = 0
+    reset_adaptation(S)
     nt_init(NTF, NTI, NT_POS, 3, 0, 0.02, SIG_P0**2.0)
     nt_init(NTF, NTI, NT_QUAT, 4, 0, 0.02, 3.0 / 16.0 * SIG_R0**2.0)
     for i in range(n):
