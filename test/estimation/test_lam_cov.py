@@ -167,8 +167,12 @@ def test_cm_scale_is_the_covariance_matching_factor_and_never_inflates():
     _, _, k, X, T = _setup(rig_params())
     F = k.F
 
+    def put(c0: float, cr: float, v: float) -> None:
+        F[L.F_C0:L.F_C0 + 6] = c0 / 6.0  # the whiteness test's per-component averages; C0 is their sum
+        F[L.F_CM_R], F[L.F_CM_V] = cr, v
+
     def at(c0: float, cr: float, v: float) -> float:
-        F[L.F_C0], F[L.F_CM_R], F[L.F_CM_V] = c0, cr, v
+        put(c0, cr, v)
         return cm_scale(k.S)
 
     sd = np.sqrt(12.0 * ADAPT_ALPHA / (2.0 - ADAPT_ALPHA))
@@ -186,7 +190,7 @@ def test_cm_scale_is_the_covariance_matching_factor_and_never_inflates():
     k.P[...] = _random_spd(np.random.default_rng(3))
     parts = []
     for c0 in (6.0, 4.0):
-        F[L.F_C0], F[L.F_CM_R], F[L.F_CM_V] = c0, 3.0, 12.0
+        put(c0, 3.0, 12.0)
         assert lam_cov(k.M, k.S, t, X, TAU.copy(), T)
         parts.append((F[L.F_LCOV_X:L.F_LCOV_X + 9].copy(), F[L.F_LCOV_Z:L.F_LCOV_Z + 9].copy()))
     s = at(4.0, 3.0, 12.0)

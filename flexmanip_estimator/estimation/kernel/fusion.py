@@ -26,7 +26,6 @@ from numba import types
 
 from flexmanip_estimator.estimation.kernel.filter import (
     ADAPT_ALPHA,
-    CM_V0,
     Q_AB0,
     Q_W0,
     W_NU6,
@@ -77,7 +76,6 @@ from flexmanip_estimator.estimation.kernel.layout import (
     DL_CAP,
     F_ANC,
     F_C0,
-    F_C1,
     F_CM_R,
     F_CM_V,
     F_CP,
@@ -112,7 +110,6 @@ from flexmanip_estimator.estimation.kernel.layout import (
     I_GAP_RESTARTS,
     I_HAS_ANCHOR,
     I_HAS_CP,
-    I_HAS_EPREV,
     I_HAS_FT,
     I_HAS_HEAD,
     I_HAS_LASTPOSE,
@@ -241,12 +238,7 @@ def k_reset(M, S):
     I[I_MARKER_OUTLIERS] = 0
     I[I_POSE_REJECT_RUN] = 0
     I[I_UPDATES] = 0
-    F[F_QSCALE] = 1.0
-    F[F_C0] = 6.0
-    F[F_C1] = 0.0
-    F[F_CM_R] = -1.0
-    F[F_CM_V] = CM_V0
-    I[I_HAS_EPREV] = 0
+    reset_adaptation(S)
     nt_init(NTF, NTI, NT_POS, 3, 0, 0.02, SIG_P0**2.0)
     nt_init(NTF, NTI, NT_QUAT, 4, 0, 0.02, 3.0 / 16.0 * SIG_R0**2.0)
     for i in range(n):
@@ -641,9 +633,10 @@ def cm_scale(S):
 
     Where the pose innovations show the filter significantly too cautious; 1 where they do not. Covariance
     matching (Mehra 1972, Myers & Tapley 1976): an accepted pose's innovation ν has the predicted covariance
-    S = H P⁻ Hᵀ + R. F_C0 averages the NIS terms Σ ν_i² / S_ii (6 for a consistent filter; the whiteness
-    test's average, ADAPT_ALPHA), c_r = F_CM_R the noise's share Σ r_i / S_ii of the same innovations. With the
-    measured noise R right, the state part H P⁻ Hᵀ is in truth κ times what the filter claims,
+    S = H P⁻ Hᵀ + R. C0 = Σ_i F_C0[i] averages the NIS terms Σ ν_i² / S_ii (6 for a consistent filter; the
+    whiteness test's per-component averages, ADAPT_ALPHA, summed), c_r = F_CM_R the noise's share Σ r_i / S_ii
+    of the same innovations. With the measured noise R right, the state part H P⁻ Hᵀ is in truth κ times what
+    the filter claims,
 
         κ = (C0 − c_r) / (6 − c_r),
 
@@ -666,7 +659,10 @@ def cm_scale(S):
     cr = F[F_CM_R]
     if not (cr >= 0.0 and cr < 6.0):
         return 1.0
-    d = F[F_C0] - 6.0 + CM_Z * math.sqrt(max(F[F_CM_V], 0.0) * ADAPT_ALPHA / (2.0 - ADAPT_ALPHA))
+    c0 = 0.0  # the pooled NIS average: the per-component averages of the whiteness test, summed
+    for i in range(6):
+        c0 += F[F_C0 + i]
+    d = c0 - 6.0 + CM_Z * math.sqrt(max(F[F_CM_V], 0.0) * ADAPT_ALPHA / (2.0 - ADAPT_ALPHA))
     if not d < 0.0:
         return 1.0
     return max(1.0 + d * cr / (6.0 * (6.0 - cr)), 1.0 - cr / 6.0)

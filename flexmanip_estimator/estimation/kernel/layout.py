@@ -31,9 +31,10 @@ F_X = 0  # the filter's mean
 F_ANC = F_X + M_SIZE  # the anchor (mean at the last correction)
 F_HEAD = F_ANC + M_SIZE  # the mean at the newest F/T stamp (16 floats, P_C is the anchor's)
 F_QSCALE = F_HEAD + M_FLOATS  # process-noise scale (innovation whiteness)
-F_C0 = F_QSCALE + 1
-F_C1 = F_C0 + 1
-F_EPREV = F_C1 + 1  # previous normalised pose innovation (6)
+F_C0 = F_QSCALE + 1  # per pose-innovation component (6): mean square of the normalised innovation
+F_C1 = F_C0 + 6  # (6): mean lag-1 product
+F_RHO = F_C1 + 6  # (6): their ratios, sorted (scratch of the trimmed mean)
+F_EPREV = F_RHO + 6  # previous normalised pose innovation (6)
 F_TENSION = F_EPREV + 6  # the link tension of the last solve, N
 F_CP = F_TENSION + 1  # fusion's contact point P_C (given, or from the first markers)
 F_LASTQ = F_CP + 3  # last applied pose quaternion (4), hemisphere reference of the noise tracker
@@ -71,7 +72,7 @@ F_OUT_LCOV = F_JAC + 3 * JAC_N
 F_LCOV_X = F_OUT_LCOV + 9
 F_LCOV_Z = F_LCOV_X + 9
 # λ's covariance matching (fusion.cm_scale): the pose innovations' noise share Σ r_i / S_ii averaged as F_C0 is
-# (< 0: no pose yet), and the variance of F_C0's terms about it (filter.update_pose)
+# (< 0: no pose yet), and the variance of the NIS terms about their pooled average Σ F_C0 (filter.update_pose)
 F_CM_R = F_LCOV_Z + 9
 F_CM_V = F_CM_R + 1
 F_SG_WK = F_CM_V + 1
