@@ -107,8 +107,12 @@ class NodeProcess:
 
     def __enter__(self) -> NodeProcess:
         with self.log_path.open("wb") as log:
+            # its own process group (a terminal's Ctrl-C reaches the replay, which stops the node), not its own
+            # session: with the kernel's autogroup scheduling (the Linux default) a new session is a new CPU group,
+            # which made the node share a core half and half with niced work of the caller's session (make test's
+            # computing half) instead of preceding it. Seen: the node 2.2 s behind, 1792 of 2737 estimates missing.
             self.proc = subprocess.Popen(self.cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy(),
-                                         start_new_session=True)
+                                         process_group=0)
         self._deadline = time.monotonic() + self.timeout_s
         return self
 
@@ -170,6 +174,14 @@ class Recorder:
         while time.monotonic() < wait_until and not any(t > t_ns for t, _ in self.diags):
             time.sleep(0.05)
         return self.diags[-1][1] if self.diags else None
+
+
+# s without a new estimate before the node is taken to be done, while estimates are still missing. Longer than
+# Fast DDS's reliable heartbeat period (3 s, WriterTimes::heartbeat_period): a burst of samples dropped between
+# the processes (a loaded machine) is re-sent only after the writer's next heartbeat when nothing follows it.
+# A CI run beside other work saw the node receive nothing for 1.8 s, and 1792 of 2737 estimates were then
+# counted missing after the old 1 s. A run where every estimate arrives does not wait for it.
+SETTLE_S = 4.0
 
 
 class Player:
@@ -295,7 +307,7 @@ def run_through_node(bag: str | Path, params_path: str | Path, params: Mapping[s
                      rate: float = 1.0, node_exe: str | None = None, tare_window_s: float = 0.5,
                      until_s: float | None = None, measured_topic: str | None = None,
                      truth_topic: str | None = None, timeout_s: float = 20.0, progress: bool = False,
-                     settle_s: float = 1.0) -> dict[str, Any]:
+                     settle_s: float = SETTLE_S) -> dict[str, Any]:
     """Run the bag through the live node; returns the ``through_node`` section of the report.
 
     Raises :class:`ReplayError` (one line) if the node does not start or is not discovered.

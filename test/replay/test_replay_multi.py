@@ -291,7 +291,7 @@ def test_ctrl_c_exits_130_without_tracebacks():
     p = subprocess.Popen([sys.executable, "-m", "flexmanip_estimator.replay.cli", str(GENTLE), str(VIGOROUS),
                           "--params", str(params_of(GENTLE)), "--jobs", "2", "--no-baseline"],
                          cwd=REPO, env={**os.environ, "PYTHONPATH": str(REPO)}, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, start_new_session=True)
+                         stderr=subprocess.PIPE, text=True, process_group=0)  # not a new session (autogroup)
     try:
         deadline = time.monotonic() + 60
         while len(_children(p.pid)) < 2 and time.monotonic() < deadline and p.poll() is None:
