@@ -519,7 +519,6 @@ def trim(S):
         I[I_ACC_LEN] -= j
 
 
-
 @kernel(types.void(STATE_T, f8_2))
 def lam_state_jac(S, A):
     """A (3, 10) = ∂λ_b/∂(δθ, δ(a, b), δω, δ(ȧ, ḃ)) of F_JAC, −[λ_b]× added on δθ (λ = R λ_b, R = R̂ Exp(δθ))."""
@@ -528,12 +527,14 @@ def lam_state_jac(S, A):
         for k in range(10):
             A[i, k] = F[F_JAC + JAC_N * i + k]
     lb0, lb1, lb2 = F[F_OUT_LAMB], F[F_OUT_LAMB + 1], F[F_OUT_LAMB + 2]
+    # + e_k × λ_b on δθ's columns (−[λ_b]×)
     A[1, 0] -= lb2
     A[2, 0] += lb1
     A[0, 1] += lb2
     A[2, 1] -= lb0
     A[0, 2] -= lb1
     A[1, 2] += lb0
+
 
 @kernel(types.Tuple((b1, f8))(MODEL_T, STATE_T, f8_1, i8, f8_1))
 def solve_at(M, S, X, o, tau):
@@ -722,17 +723,7 @@ def lam_cov(M, S, t, X, tau, T):
     W0 = F_SG_WK
     A = F[W0:W0 + 30].reshape((3, 10))
     G = F[W0 + 30:W0 + 60].reshape((3, 10))
-    lb0, lb1, lb2 = F[F_OUT_LAMB], F[F_OUT_LAMB + 1], F[F_OUT_LAMB + 2]
-    for i in range(3):
-        for k in range(10):
-            A[i, k] = J[i, k]
-    # + e_k × λ_b on δθ's columns (−[λ_b]×)
-    A[1, 0] -= lb2
-    A[2, 0] += lb1
-    A[0, 1] += lb2
-    A[2, 1] -= lb0
-    A[0, 2] -= lb1
-    A[1, 2] += lb0
+    lam_state_jac(S, A)
     dt = max(0.0, (t - I[I_T_ANCHOR]) * 1e-9)
     E = so3_exp(-X[M_W] * dt, -X[M_W + 1] * dt, -X[M_W + 2] * dt)
     for i in range(3):  # G = A Φ

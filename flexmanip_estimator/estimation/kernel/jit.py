@@ -254,7 +254,7 @@ def _spawn_helpers() -> None:
 
 
 def _compile_own(d: Any, signature: Any) -> None:
-    """Compile (or load from the cache) a kernel that was left pending, then close it."""
+    """Compile (or load from the cache) a kernel by its signature, then close it (no compilation after it)."""
     t0 = time.perf_counter()
     d.compile(signature)
     d.disable_compile()
@@ -310,6 +310,7 @@ def kernel(signature: Any, inline: bool = False) -> Callable[[F], F]:
             if COOP is not None:
                 COOP.inlined[id(fn)] = d
             return d
+        d = numba.njit(**opts)(fn)  # compiled below by its signature, or left for a later first call
         claimed = False
         if COOP is not None:
             _spawn_helpers()
@@ -318,7 +319,6 @@ def kernel(signature: Any, inline: bool = False) -> Callable[[F], F]:
                 COOP.loaded += 1
             else:
                 if not COOP.claim(k):  # another process compiles it
-                    d = numba.njit(**opts)(fn)
                     d._compile_for_args = _by_signature(d, signature)
                     COOP.pending[id(d)] = (d, signature, k)
                     if is_entry_point(fn) and not HELPER:  # Python calls it: ready when the import returns
@@ -327,17 +327,12 @@ def kernel(signature: Any, inline: bool = False) -> Callable[[F], F]:
                 claimed = True
                 COOP.ready(fn, _compile_own)
         if LAZY and not is_entry_point(fn):
-            d = numba.njit(**opts)(fn)
             d._compile_for_args = _by_signature(d, signature)  # a direct call from Python
             DEFERRED.append(d)
             return d
-        t0 = time.perf_counter()
-        d = numba.njit(signature, **opts)(fn)
-        d.disable_compile()
-        _seconds[0] += time.perf_counter() - t0
-        KERNELS.append(d)
+        _compile_own(d, signature)
         if claimed:
-            COOP.mark_done(coop.key(fn))  # type: ignore[union-attr]
+            COOP.mark_done(k)  # type: ignore[union-attr]
         if LAZY and sum(d.stats.cache_misses.values()):  # an entry point missing: compile all next time
             (CACHE_DIR / COMPLETE).unlink(missing_ok=True)  # type: ignore[operator]
         return d
