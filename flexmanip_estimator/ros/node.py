@@ -60,7 +60,7 @@ from flexmanip_estimator.ros import diagnostics
 from flexmanip_estimator.ros.diagnostics import INPUTS, Mark, NodeCounters
 from flexmanip_estimator.ros.drain import Drain, DrainedGroup
 from flexmanip_estimator.ros.frames import OutputFrame
-from flexmanip_estimator.ros.outputs import ContactStateOutput, LinkView
+from flexmanip_estimator.ros.outputs import ContactStateOutput, LinkView, quiet_publisher
 from flexmanip_estimator.ros.parameters import declare_from_table
 from flexmanip_estimator.ros.runtime_parameters import RuntimeParameters
 from flexmanip_estimator.ros.spin import run
@@ -141,13 +141,13 @@ class ContactForceEstimatorNode(RuntimeParameters):
         self._publish = self._pub.publish  # bytes: rclpy publishes them as they are (no serialization)
         # beside the estimate: its contact state (same rate and QoS) and, rate-limited, what to draw
         self._contact = ContactStateOutput(values)
-        self._contact_pub = self.create_publisher(Vector3Stamped, "~/contact_state", out_qos)
+        self._contact_pub = quiet_publisher(self, Vector3Stamped, "~/contact_state", out_qos)
         # λ's 1σ per axis in the estimate's axes (issue 21): the estimate's rate and QoS, only while subscribed
         self._sigma_msg = Vector3Stamped()
         self._sigma_msg.header.frame_id = self._frame.frame_id
-        self._sigma_pub = self.create_publisher(Vector3Stamped, "~/estimate_sigma", out_qos)
+        self._sigma_pub = quiet_publisher(self, Vector3Stamped, "~/estimate_sigma", out_qos)
         self._view = LinkView(self.rig, values)
-        self._view_pub = self.create_publisher(MarkerArray, "~/visualization", 5)
+        self._view_pub = quiet_publisher(self, MarkerArray, "~/visualization", 5)
         self._pose_last: tuple[Any, Any] | None = None  # last body pose (position, quaternion), for the view
         self._markers_last: Any = None  # last marker positions (n, 3), for the view
         self._tare_window = float(values["tare.window"])  # window of the last ~/tare (restarted on a rebuild)
@@ -165,7 +165,7 @@ class ContactForceEstimatorNode(RuntimeParameters):
         self._contact_subscribed = self._view_subscribed = self._sigma_subscribed = False
         self._poll_timer = self.create_timer(POLL_PERIOD_S, self._poll)
         self._tare_srv = self.create_service(Trigger, "~/tare", self._on_tare)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_pub = quiet_publisher(self, DiagnosticArray, "/diagnostics", 10)
         self._diag_timer = self.create_timer(float(values["diagnostics.period"]), self._publish_diagnostics)
 
         self.add_on_set_parameters_callback(self._on_set_parameters)

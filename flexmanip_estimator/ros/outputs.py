@@ -20,6 +20,10 @@ import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, Vector3Stamped
 from numpy.typing import ArrayLike
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSProfile
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -33,6 +37,20 @@ LIFETIME_S = 1.0  # markers vanish from RViz this long after the last update (es
 NAMESPACE = "flexmanip"
 # Marker ids within NAMESPACE, in the order of LinkView.markers.
 IDS = {"body": 0, "centreline": 1, "markers": 2, "contact_point": 3, "lambda": 4, "input_force": 5}
+
+# rclpy gives every publisher two QoS event handlers (incompatible QoS, incompatible type) by default.
+_NO_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+
+
+def quiet_publisher(node: Node, msg_type: Any, topic: str, qos: QoSProfile | int) -> Publisher:
+    """A publisher for an optional output, without rclpy's default QoS event handlers.
+
+    Each handler is a waitable that the executor walks in Python at every wake-up, ~9 µs apiece here, and
+    the node wakes ~1.7 times per wrench: the eight of the four optional outputs cost ~0.1 ms of CPU per
+    wrench (docs/benchmark.md). A mismatched subscriber still warns on its own side; the estimate's
+    publisher and the four input subscriptions keep rclpy's handlers.
+    """
+    return node.create_publisher(msg_type, topic, qos, event_callbacks=_NO_EVENTS)
 
 
 class ContactStateOutput:

@@ -203,3 +203,23 @@ def test_contact_and_visualization_parameters_live(ros) -> None:
         assert not node._view.enabled and node._view.period_ns == 100_000_000
     finally:
         node.destroy_node()
+
+
+def test_only_the_estimate_and_the_inputs_carry_qos_event_handlers(ros) -> None:
+    """Every QoS event handler is a waitable the executor walks in Python at each wake-up (~7 µs each): the
+    optional outputs have none, the estimate publisher and the four input subscriptions keep rclpy's defaults
+    (an incompatible controller or driver is still warned about on this node's side)."""
+    node = make(ros)
+    try:
+        assert node._pub.event_handlers, "the estimate publisher lost its incompatible-QoS warning"
+        for sub in node._subs:
+            assert sub.event_handlers, sub.topic_name
+        for pub in (node._contact_pub, node._sigma_pub, node._view_pub, node._diag_pub):
+            assert pub.event_handlers == [], pub.topic_name
+        handlers = {id(h) for p in node.publishers for h in p.event_handlers}
+        handlers |= {id(h) for s in node.subscriptions for h in s.event_handlers}
+        assert {id(w) for w in node.waitables} >= handlers
+        assert len(handlers) == len(node._pub.event_handlers) + sum(len(s.event_handlers) for s in node._subs) + sum(
+            len(p.event_handlers) for p in node.publishers if p.topic_name in ("/parameter_events", "/rosout"))
+    finally:
+        node.destroy_node()
