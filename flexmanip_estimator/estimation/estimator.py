@@ -47,7 +47,8 @@ __all__ = ["REASONS", "Estimate", "Estimator", "EstimatorConfig", "Rejection"]
 # Settings the filters' state depends on: a change needs a new Estimator (the node then rebuilds it).
 # twist_cutoff, ab_* are the fit baseline's filters; refused here too, as before it moved out.
 # the kernel's outputs of one wrench, contiguous in F (layout.py): copied once per estimate
-_OUT0, _OUT1 = KL.F_OUT_LAM, KL.F_OUT_X + KL.M_SIZE
+_OUT0, _OUT1 = KL.F_OUT_LAM, KL.F_OUT_LCOV + 9  # one copy: λ ... the mean, the F/T gate, the Jacobian, λ's covariance
+_LCOV = KL.F_OUT_LCOV - _OUT0
 _POS, _COND, _TAU = KL.F_OUT_POS - _OUT0, KL.F_OUT_COND - _OUT0, KL.F_OUT_TAU - _OUT0
 assert KL.F_OUT_LAM < KL.F_OUT_LAMB < KL.F_OUT_MD < KL.F_OUT_COND < KL.F_OUT_TAU < KL.F_OUT_POS < KL.F_OUT_X
 _REBUILD = ("twist_cutoff", "ab_rate_cutoff", "ab_rate_model", "ab_noise_ref", "buffer_size",
@@ -103,9 +104,8 @@ class Estimator:
         g = self.gate.check_pose(stamp_ns, position, quat, frame_id)
         if isinstance(g, Rejection):
             return g
-        q = g.quat
-        p = g.position
-        self._kernel.pose(g.t, p[0], p[1], p[2], q[0], q[1], q[2], q[3], 1.0)
+        x, y, z, qx, qy, qz, qw = g.floats
+        self._kernel.pose(g.t, x, y, z, qx, qy, qz, qw, 1.0)
         self.counters["pose_accepted"] += 1
         return self.gate.reset_rejection(g.t, "pose") if g.reset else None
 
@@ -114,7 +114,7 @@ class Estimator:
         g = self.gate.check_twist(stamp_ns, frame_id, linear, angular)
         if isinstance(g, Rejection):
             return g
-        self._kernel.twist(g.t, g.world, g.linear, g.angular)
+        self._kernel.twist(g.t, g.world, g.floats)
         self.counters["twist_accepted"] += 1
         return self.gate.reset_rejection(g.t, "twist") if g.reset else None
 
@@ -167,7 +167,8 @@ class Estimator:
         code = kn.wrench(t, raw[0], raw[1], raw[2], raw[3], raw[4], raw[5])
         if code != KL.R_OK:
             return self._reject(t, reason_name(code), "model" if code == KL.R_ILL else "state filter")
-        # one copy of the outputs (λ, λ_b, μ̇, cond, tip z, τ, R_o, the mean); the Estimate's arrays are views of it
+        # one copy of the outputs (λ, λ_b, μ̇, cond, tip z, τ, R_o, the mean, λ's covariance); the Estimate's arrays
+        # are views of it
         o = kn.F[_OUT0:_OUT1].copy()
         x0 = KL.F_OUT_X - _OUT0
         ab = o[x0 + KL.M_AB:x0 + KL.M_AB + 2]
@@ -183,7 +184,7 @@ class Estimator:
         self.counters["estimates"] += 1
         return Estimate(t, o[0:3], q, self._alpha_last, defined, cond, res, ab, o[x0 + KL.M_ABD:x0 + KL.M_ABD + 2],
                         o[_TAU:_TAU + 6], used, body_rotation=R, body_position=pos, ft_held=kn.ft_held,
-                        lam_cov=kn.lam_cov, lam_cov_fresh=kn.lam_cov_fresh)
+                        lam_cov=o[_LCOV:_LCOV + 9].reshape(3, 3), lam_cov_fresh=kn.lam_cov_fresh)
 
     def reset(self) -> None:
         """Drop every buffered sample and filter state (e.g. on a clock jump seen by the node); keeps the tare."""

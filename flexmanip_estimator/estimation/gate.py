@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -33,6 +33,13 @@ _FUTURE_RESET_COUNT = 20  # consecutive future stamps accepted as a forward time
 _STREAM_JUMP_COUNT = 3  # consecutive samples of one input far ahead of its last, taken as a gap in it
 
 
+def _vec3(x: Any) -> FloatArray:
+    """``x`` as a float64 array of shape (3,): itself when it is one already (the converters' output)."""
+    if type(x) is np.ndarray and x.shape == (3,) and x.dtype == np.float64:
+        return x
+    return np.asarray(x, dtype=float).reshape(3)
+
+
 @dataclass
 class PoseIn:
     """A pose that passed: position (3,), unit quaternion (4,) x y z w; ``reset``: its stamp reset time."""
@@ -41,17 +48,19 @@ class PoseIn:
     position: FloatArray
     quat: FloatArray
     reset: bool
+    floats: list[float] = field(default_factory=list)  # position and unit quaternion, 7 Python floats
 
 
 @dataclass
 class TwistIn:
-    """A twist that passed; ``world``: world axes (else body axes)."""
+    """A twist that passed; ``world``: world axes (else body axes); ``floats``: (v, ω) as 6 Python floats."""
 
     t: int
     world: bool
     linear: FloatArray
     angular: FloatArray
     reset: bool
+    floats: list[float] = field(default_factory=list)
 
 
 @dataclass
@@ -219,7 +228,7 @@ class InputGate:
         cfg = self.config
         if frame_id is not None and frame_id != cfg.frame_world:
             return self.reject(t, "bad_frame", f"pose frame_id {frame_id!r}, expected {cfg.frame_world!r}", "pose")
-        p = np.asarray(position, dtype=float).reshape(3)
+        p = _vec3(position)
         q = np.asarray(quat, dtype=float).reshape(4)
         # checks on Python floats: a few numpy reductions on 3-4 numbers cost more than the rest of the call
         x, y, z = pl = p.tolist()
@@ -240,32 +249,36 @@ class InputGate:
         s = self.stamp("pose", t)
         if isinstance(s, Rejection):
             return s
-        return PoseIn(t, p, q / nq, s)
+        qn = [ql[0] / nq, ql[1] / nq, ql[2] / nq, ql[3] / nq]
+        return PoseIn(t, p, np.array(qn), s, [x, y, z, *qn])
 
     def check_twist(self, stamp_ns: int, frame_id: str, linear: Any, angular: Any) -> Rejection | TwistIn:
         """Body twist; ``frame_id`` frames.body (body axes) or frames.world (world axes)."""
         t = int(stamp_ns)
         cfg = self.config
-        v = np.asarray(linear, dtype=float).reshape(3)
-        w = np.asarray(angular, dtype=float).reshape(3)
+        v, w = _vec3(linear), _vec3(angular)
         if frame_id == cfg.frame_body:
             world = False
         elif frame_id == cfg.frame_world:
             world = True
         else:
             return self.reject(t, "bad_frame", f"twist frame_id {frame_id!r}", "twist")
-        if not (np.isfinite(v).all() and np.isfinite(w).all()):
+        # checks on Python floats, as check_pose (numpy's reductions on 3 numbers cost ~10 µs a twist)
+        fl = v.tolist() + w.tolist()
+        vx, vy, vz, wx, wy, wz = fl
+        if not math.isfinite(vx + vy + vz + wx + wy + wz) and not all(math.isfinite(x) for x in fl):
             return self.reject(t, "non_finite", "twist", "twist")
         vm, wm = cfg.linear_velocity_max, cfg.angular_velocity_max
-        if (float(np.abs(v).max()) > vm or float(np.abs(w).max()) > wm
-                or v @ v > vm**2 or w @ w > wm**2):
+        # element bounds first: the squared norms then cannot overflow
+        if (max(abs(vx), abs(vy), abs(vz)) > vm or max(abs(wx), abs(wy), abs(wz)) > wm
+                or vx * vx + vy * vy + vz * vz > vm**2 or wx * wx + wy * wy + wz * wz > wm**2):
             return self.reject(t, "too_large",
                                f"twist |v| {float(np.hypot.reduce(v)):.3g}, |w| {float(np.hypot.reduce(w)):.3g}",
                                "twist")
         s = self.stamp("twist", t)
         if isinstance(s, Rejection):
             return s
-        return TwistIn(t, world, v, w, s)
+        return TwistIn(t, world, v, w, s, fl)
 
     def check_markers(self, stamp_ns: int, points: Any, frame_id: str | None = None,
                       contact_point: Callable[[], FloatArray | None] | None = None) -> Rejection | MarkersIn:
@@ -315,8 +328,7 @@ class InputGate:
         if frame_id != cfg.input_ft_frame:
             return self.reject(t, "bad_frame", f"wrench frame_id {frame_id!r}, expected {cfg.input_ft_frame!r}",
                                "wrench")
-        f = np.asarray(force, dtype=float).reshape(3)
-        m = np.asarray(torque, dtype=float).reshape(3)
+        f, m = _vec3(force), _vec3(torque)
         fx, fy, fz = f.tolist()
         mx, my, mz = m.tolist()
         ff = fx * fx + fy * fy + fz * fz

@@ -7,6 +7,7 @@ numeric happens in the compiled kernels (fusion.py, filter.py, smoother.py, mode
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -152,10 +153,10 @@ class FilterKernel:
         """Validated markers (n, 3) float64 C-contiguous, NaN rows occluded."""
         e_markers(self.MF, self.MI, self.SF, self.SI, t, points, visible)
 
-    def twist(self, t: int, world: bool, v: Any, w: Any) -> None:
-        """A validated twist (body or world axes)."""
-        e_twist(self.MF, self.MI, self.SF, self.SI, t, world, float(v[0]), float(v[1]), float(v[2]),
-                float(w[0]), float(w[1]), float(w[2]))
+    def twist(self, t: int, world: bool, vw: Sequence[float]) -> None:
+        """A validated twist (body or world axes): ``vw`` = (v, ω), 6 floats."""
+        e_twist(self.MF, self.MI, self.SF, self.SI, t, world, float(vw[0]), float(vw[1]), float(vw[2]),
+                float(vw[3]), float(vw[4]), float(vw[5]))
 
     def wrench(self, t: int, fx: float, fy: float, fz: float, mx: float, my: float, mz: float) -> int:
         """One raw F/T sample -> reason code (0: an estimate; :data:`REASONS` names them)."""
