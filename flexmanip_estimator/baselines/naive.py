@@ -30,7 +30,6 @@ Estimator, so the replay and the node drive both with the same calls. Pure numpy
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -71,6 +70,16 @@ class NaiveEstimate:
 
 #: The naive baseline's rejections are the interface's (``reason`` one of :data:`REASONS`).
 NaiveRejection = Rejection
+
+
+def _unit_quat_rows(x: float, y: float, z: float, w: float) -> tuple[tuple[float, float, float], ...]:
+    """Unit quaternion (x, y, z, w) -> the rows of R (body -> world) as floats: ``unit_quat_to_matrix``'s formula."""
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return ((1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)),
+            (2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)),
+            (2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)))
 
 
 def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -124,7 +133,11 @@ class NaiveEstimator:
         self._R_s_f = tuple(map(tuple, self.R_s.tolist()))  # the same as floats for on_wrench
         self._p_s_f = tuple(self.p_s.tolist())
         self._g_f = tuple(self.g.tolist())
-        self._samples: deque[tuple[int, np.ndarray]] = deque()  # (stamp, world position or velocity)
+        # the window's samples: stamps and world positions (or velocities) in rows [_lo, _hi) of two buffers
+        self._buf_t = np.zeros(64, np.int64)
+        self._buf_x = np.zeros((64, 3))
+        self._lo = self._hi = 0
+        self._pows = np.arange(self.order + 1)
         self._R: np.ndarray | None = None
         self._pose_ns: int | None = None
         self._twist_ns: int | None = None
@@ -142,17 +155,21 @@ class NaiveEstimator:
         """Mocap pose of the body in world (``frame_id`` None: not checked)."""
         if frame_id is not None and frame_id != self.world_frame:
             return Rejection(int(stamp_ns), Reason.BAD_FRAME, f"pose frame_id {frame_id!r}", Input.POSE)
-        p = np.asarray(position, dtype=float)
-        q = np.asarray(quat, dtype=float)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5):
+        # Python floats, not numpy calls on 3-4 numbers: this runs at the mocap rate beside the estimator
+        x, y, z = np.asarray(position, dtype=float).reshape(3).tolist()
+        qx, qy, qz, qw = np.asarray(quat, dtype=float).reshape(4).tolist()
+        if not all(map(math.isfinite, (x, y, z, qx, qy, qz, qw))):
             return Rejection(int(stamp_ns), Reason.BAD_INPUT, "pose not finite", Input.POSE)
+        nq = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        if not nq > 0.5:
+            return Rejection(int(stamp_ns), Reason.BAD_INPUT, "pose quaternion norm <= 0.5", Input.POSE)
         if self._pose_ns is not None and stamp_ns <= self._pose_ns:
             return None
-        self._R = _quat_to_matrix(q)
-        self._R_f = tuple(map(tuple, self._R.tolist()))
+        self._R_f = _unit_quat_rows(qx / nq, qy / nq, qz / nq, qw / nq)
+        self._R = np.array(self._R_f)
         self._pose_ns = int(stamp_ns)
         if self.source == "pose":
-            self._push(int(stamp_ns), p)
+            self._push(int(stamp_ns), [x, y, z])
         return None
 
     def on_twist(self, stamp_ns: int, frame_id: str, linear: ArrayLike, angular: ArrayLike) -> Rejection | None:
@@ -168,7 +185,7 @@ class NaiveEstimator:
                 if self._R is None:
                     return None
                 v = self._R @ v
-            self._push(int(stamp_ns), v)
+            self._push(int(stamp_ns), v.tolist())
         return None
 
     def on_markers(self, stamp_ns: int, points: ArrayLike, frame_id: str | None = None) -> Rejection | None:
@@ -234,7 +251,7 @@ class NaiveEstimator:
             if stamp_ns - self._twist_ns > self.max_age_ns:
                 return self._reject(stamp_ns, Reason.STALE_TWIST)
         if self._accel is None:
-            return self._reject(stamp_ns, Reason.TOO_FEW_SAMPLES, f"{len(self._samples)} mocap samples")
+            return self._reject(stamp_ns, Reason.TOO_FEW_SAMPLES, f"{self._hi - self._lo} mocap samples")
         (R00, R01, R02), (R10, R11, R12), (R20, R21, R22) = self._R_f
         a0, a1, a2 = self._accel_f
         m = self.m
@@ -255,19 +272,28 @@ class NaiveEstimator:
         self.counters[reason] += 1
         return Rejection(stamp_ns, reason, detail, Input.WRENCH)
 
-    def _push(self, stamp_ns: int, x: np.ndarray) -> None:
-        s = self._samples
-        s.append((stamp_ns, x.tolist()))
+    def _push(self, stamp_ns: int, x: list[float]) -> None:
+        bt, bx = self._buf_t, self._buf_x
+        if self._hi == len(bt):  # full: move the window to the front, or grow
+            n = self._hi - self._lo
+            if n > len(bt) // 2:
+                bt = self._buf_t = np.concatenate((bt, np.zeros_like(bt)))
+                bx = self._buf_x = np.concatenate((bx, np.zeros_like(bx)))
+            bt[:n], bx[:n] = bt[self._lo:self._hi].copy(), bx[self._lo:self._hi].copy()
+            self._lo, self._hi = 0, n
+        bt[self._hi] = stamp_ns
+        bx[self._hi] = x
+        self._hi += 1
         lo = stamp_ns - self.window_ns
-        while s and s[0][0] < lo:
-            s.popleft()
-        if len(s) < self.order + 2:  # at least one more sample than coefficients
+        while bt[self._lo] < lo:  # the newest sample is never older than the window
+            self._lo += 1
+        if self._hi - self._lo < self.order + 2:  # at least one more sample than coefficients
             self._accel = None
             return
-        ts = (np.fromiter((k for k, _ in s), dtype=np.int64, count=len(s)) - stamp_ns) * 1e-9
-        xs = np.array([v for _, v in s])
+        ts = (bt[self._lo:self._hi] - stamp_ns) * 1e-9
+        xs = bx[self._lo:self._hi]
         scale = max(float(-ts[0]), 1e-6)
-        V = np.vander(ts / scale, self.order + 1, increasing=True)  # columns 1, τ, τ², ...
+        V = (ts / scale)[:, None] ** self._pows  # columns 1, τ, τ², ... (np.vander's, at a third of its cost)
         # least squares by the normal equations: τ / scale in [-1, 0] keeps VᵀV well conditioned (~1e2 for
         # order 2), and a 3 x 3 solve costs a third of lstsq's SVD at 240 Hz
         try:

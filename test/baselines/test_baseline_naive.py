@@ -67,6 +67,26 @@ def test_constant_acceleration_from_pose_is_exact():
         np.testing.assert_allclose(e.lam, m * G - m * a, atol=1e-5)
 
 
+@pytest.mark.parametrize("mocap_hz", [240.0, 2000.0])
+def test_cubic_trajectory_acceleration_has_the_window_lag_of_a_causal_quadratic_fit(mocap_hz):
+    """x = j t³/6: a quadratic least-squares fit over the last W s, evaluated at the newest sample, is
+    off by exactly j·W/2 for uniform samples in the limit of many (the fit's lag). At 2 kHz the window
+    holds ~200 samples and 2 s of them pass through it (the sample buffers grow and are compacted)."""
+    j = np.array([3.0, -2.0, 1.0])
+    W = 0.1
+    est = NaiveEstimator(rig(), {}, source="pose", window_s=W)
+    ests = estimates(feed(est, seconds=2.0, mocap_hz=mocap_hz, pos=lambda t: j * t**3 / 6.0))
+    e = ests[-1]
+    t = (e.stamp_ns - 5 * NS) * 1e-9
+    t_pose = math.floor(t * mocap_hz + 1e-9) / mocap_hz  # the newest pose's stamp
+    n = round(W * mocap_hz) + 1  # samples in the window, stamps t_pose - k / mocap_hz
+    taus = -np.arange(n) / mocap_hz
+    V = np.vander(taus, 3, increasing=True)
+    c = np.linalg.lstsq(V, (j[:, None] * (t_pose + taus) ** 3 / 6.0).T, rcond=None)[0]
+    np.testing.assert_allclose(e.accel, 2.0 * c[2], rtol=1e-9, atol=1e-9)  # the same fit, done independently
+    np.testing.assert_allclose(e.accel, j * (t_pose - W / 2), rtol=0.05)  # lag ≈ W / 2
+
+
 def test_constant_acceleration_from_body_twist_is_exact():
     a = np.array([0.0, 0.5, -0.7])
     # yaw 90 deg: body x = world y; the twist is in body axes and must be rotated to world
