@@ -39,6 +39,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     F_CM_R,
     F_CM_V,
     F_EPREV,
+    F_MK_EX,
     F_QSCALE,
     F_RHO,
     I_HAS_EPREV,
@@ -582,10 +583,13 @@ def mahalanobis3(a, b, c, d, e, f, x, y, z):
 def update_markers(M, S, T, Pm, sig_m):
     """Correct with the visible markers ``Pm`` (n, 3; NaN rows skipped); residuals and use to RES/USED.
 
-    Each marker is gated on its own (χ², 3 dof); the accepted ones correct together. False beyond the
-    link's reach.
+    Each marker is gated on its own (χ², 3 dof); the accepted ones correct together. Their variance is the
+    measured noise σ_m² plus the markers' model error r_mk (eq. MK, docs/model.md: covariance matching of the
+    accepted markers' innovations, E[ν νᵀ] = H P Hᵀ + (σ_m² + r_mk) I, running mean in F_MK_EX): what the first
+    mode does not describe of a heavy link's shape in vigorous motion, smooth in time, so the noise trackers'
+    third differences do not see it. False beyond the link's reach.
     """
-    I, P, WK = S[S_I], S[S_P], S[S_WK]
+    F, I, P, WK = S[S_F], S[S_I], S[S_P], S[S_WK]
     res, used = S[11], S[12]
     n = S[S_CI][CI_N_MARKERS]
     hm, pht, sm, si, _, nuo, rno, ro, _, ch, ha = _dyn(n)
@@ -610,7 +614,9 @@ def update_markers(M, S, T, Pm, sig_m):
     HsAll = WK[ha:ha + 3 * n * 13].reshape((3 * n, 13))
     if not marker_model(M, S, T, S[S_F], 0, h, HsAll):
         return False
-    var = sig_m * sig_m
+    vn = sig_m * sig_m  # the markers' measured noise
+    var = vn + max(F[F_MK_EX], 0.0)  # + their model error (eq. MK)
+    ex = 0.0
     m = 0
     A = WK[W_A13:W_A13 + 39].reshape((3, 13))
     for i in range(n):
@@ -638,6 +644,7 @@ def update_markers(M, S, T, Pm, sig_m):
             I[I_MARKER_OUTLIERS] += 1
             continue
         used[i] = 1
+        ex += n0 * n0 + n1 * n1 + n2 * n2 - (s00 + s11 + s22) - 3.0 * vn
         for r in range(3):
             for k in range(NX):
                 Hs[3 * m + r, k] = HsAll[3 * i + r, k]
@@ -646,6 +653,9 @@ def update_markers(M, S, T, Pm, sig_m):
         m += 1
     if m == 0:
         return True
+    # eq. MK (covariance matching, Myers & Tapley 1976): E[ν νᵀ] = H P Hᵀ + σ_m² I + r_mk I for an accepted marker,
+    # r_mk the variance of what the first mode does not describe (the heavy link's shape in vigorous motion)
+    F[F_MK_EX] += ADAPT_ALPHA * (ex / (3.0 * m) - F[F_MK_EX])
     rows = 3 * m
     innovation_cov(S, Hs, rows, rn, rn, PHt, Sm)
     C = WK[ch:ch + mx * mx].reshape((mx, mx))
@@ -722,6 +732,7 @@ def reset_adaptation(S):
         F[F_C1 + i] = 0.0
     F[F_CM_R] = -1.0
     F[F_CM_V] = CM_V0
+    F[F_MK_EX] = 0.0
     I[I_HAS_EPREV] = 0
 
 

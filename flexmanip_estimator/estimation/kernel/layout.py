@@ -75,7 +75,10 @@ F_LCOV_Z = F_LCOV_X + 9
 # (< 0: no pose yet), and the variance of the NIS terms about their pooled average Σ F_C0 (filter.update_pose)
 F_CM_R = F_LCOV_Z + 9
 F_CM_V = F_CM_R + 1
-F_SG_WK = F_CM_V + 1
+# the markers' model error (filter.update_markers, eq. MK): the running mean of the marker innovations' excess over
+# H P Hᵀ + σ_m² per axis, m² (the link's shape beyond the first mode)
+F_MK_EX = F_CM_V + 1
+F_SG_WK = F_MK_EX + 1
 F_SIZE = F_SG_WK + 96
 
 # ---- I: ints (flags are 0/1; stamps in ns)
