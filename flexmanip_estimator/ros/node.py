@@ -258,7 +258,7 @@ class ContactForceEstimatorNode(RuntimeParameters):
         self.counters.last_estimate = out
         # Published only to subscribers (counted by the poll timer: a publish to none costs ~8 µs, a MarkerArray
         # ~0.3 ms); the contact state is always computed: /diagnostics reports its margin.
-        contact = self._contact.update(lam3, None)
+        contact = self._contact.update(lam3, None, fill=self._contact_subscribed)
         if self._contact_subscribed:
             contact.header.stamp = Time(sec=sec, nanosec=nsec)
             self._contact_pub.publish(contact)

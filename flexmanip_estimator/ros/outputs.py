@@ -46,7 +46,7 @@ def quiet_publisher(node: Node, msg_type: Any, topic: str, qos: QoSProfile | int
     """A publisher for an optional output, without rclpy's default QoS event handlers.
 
     Each handler is a waitable that the executor walks in Python at every wake-up, ~9 µs apiece here, and
-    the node wakes ~1.7 times per wrench: the eight of the four optional outputs cost ~0.1 ms of CPU per
+    the node wakes about once per wrench: the eight of the four optional outputs cost ~70 µs of CPU per
     wrench (docs/benchmark.md). A mismatched subscriber still warns on its own side; the estimate's
     publisher and the four input subscriptions keep rclpy's handlers.
     """
@@ -70,14 +70,20 @@ class ContactStateOutput:
         self.mu = float(values["contact.friction_coefficient"])
         self.margin_warn = float(values["contact.margin_warn"])
 
-    def update(self, lam: Sequence[float], stamp: Time | None) -> Vector3Stamped:
-        """Fill the message for one estimate (λ world, stamp = the input wrench's; None: leave it); a few flops."""
+    def update(self, lam: Sequence[float], stamp: Time | None, fill: bool = True) -> Vector3Stamped:
+        """Fill the message for one estimate (λ world, stamp = the input wrench's; None: leave it); a few flops.
+
+        ``fill`` False: only the state /diagnostics reports (the message's checked setters cost ~1.5 µs, paid
+        per estimate only while someone subscribes).
+        """
         fn, ft, margin = self.last = contact_state(lam, self.normal, self.mu)
+        self.margin_min = min(self.margin_min, margin)
+        if not fill:
+            return self.msg
         v = self._v
         v.x, v.y, v.z = fn, ft, margin
         if stamp is not None:
             self.msg.header.stamp = stamp
-        self.margin_min = min(self.margin_min, margin)
         return self.msg
 
     def diagnostics(self) -> tuple[list[str], list[tuple[str, str]]]:

@@ -31,6 +31,15 @@ def test_contact_state_message_and_warning() -> None:
     assert dict(values)["contact.margin_min_N"] == f"{-0.5 * 13.66:.4g}"
 
 
+def test_contact_state_without_subscriber_still_feeds_diagnostics() -> None:
+    v = {**defaults(), "contact.friction_coefficient": 0.5}
+    out = ContactStateOutput(v)
+    msg = out.update(LAM, Time(sec=5), fill=False)
+    assert (msg.vector.x, msg.vector.y, msg.vector.z) == (0.0, 0.0, 0.0) and msg.header.stamp.sec == 0
+    assert out.last == (pytest.approx(13.66), 0.0, pytest.approx(0.5 * 13.66))
+    assert dict(out.diagnostics()[1])["contact.margin_min_N"] == f"{0.5 * 13.66:.4g}"
+
+
 def test_marker_array_content_and_rate() -> None:
     rig = RigParams.default()
     view = LinkView(rig, {**defaults(), "visualization.rate": 20.0})
