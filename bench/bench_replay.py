@@ -9,7 +9,10 @@
   ``python -m flexmanip_estimator.replay.cli BAG --params P --no-baseline --quiet --no-progress``
   (start-up, imports, Estimator construction, replay, report), vs rosbags AnyReader reading and
   deserializing every message of the same bag (all topics); both as input wrenches per second,
-  ``ratio`` = command rate / read rate (target >= 0.3).
+  ``ratio`` = command rate / read rate (target >= 0.3). Beside it ``kernel_start_s``: a fresh interpreter
+  that only imports numba and loads the estimator's kernels from the warm cache (what any replay command
+  pays before its first message), and ``ceiling_ratio`` = read / (kernel_start + read), the ratio a command
+  that did nothing but that and rosbags' read would reach (information).
 - ``demo``: ``make demo``'s replay, the command of the Makefile's ``demo`` recipe (read from the
   Makefile: its bag and params, the naive baseline on, ``--json`` and ``--plot``, the outputs
   redirected to a temp dir), vs rosbags reading every message of that bag (target >= 0.2).
@@ -137,7 +140,22 @@ def whole_command(bag: Path, pfile: Path, wrench_topic: str, *, repeats: int = 2
                        target=T_WHOLE_COMMAND_RATIO)
     if "error" not in out:
         out["meets_target"] = out["ratio"] >= T_WHOLE_COMMAND_RATIO
+        out["kernel_start_s"] = kernel_start(repeats=repeats)
+        read = min(out["read_all_s"])
+        out["ceiling_ratio"] = read / (out["kernel_start_s"] + read)
     return out
+
+
+def kernel_start(*, repeats: int = 3) -> float:
+    """Best wall seconds of a fresh interpreter that imports numba and loads the kernels (warm cache)."""
+    env = {**os.environ, "PYTHONPATH": str(common.ROOT)}
+    code = "from flexmanip_estimator.estimation.kernel.jit import load_info; load_info()"
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run([common.PY, "-c", code], cwd=common.ROOT, env=env, check=True, capture_output=True)
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 def demo_args(out_dir: Path, makefile: Path = common.ROOT / "Makefile") -> list[str]:

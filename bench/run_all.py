@@ -461,6 +461,9 @@ def headline(res: dict[str, Any]) -> dict[str, tuple[float | None, str]]:
     wc = rp.get("whole_command") or {}
     if "ratio" in wc:
         out["command"] = (wc["ratio"], f"{wc['ratio']:.3f}")
+    if "ceiling_ratio" in wc:
+        out["command_ceiling"] = (None, f"{wc['ceiling_ratio']:.3f} ({wc['kernel_start_s']:.2f} s to load numba and "
+                                  f"the kernels, {min(wc['read_all_s']):.2f} s to read the bag)")
     dm = rp.get("demo") or {}
     if "ratio" in dm:
         out["demo"] = (dm["ratio"], f"{dm['ratio']:.3f}")
@@ -504,6 +507,7 @@ HEADLINE: dict[str, tuple[str, str, Any]] = {
     "nomiss": ("highest loss-free rate node / ptm_single (information)", "-", _none_ok),
     "command": ("one bag, whole command / rosbags read all", f">= {T_COMMAND_RATIO}",
                 lambda v, _: v >= T_COMMAND_RATIO),
+    "command_ceiling": ("one bag: read all / (numba and kernels' start + read all) (information)", "-", _none_ok),
     "demo": ("make demo's replay / rosbags read all", f">= {T_DEMO_RATIO}", lambda v, _: v >= T_DEMO_RATIO),
     "multi": ("4 bags: --jobs 1 time / --jobs 2 time", f">= {T_MULTI_SPEEDUP}", lambda v, _: v >= T_MULTI_SPEEDUP),
     "start_warm": ("node start-up to ready, warm numba cache", f"<= {T_START_WARM_S:g} s",
