@@ -36,6 +36,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--markdown", default=None, help="write the tables as Markdown")
     p.add_argument("--params-override", nargs="*", default=[], metavar="K=V",
                    help="estimator parameter for every recording (value parsed as YAML)")
+    p.add_argument("--mocap-noise-scale", type=float, default=None, metavar="S",
+                   help="scale the mocap inputs' deviation from the recording's truth topics by S (0: noise-free "
+                        "mocap, 1: as recorded; validation.mocap_noise); default: as recorded")
     p.add_argument("--variants", default="model",
                    help="comma list of model (the shipped params), naive (rigid-body baseline, same pass), fit "
                         "(per-sample marker fit baseline, same pass), paper "
@@ -71,7 +74,8 @@ def _task(d: family.Draw, opts: dict[str, Any]) -> dict[str, Any]:
     if opts["generate_only"]:
         return {"name": d.name, "generated_s": gen_s, "sidecar": side}
     p = family.paths(d, opts["cache"])
-    rec = score.score_recording(p["bag"], p["params"], side, variants=opts["variants"], overrides=opts["overrides"])
+    rec = score.score_recording(p["bag"], p["params"], side, variants=opts["variants"], overrides=opts["overrides"],
+                                mocap_noise_scale=opts["mocap_noise_scale"])
     rec["generate_s"] = gen_s
     rec["generate_seconds_when_made"] = side.get("generate_seconds")
     rec["bag"] = str(p["bag"])
@@ -104,7 +108,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     records: dict[str, dict[str, Any]] = {}
     jobs = max(1, min(a.jobs, len(draws), os.cpu_count() or 1))
     opts = {"cache": a.cache, "variants": variants, "overrides": overrides, "generate_only": a.generate_only,
-            "check_sim": a.check_sim}
+            "check_sim": a.check_sim, "mocap_noise_scale": a.mocap_noise_scale}
     print(f"validation: {len(draws)} recordings ({', '.join(a.sets)}), {jobs} jobs, cache {a.cache}", flush=True)
     if jobs == 1:
         for d in draws:
@@ -139,7 +143,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     tag = "_".join(a.sets)
     json_path = a.json or f"out/validate_{tag}.json"
     score.write_json(json_path, {**started, "sets": a.sets, "seed": a.seed, "variants": variants,
-                                 "overrides": overrides, "wall_seconds": wall, "records": ordered,
+                                 "overrides": overrides, "mocap_noise_scale": a.mocap_noise_scale,
+                                 "wall_seconds": wall, "records": ordered,
                                  "distribution": {v: score.distribution(ordered, v) for v in variants}})
     if a.markdown:
         Path(a.markdown).parent.mkdir(parents=True, exist_ok=True)
@@ -165,6 +170,8 @@ def _report(records: list[dict[str, Any]], variants: tuple[str, ...], a: argpars
     parts = [f"## Validation: {' + '.join(a.sets)} (seed {a.seed}, {len(records)} recordings, {wall:.0f} s)"]
     if overrides:
         parts.append(f"params overrides: {overrides}")
+    if a.mocap_noise_scale is not None:
+        parts.append(f"mocap noise scaled by {a.mocap_noise_scale:g} about the truth topics")
     family_recs = [r for r in records if r.get("set") != "static"]
     static_recs = [r for r in records if r.get("set") == "static"]
     for v in variants:

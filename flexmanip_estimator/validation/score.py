@@ -238,25 +238,36 @@ def load_params(path: str | Path, overrides: Mapping[str, Any] | None = None) ->
 
 
 def replay_tracks(bag: str | Path, params: Mapping[str, Any], *, variants: Sequence[str] = ("model", "naive"),
-                  markers: bool = True) -> tuple[Any, dict[str, Any], dict[str, Counter]]:
-    """Replay ``bag`` (tare window 0) -> (ReplayData of the first pass, tracks by variant, exceptions)."""
+                  markers: bool = True,
+                  mocap_noise_scale: float | None = None) -> tuple[Any, dict[str, Any], dict[str, Counter]]:
+    """Replay ``bag`` (tare window 0) -> (ReplayData of the first pass, tracks by variant, exceptions).
+
+    ``mocap_noise_scale``: the mocap inputs' deviation from the bag's truth topics scaled by it
+    (:mod:`flexmanip_estimator.validation.mocap_noise`; None: as recorded).
+    """
     from flexmanip_estimator.replay.core import make_baseline, make_estimator, make_fit, run_replay
     from flexmanip_estimator.rig import RigParams
 
+    wrap: Any = lambda e: e  # noqa: E731
+    if mocap_noise_scale is not None:
+        from flexmanip_estimator.validation.mocap_noise import MocapNoiseScaled, read_truth
+
+        truth = read_truth(bag)
+        wrap = lambda e: MocapNoiseScaled(e, truth, float(mocap_noise_scale))  # noqa: E731
     passes: list[dict[str, Any]] = []
     first: dict[str, Any] = {}
     rig = RigParams.from_params(params)
     if "model" in variants:
-        first["model"] = (Guarded(make_estimator(rig, params)), params)
+        first["model"] = (Guarded(wrap(make_estimator(rig, params))), params)
     if "naive" in variants:
-        first["naive"] = (Guarded(make_baseline(rig, params)), params)
+        first["naive"] = (Guarded(wrap(make_baseline(rig, params))), params)
     if "fit" in variants:
-        first["fit"] = (Guarded(make_fit(rig, params)), params)
+        first["fit"] = (Guarded(wrap(make_fit(rig, params))), params)
     if first:
         passes.append(first)
     if "paper" in variants:
         pp = validate({**params, **PAPER_MODEL})
-        passes.append({"paper": (Guarded(make_estimator(RigParams.from_params(pp), pp)), pp)})
+        passes.append({"paper": (Guarded(wrap(make_estimator(RigParams.from_params(pp), pp))), pp)})
     data0 = None
     tracks: dict[str, Any] = {}
     exc: dict[str, Counter] = {}
@@ -272,7 +283,8 @@ def replay_tracks(bag: str | Path, params: Mapping[str, Any], *, variants: Seque
 
 def score_recording(bag: str | Path, params_path: str | Path, sidecar: Mapping[str, Any], *,
                     variants: Sequence[str] = ("model", "naive"),
-                    overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                    overrides: Mapping[str, Any] | None = None,
+                    mocap_noise_scale: float | None = None) -> dict[str, Any]:
     """Replay one family recording and score every variant; never raises for the estimator's sake."""
     t0 = time.perf_counter()
     nf = float(sidecar["noise_factor"])
@@ -283,7 +295,8 @@ def score_recording(bag: str | Path, params_path: str | Path, sidecar: Mapping[s
     rec["variants"] = {}
     try:
         params = load_params(params_path, overrides)
-        data, tracks, exc = replay_tracks(bag, params, variants=variants, markers=bool(sidecar.get("markers", True)))
+        data, tracks, exc = replay_tracks(bag, params, variants=variants, markers=bool(sidecar.get("markers", True)),
+                                          mocap_noise_scale=mocap_noise_scale)
         if data.truth is None or len(data.truth.stamps) == 0:
             raise ValueError("the bag has no /truth/contact_wrench")
     except Exception as e:   # a replay that cannot run is a result, not a crash of the validation
