@@ -40,6 +40,9 @@ from flexmanip_estimator.estimation.kernel.layout import (
     F_CM_V,
     F_EPREV,
     F_MK_EX,
+    F_PE_P,
+    F_PE_R,
+    F_PE_RUN,
     F_QSCALE,
     F_RHO,
     I_HAS_EPREV,
@@ -74,6 +77,11 @@ CHI2_POSE = 36.0  # 6 dof: p ≈ 1e-5 outside for a consistent filter; a pose be
 CHI2_MARKER = 25.0  # 3 dof, p ≈ 1.5e-5
 Q_AB0, Q_W0, Q_PC = 1e-2, 0.2, 1e-12  # prior white-acceleration intensities (adapted with one factor)
 ADAPT_ALPHA, ADAPT_GAIN = 0.02, 0.2
+# eq. PE / MK's robust (Huber-type) bound: an innovation counts in the model-error averages with at most this many
+# times its predicted variance per axis (χ²(3) beyond 27 has p ≈ 6e-6), so an outlier moves them by a bounded step
+HUBER_C = 9.0
+PE_WARM = 10  # updates after an initialisation before eq. PE learns: until then P is the prior's over-bound
+PF_SHARE = 1.0 / 9.0  # eq. PF: the pose position's floor, this share of the markers' model error r_mk (σ: a third)
 # The scale's floor (issue 20): the body's rotation filter never gets slower than TAU_MAX. A constant-velocity
 # filter of white acceleration q with measurements of noise σ² every T has the time constant
 # T / √Λ, Λ = √(q T³) / σ (the tracking index), so TAU_MAX bounds q ≥ T σ² / TAU_MAX⁴, with σ the pose's
@@ -414,6 +422,29 @@ def kalman(M, S, T, Hm, m, nu, rn, PHt, Si):
 
 
 # ---------------------------------------------------------------- corrections
+@kernel(types.void(f8_1, f8_1, f8_2, f8_1, f8, f8), inline=True)
+def pose_model_error(F, nu, Sm, rn, vp, vr):
+    """Eq. PE: the pose's model error per axis, position (F_PE_P, m²) and rotation (F_PE_R, rad²).
+
+    Covariance matching (Myers & Tapley 1976) of the pose innovation ``nu`` (6) with its predicted covariance
+    ``Sm`` = H P Hᵀ + (σ² + r_pe) I: E[ν_b ν_bᵀ] = H_b P H_bᵀ + (σ_b² + r_pe,b) I per block b (position,
+    rotation), so r_pe,b ← r_pe,b + α ((min(|ν_b|², C tr S_b) − tr H_b P H_bᵀ) / 3 − σ_b² − r_pe,b). Every pose
+    counts, the gated-out ones too (what the model does not describe is learnt even when it is larger than
+    the gate), each by at most C = HUBER_C times its predicted variance: one outlier moves r_pe by at most
+    α (C − 1) tr S_b / 3 and a burst of them is forgotten at the rate α once it ends.
+    """
+    for b in range(2):
+        o = 3 * b
+        v = vp if b == 0 else vr
+        j = F_PE_P if b == 0 else F_PE_R
+        nn = nu[o] * nu[o] + nu[o + 1] * nu[o + 1] + nu[o + 2] * nu[o + 2]
+        ss = Sm[o, o] + Sm[o + 1, o + 1] + Sm[o + 2, o + 2]
+        hph = ss - 3.0 * rn[o]
+        # bounded below by −σ²: the measurement's part of the innovation variance, σ² + r_pe, is not negative (an
+        # over-bounding P, as after an initialisation, cannot drive r_pe far below zero and hold it there)
+        F[j] = max(F[j] + ADAPT_ALPHA * ((min(nn, HUBER_C * ss) - hph) / 3.0 - v - F[j]), -v)
+
+
 @kernel(types.Tuple((b1, b1))(MODEL_T, STATE_T, f8, f8_1, i8, f8, f8))
 def update_pose(M, S, T, Y, yo, sig_p, sig_r):
     """Correct with a body pose (position ``Y[yo:yo+3]``, R ``Y[yo+3:yo+12]``); returns (model ok, accepted).
@@ -442,9 +473,12 @@ def update_pose(M, S, T, Y, yo, sig_p, sig_r):
     lx, ly, lz = so3_log(mul33((R[0], R[3], R[6], R[1], R[4], R[7], R[2], R[5], R[8]), Rm))
     nu[3], nu[4], nu[5] = lx, ly, lz
     vp, vr = sig_p * sig_p, sig_r * sig_r
+    xp, xr = max(F[F_PE_P], 0.0), max(F[F_PE_R], 0.0)  # + the pose's model error (eq. PE)
+    # eq. PF: the position no better than the link's first-mode model resolves the link (r_mk, eq. MK)
+    pp = max(vp + xp, PF_SHARE * F[F_MK_EX])
     for i in range(3):
-        rn[i] = vp
-        rn[3 + i] = vr
+        rn[i] = pp
+        rn[3 + i] = vr + xr
     innovation_cov(S, Hm, 6, rn, rn, PHt, Sm)
     for i in range(6):
         e[i] = Sm[i, i]
@@ -464,11 +498,19 @@ def update_pose(M, S, T, Y, yo, sig_p, sig_r):
             for k in range(6):
                 s += nu[k] * Si[k, i]
             nis += s * nu[i]
+    if I[I_UPDATES] >= PE_WARM:
+        pose_model_error(F, nu, Sm, rn, vp, vr)
     if not nis <= CHI2_POSE:
         I[I_POSE_OUTLIERS] += 1
         I[I_POSE_REJECT_RUN] += 1
+        for b in range(2):  # the run's bounded excess (as in eq. PE): a re-initialisation after it seeds eq. PE
+            o = 3 * b
+            nn = nu[o] * nu[o] + nu[o + 1] * nu[o + 1] + nu[o + 2] * nu[o + 2]
+            ss = Sm[o, o] + Sm[o + 1, o + 1] + Sm[o + 2, o + 2]
+            F[F_PE_RUN + b] += (min(nn, HUBER_C * ss) - (ss - 3.0 * rn[o])) / 3.0 - (vp if b == 0 else vr)
         return True, False
     I[I_POSE_REJECT_RUN] = 0
+    F[F_PE_RUN] = F[F_PE_RUN + 1] = 0.0
     if not kalman(M, S, T, Hm, 6, nu, rn, PHt, Si):
         return False, True
     # the whiteness statistic per component and its mean over the middle four of the six (issue 21). An error of the
@@ -484,7 +526,7 @@ def update_pose(M, S, T, Y, yo, sig_p, sig_r):
     cr = 0.0
     for i in range(6):
         c0_prev += F[F_C0 + i]
-        cr += rn[i] / e[i]
+        cr += (vp if i < 3 else vr) / e[i]  # the measured noise part (eq. CM's input, without eq. PE)
         ei = nu[i] / math.sqrt(e[i])
         c00 += ei * ei
         F[F_C0 + i] += a * (ei * ei - F[F_C0 + i])
@@ -618,6 +660,7 @@ def update_markers(M, S, T, Pm, sig_m):
     var = vn + max(F[F_MK_EX], 0.0)  # + their model error (eq. MK)
     ex = 0.0
     m = 0
+    mv = 0
     A = WK[W_A13:W_A13 + 39].reshape((3, 13))
     for i in range(n):
         if not (math.isfinite(Pm[i, 0]) and math.isfinite(Pm[i, 1]) and math.isfinite(Pm[i, 2])):
@@ -639,23 +682,29 @@ def update_markers(M, S, T, Pm, sig_m):
             s12 += A[1, k] * HsAll[3 * i + 2, k]
             s22 += A[2, k] * HsAll[3 * i + 2, k]
         d2 = mahalanobis3(s00 + var, s01, s02, s11 + var, s12, s22 + var, n0, n1, n2)
-        res[i] = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+        nn = n0 * n0 + n1 * n1 + n2 * n2
+        res[i] = math.sqrt(nn)
+        # eq. MK from every visible marker, the gated-out ones too, each by at most HUBER_C x its predicted variance
+        hph = s00 + s11 + s22
+        ex += min(nn, HUBER_C * (hph + 3.0 * var)) - hph - 3.0 * vn
+        mv += 1
         if not d2 <= CHI2_MARKER:
             I[I_MARKER_OUTLIERS] += 1
             continue
         used[i] = 1
-        ex += n0 * n0 + n1 * n1 + n2 * n2 - (s00 + s11 + s22) - 3.0 * vn
         for r in range(3):
             for k in range(NX):
                 Hs[3 * m + r, k] = HsAll[3 * i + r, k]
             rn[3 * m + r] = var
         nu[3 * m], nu[3 * m + 1], nu[3 * m + 2] = n0, n1, n2
         m += 1
+    # eq. MK (covariance matching, Myers & Tapley 1976): E[ν νᵀ] = H P Hᵀ + σ_m² I + r_mk I for a visible marker,
+    # r_mk the variance of what the first mode does not describe (the heavy link's shape in vigorous motion); the
+    # gated-out markers count with their bounded (Huber) share, so r_mk also grows when the gate rejects them all
+    if mv > 0:
+        F[F_MK_EX] = max(F[F_MK_EX] + ADAPT_ALPHA * (ex / (3.0 * mv) - F[F_MK_EX]), -vn)  # σ_m² + r_mk ≥ 0 (eq. PE)
     if m == 0:
         return True
-    # eq. MK (covariance matching, Myers & Tapley 1976): E[ν νᵀ] = H P Hᵀ + σ_m² I + r_mk I for an accepted marker,
-    # r_mk the variance of what the first mode does not describe (the heavy link's shape in vigorous motion)
-    F[F_MK_EX] += ADAPT_ALPHA * (ex / (3.0 * m) - F[F_MK_EX])
     rows = 3 * m
     innovation_cov(S, Hs, rows, rn, rn, PHt, Sm)
     C = WK[ch:ch + mx * mx].reshape((mx, mx))
@@ -707,6 +756,7 @@ def initialise(M, S, T, Y, yo, pc, po, sig_p, sig_r, pc_sigma, pc_free):
             P[PC + i, PC + i] = pc_sigma**2.0
     I[I_HAS_X] = 1
     I[I_POSE_REJECT_RUN] = 0
+    F[F_PE_RUN] = F[F_PE_RUN + 1] = 0.0
     I[I_UPDATES] = 0
     return mismatch
 
@@ -726,14 +776,35 @@ def reset_adaptation(S):
     At a re-initialisation after the pose gate kept rejecting: the scale that let the filter diverge is not kept.
     """
     F, I = S[S_F], S[S_I]
+    # eq. PE seeded by the run of gated-out poses that forced the re-initialisation: their mean excess over what the
+    # filter predicted is the model error it did not allow for (noise-free mocap: all of it); forgotten at the rate
+    # α afterwards if it was an outlier burst instead
+    k = I[I_POSE_REJECT_RUN]
+    if k > 0:
+        F[F_PE_P] = max(F[F_PE_P], F[F_PE_RUN] / k)
+        F[F_PE_R] = max(F[F_PE_R], F[F_PE_RUN + 1] / k)
+    F[F_PE_RUN] = F[F_PE_RUN + 1] = 0.0
     F[F_QSCALE] = 1.0
     for i in range(6):
         F[F_C0 + i] = 1.0
         F[F_C1 + i] = 0.0
     F[F_CM_R] = -1.0
     F[F_CM_V] = CM_V0
-    F[F_MK_EX] = 0.0
     I[I_HAS_EPREV] = 0
+
+
+@kernel(types.void(STATE_T))
+def reset_model_error(S):
+    """The markers' and the pose's model errors (eqs. MK, PE) back to zero (a time reset, the start).
+
+    Not at a re-initialisation: what the model does not describe is a property of the rig and its motion,
+    not of the divergence, and it is what the gate needs to stop the next one (noise-free mocap).
+    """
+    F = S[S_F]
+    F[F_MK_EX] = 0.0
+    F[F_PE_P] = 0.0
+    F[F_PE_R] = 0.0
+    F[F_PE_RUN] = F[F_PE_RUN + 1] = 0.0
 
 
 @kernel(types.void(STATE_T, f8))

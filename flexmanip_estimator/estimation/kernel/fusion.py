@@ -36,6 +36,7 @@ from flexmanip_estimator.estimation.kernel.filter import (
     pose_model,
     propagate_cov,
     reset_adaptation,
+    reset_model_error,
     sigma,
     step_mean,
     update_markers,
@@ -239,6 +240,7 @@ def k_reset(M, S):
     I[I_POSE_REJECT_RUN] = 0
     I[I_UPDATES] = 0
     reset_adaptation(S)
+    reset_model_error(S)
     nt_init(NTF, NTI, NT_POS, 3, 0, 0.02, SIG_P0**2.0)
     nt_init(NTF, NTI, NT_QUAT, 4, 0, 0.02, 3.0 / 16.0 * SIG_R0**2.0)
     for i in range(n):

@@ -78,7 +78,12 @@ F_CM_V = F_CM_R + 1
 # the markers' model error (filter.update_markers, eq. MK): the running mean of the marker innovations' excess over
 # H P Hᵀ + σ_m² per axis, m² (the link's shape beyond the first mode)
 F_MK_EX = F_CM_V + 1
-F_SG_WK = F_MK_EX + 1
+# the pose's model error (filter.update_pose, eq. PE): the robust running mean of the pose innovations' excess over
+# H P Hᵀ + σ² per axis, position (m²) and rotation (rad²), learned from every pose, gated out or not
+F_PE_P = F_MK_EX + 1
+F_PE_R = F_PE_P + 1
+F_PE_RUN = F_PE_R + 1  # (2): the excesses summed over the current run of gated-out poses (seed eq. PE at a re-init)
+F_SG_WK = F_PE_RUN + 2
 F_SIZE = F_SG_WK + 96
 
 # ---- I: ints (flags are 0/1; stamps in ns)
