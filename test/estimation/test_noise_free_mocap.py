@@ -8,7 +8,7 @@ simulator's truth at the same stamps (``validation.mocap_noise``, scale 0). Meas
 (before) the first 8 s gave 16 re-initialisations, 87 pose and 1332 marker outliers (λ_z RMSE 8.69 mN against
 7.36 at the bag's 1x noise), the whole bag 110 re-initialisations, 573 pose and 4107 marker outliers (RMSE 1.35 /
 1.45 / 7.96 mN, against 5.01 / 4.73 / 8.57 at 1x); with eqs. PE / PF the first 8 s 0 re-initialisations, 0 pose
-and 13 marker outliers, the whole bag 9, 46 and 48 (RMSE 1.33 / 1.40 / 7.84 mN).
+and 16 marker outliers, the whole bag 9, 46 and 48 (RMSE 1.33 / 1.40 / 7.84 mN).
 """
 
 from __future__ import annotations
