@@ -23,14 +23,15 @@ import yaml
 
 from flexmanip_estimator.validation import family, record, score
 
-SETS = ("dev", "heldout", "all", "static", *family.HEAVY_SETS)
+SETS = ("dev", "heldout", "all", "static", *family.HEAVY_SETS, *family.LONG_SETS)
 
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m flexmanip_estimator.validation",
                                 description="Score the estimator on the seeded family of simulated recordings.")
     p.add_argument("sets", nargs="+", choices=SETS, help="dev (even indices), heldout (odd), all, static; heavy_dev, "
-                                                          "heavy_heldout: the heavy sub-family (60-120 g links)")
+                                                          "heavy_heldout: the heavy sub-family (60-120 g links); "
+                                                          "long: the long/soft sub-family (vigorous)")
     p.add_argument("--jobs", type=int, default=2, help="parallel processes (default 2)")
     p.add_argument("--json", default=None, help="write every record (default out/validate_<sets>.json)")
     p.add_argument("--markdown", default=None, help="write the tables as Markdown")

@@ -72,6 +72,15 @@ HEAVY_SEED = 2121
 N_HEAVY = 8
 HEAVY_LINK_MASS = (0.06, 0.12)
 HEAVY_SETS = ("heavy_dev", "heavy_heldout")
+# the long/soft sub-family (the z misses of long, soft links in vigorous motion): its own seed, L in the upper
+# part and EI in the lower part (log) of the family's ranges, vigorous only, short recordings; l00.. all dev
+# (a diagnosis set: nothing in it is held out)
+LONG_SEED = 3131
+N_LONG = 8
+LONG_LENGTH = (0.30, 0.35)
+LONG_EI = (3.0e-4, 1.2e-3)
+LONG_DURATION = 5.0
+LONG_SETS = ("long",)
 MOCAP_RATES = (100, 120, 150, 180, 200, 240, 250, 300, 360)   # integers: the sim step divides both periods
 FT_RATES = (500, 800, 1000, 1200, 1500, 2000)
 # rigs a user would have, each in both halves: index // 2 for index < 6
@@ -194,8 +203,9 @@ def _losses(rng: np.random.Generator, start: float, stop: float, n: int) -> list
     return sorted(out)
 
 
-def _draw_once(index: int, rng: np.random.Generator, seed: int, *, heavy: bool = False) -> Draw:
-    arche = "heavy_sub_family" if heavy else (ARCHETYPES[index // 2] if index < 2 * len(ARCHETYPES) else "")
+def _draw_once(index: int, rng: np.random.Generator, seed: int, *, heavy: bool = False, long: bool = False) -> Draw:
+    arche = ("heavy_sub_family" if heavy else "long_sub_family" if long
+             else (ARCHETYPES[index // 2] if index < 2 * len(ARCHETYPES) else ""))
     # --- body: mass, box, CoM offset, full inertia
     m = float(rng.uniform(1.9, 2.1) if arche == "stiff_2kg_short" else rng.uniform(*RANGES["body.mass"]))
     size = np.array([rng.uniform(0.09, 0.22), rng.uniform(0.08, 0.20), rng.uniform(0.06, 0.14)])
@@ -205,6 +215,9 @@ def _draw_once(index: int, rng: np.random.Generator, seed: int, *, heavy: bool =
     if arche == "stiff_2kg_short":
         L = float(rng.uniform(0.17, 0.19))
         ei = float(np.exp(rng.uniform(np.log(2.0e-3), np.log(5.0e-3))))
+    elif long:  # the same two draws as the family's, in the long/soft corner of its ranges
+        L = float(rng.uniform(*LONG_LENGTH))
+        ei = float(np.exp(rng.uniform(*np.log(LONG_EI))))
     else:
         L = float(rng.uniform(*RANGES["link.length"]))
         ei = float(np.exp(rng.uniform(*np.log(RANGES["link.flexural_rigidity"]))))
@@ -241,7 +254,8 @@ def _draw_once(index: int, rng: np.random.Generator, seed: int, *, heavy: bool =
     def sig(ref: float, key: str) -> float:
         return float(np.clip(k * ref * rng.uniform(0.8, 1.2), *RANGES[key]))
 
-    s = SimSettings(scenario=str(rng.choice(["gentle", "vigorous"])), storage="mcap",
+    scenario = str(rng.choice(["gentle", "vigorous"]))     # drawn always (the family's draws stay the same)
+    s = SimSettings(scenario="vigorous" if long else scenario, storage="mcap",
                     duration=float(rng.uniform(*RANGES["duration"])), hands_off=float(rng.uniform(0.5, 1.0)),
                     ramp=float(rng.uniform(0.5, 1.0)), settle_time=1.5, settle_damping=0.1,
                     n_segments=N_SEGMENTS, growth=GROWTH,
@@ -296,6 +310,10 @@ def _draw_once(index: int, rng: np.random.Generator, seed: int, *, heavy: bool =
     params["contact_point.position"] = [float(x) for x in pc + err]
     meta = {"archetype": arche, "noise_level": k, "pc_error_m": float(np.linalg.norm(err)), "seed": seed,
             "weight_N": W}
+    if long:
+        s.duration = LONG_DURATION
+        s.sensors.tracking_losses = [t for t in s.sensors.tracking_losses if t[1] < LONG_DURATION - 0.5]
+        return Draw(name=f"l{index:02d}", index=index, set="long", rig=rig, params=params, sim=s.check(), meta=meta)
     if heavy:
         return Draw(name=f"h{index:02d}", index=index, set=f"heavy_{split(index)}", rig=rig, params=params,
                     sim=s.check(), meta=meta)
@@ -374,6 +392,25 @@ def draw_heavy(index: int, seed: int = HEAVY_SEED) -> Draw:
     raise RuntimeError(f"heavy draw {index}: no admissible rig in 20 attempts ({rejected[-1]})")
 
 
+def draw_long(index: int, seed: int = LONG_SEED) -> Draw:
+    """Recording ``index`` of the long/soft sub-family (vigorous, short; redrawn as :func:`draw`).
+
+    L in :data:`LONG_LENGTH`, EI in :data:`LONG_EI` (log-uniform), :data:`LONG_DURATION` s, markers always.
+    """
+    if not 0 <= index < N_LONG:
+        raise ValueError(f"index {index} outside the long sub-family (0..{N_LONG - 1})")
+    rejected: list[str] = []
+    for attempt in range(20):
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 0x1096, index, attempt]))
+        d = _draw_once(index, rng, seed, long=True)
+        why = check_draw(d)
+        if why is None:
+            d.meta["rejected"] = rejected
+            return d
+        rejected.append(why)
+    raise RuntimeError(f"long draw {index}: no admissible rig in 20 attempts ({rejected[-1]})")
+
+
 def paper_rig_draw(name: str, set_name: str, s: SimSettings, *, archetype: str, noise_level: float, seed: int,
                    sigmas: tuple[float, float, float, float, float]) -> Draw:
     """A recording of the paper rig (P_C exact, no F/T bias, mocap 240 Hz, F/T 1 kHz) with the given sim settings.
@@ -404,11 +441,13 @@ def draw_static(seed: int = FAMILY_SEED) -> Draw:
 
 
 def draws(which: str, seed: int = FAMILY_SEED, n: int = N_FAMILY) -> list[Draw]:
-    """The draws of a set: dev, heldout, all (the family), static, heavy_dev, heavy_heldout (:data:`HEAVY_SEED`)."""
+    """The draws of a set: dev, heldout, all, static, heavy_dev, heavy_heldout (:data:`HEAVY_SEED`), long."""
     if which == "static":
         return [draw_static(seed)]
     if which in HEAVY_SETS:  # the heavy sub-family has its own seed
         return [draw_heavy(i) for i in indices(which.removeprefix("heavy_"), N_HEAVY)]
+    if which in LONG_SETS:  # the long/soft sub-family has its own seed
+        return [draw_long(i) for i in range(N_LONG)]
     return [draw(i, seed, n=n) for i in indices(which, n)]
 
 

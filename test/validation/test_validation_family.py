@@ -74,6 +74,30 @@ def test_heavy_sub_family_is_its_own_draw():
     assert {d.key() for d in dev + held}.isdisjoint({d.key() for d in family.draws("all")})
 
 
+def test_long_sub_family_is_its_own_draw():
+    """The long/soft sub-family: L and EI in its corner of the family's ranges, vigorous, short, its own seed."""
+    ds = family.draws("long")
+    assert [d.name for d in ds] == [f"l{i:02d}" for i in range(family.N_LONG)]
+    lo_l, hi_l = family.RANGES["link.length"]
+    lo_ei, hi_ei = family.RANGES["link.flexural_rigidity"]
+    assert lo_l <= family.LONG_LENGTH[0] < family.LONG_LENGTH[1] <= hi_l
+    assert lo_ei <= family.LONG_EI[0] < family.LONG_EI[1] <= hi_ei
+    for d in ds:
+        assert family.LONG_LENGTH[0] <= d.rig["link.length"] <= family.LONG_LENGTH[1]
+        assert family.LONG_EI[0] <= d.rig["link.flexural_rigidity"] <= family.LONG_EI[1]
+        assert family.RANGES["link.mass"][0] <= d.rig["link.mass"] <= family.RANGES["link.mass"][1]
+        assert family.RANGES["body.mass"][0] <= d.rig["body.mass"] <= family.RANGES["body.mass"][1]
+        assert d.sim.scenario == "vigorous" and d.sim.duration == family.LONG_DURATION and d.set == "long"
+        assert all(t1 < family.LONG_DURATION for _, t1 in d.sim.sensors.tracking_losses)
+        assert d.sim.sensors.markers and family.check_draw(d) is None
+        again = family.draw_long(d.index)  # deterministic
+        assert again.rig == d.rig and again.params == d.params and again.key() == d.key()
+    assert len({d.key() for d in ds}) == len(ds)
+    assert {d.key() for d in ds}.isdisjoint({d.key() for d in family.draws("all")})
+    with pytest.raises(ValueError):
+        family.draw_long(family.N_LONG)
+
+
 def test_split_is_fixed_and_disjoint():
     dev, held = family.indices("dev"), family.indices("heldout")
     assert set(dev).isdisjoint(held) and sorted(dev + held) == family.indices("all")
