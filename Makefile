@@ -108,6 +108,18 @@ validate-floor:
 	@$(WARM)
 	$(PY) -m flexmanip_estimator.validation.floor --masses 0.076 0.12 | tee out/validate_floor.jsonl
 
+# The long/soft sub-family (family.draw_long: L 0.30-0.35 m, EI 3e-4-1.2e-3 N m^2, vigorous, 5 s): the estimator on
+# it, and the model floor of each draw's own recording, all three axes, away from the hand's yaw wraps and per tip
+# deflection ratio (~2 min of CPU per draw; docs/model.md, "Known limits").
+.PHONY: validate-long
+validate-long:
+	@scripts/setup.sh test
+	@$(WARM)
+	$(PY) -m flexmanip_estimator.validation long --jobs $(JOBS) --variants model --json out/validate_long.json \
+		--markdown out/validate_long.md; rc=$$?; \
+	$(PY) -m flexmanip_estimator.validation.floor --long --no-reference-check | tee out/validate_floor_long.jsonl; \
+	exit $$rc
+
 # Reference outputs (flexmanip_estimator/validation/reference.py, test/data/reference/): every input message's
 # outcome and every estimate's λ, (a, b), (ȧ, ḃ), cond of the bundled bags and the 12 dev recordings.
 # `reference-check`: the current code against them (λ to 1e-9 N, (a, b) to 1e-9 m, outcomes and counters exact;

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import sys
 import time
@@ -37,6 +38,8 @@ from flexmanip_estimator.sim.scenarios import HandScenario
 REPO = Path(__file__).resolve().parents[2]
 PAPER_RIG = REPO / "config" / "paper_rig.yaml"
 END_RATIO = 1.2**19  # the bundled bags' and the family's end-segment ratio
+WRAP_WINDOW = 0.25  # s either side of a yaw wrap left out of the floor "away from wraps"
+DEFLECTION_BINS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 1.0)  # tip deflection / L
 
 
 def settings(n_segments: int, step_div: float, seconds: float, *, seed: int = 3) -> SimSettings:
@@ -66,6 +69,7 @@ def true_states(rig: RigParams, s: SimSettings) -> dict[str, np.ndarray]:
     L = rig.link_length
     Rs, Vs, Ws, tip, taus, lam = (np.empty((n_steps, 3, 3)), np.empty((n_steps, 3)), np.empty((n_steps, 3)),
                                   np.empty((n_steps, 2)), np.empty((n_steps, 6)), np.empty((n_steps, 3)))
+    tip_z = np.empty(n_steps)
     R9 = np.empty(9)
     xfrc = d.xfrc_applied[sim.body_id]
     for k in range(n_steps):
@@ -87,7 +91,7 @@ def true_states(rig: RigParams, s: SimSettings) -> dict[str, np.ndarray]:
         mujoco.mj_step(m, d)
         # after the step: kinematics and the constraint force of the pre-step state
         tip_b = R.T @ (sim.points_at(np.array([L]))[0] - p) - root
-        Rs[k], Vs[k], Ws[k], tip[k] = R, R.T @ v, om, tip_b[:2]
+        Rs[k], Vs[k], Ws[k], tip[k], tip_z[k] = R, R.T @ v, om, tip_b[:2], tip_b[2]
         taus[k, :3] = R.T @ F
         taus[k, 3:] = R.T @ (T + np.cross(p_h - p, F))  # about the body origin
         lam[k] = sim.lam()
@@ -98,7 +102,7 @@ def true_states(rig: RigParams, s: SimSettings) -> dict[str, np.ndarray]:
     keep = np.arange(0, n_steps, stride)
     keep = keep[(times[keep] >= s.hands_off + s.ramp) & (keep > 0) & (keep < n_steps - 1)]
     return {"t": times[keep], "R": Rs[keep], "V": Vs[keep], "w": Ws[keep], "ab": tip[keep], "abd": abd[keep],
-            "tau": taus[keep], "lam": lam[keep], "dt": np.array(dt)}
+            "tau": taus[keep], "lam": lam[keep], "tip_z": tip_z[keep], "dt": np.array(dt)}
 
 
 def model_lam(rig: RigParams, st: dict[str, np.ndarray], *, inertia: bool) -> np.ndarray:
@@ -141,17 +145,110 @@ def floor(m_link: float, *, seconds: float = 2.5, check_reference: bool = True,
     return out
 
 
+def draw_settings(d: Any, n_segments: int, step_div: float, seconds: float | None = None) -> SimSettings:
+    """A family draw's own recording (its scenario, hand amplitudes, settling, hands-off and ramp), refined.
+
+    ``d``: a :class:`~flexmanip_estimator.validation.family.Draw`; ``n_segments`` at the family's end-segment
+    ratio, the draw's automatic step / ``step_div``; ``seconds`` shortens the recording (None: as drawn). Not a
+    short burst from t = 0.1 s: the scenario spreads its pushes over the recording, a short one piles them up.
+    """
+    base = d.sim if seconds is None else dataclasses.replace(d.sim, duration=seconds)
+    return dataclasses.replace(base, n_segments=n_segments, growth=graded_growth(n_segments, END_RATIO),
+                               timestep=auto_timestep(base) / step_div)
+
+
+def axial_gap(rig: RigParams, st: dict[str, np.ndarray], tension: np.ndarray) -> np.ndarray:
+    """The chain's tip axial position minus the model's L_a + f_La(ρ) (true (a, b), the model's tension), m."""
+    from flexmanip_estimator.model.link import LinkModel
+
+    lm = LinkModel(rig)
+    rho = np.sum(st["ab"] ** 2, axis=1)
+    out = np.empty(rho.size)
+    for k in range(rho.size):
+        co = lm.coeffs_exact(float(tension[k]))
+        f = lm.tip_axial(co, float(rho[k]))[0] if lm.axial_exact else float(-0.5 * rho[k] * co.c_tip)
+        out[k] = st["tip_z"][k] - (rig.link_length + f)
+    return out
+
+
+def floor_draw(d: Any, *, seconds: float | None = None, check_reference: bool = True) -> dict[str, Any]:
+    """The model floor of one family draw (its rig, its recording's scenario, refined), all three axes (N).
+
+    The model as the estimator runs it: the draw's params file (the shipped model options: mode shape, axial
+    shortening, link inertia) with the TRUE rig's numbers (``d.rig`` alone would take the options' defaults).
+    """
+    rig = RigParams.from_params({**d.params, **d.rig})
+    L = rig.link_length
+    t0 = time.perf_counter()
+    ref = true_states(rig, draw_settings(d, 40, 2.0, seconds))
+    q = np.hypot(ref["ab"][:, 0], ref["ab"][:, 1])
+    out: dict[str, Any] = {"name": d.name, "summary": d.summary(), "seconds": float(ref["t"][-1] - ref["t"][0]),
+                           "n": int(q.size),
+                           "deflection_over_L": {"max": float(q.max() / L), "rms": float(np.sqrt(np.mean(q * q)) / L),
+                                                 "p95": float(np.percentile(q, 95) / L)},
+                           "lam_std": [float(x) for x in np.std(ref["lam"], axis=0)]}
+    for inertia in (False, True):
+        res = _floor_errors(rig, ref, inertia)
+        out["inertia" if inertia else "massless"] = res
+    # the scenario's yaw spring -k atan2(R10, R00) steps by 2 pi k where the body's yaw wraps through +-180 deg
+    # (sim.simulate.run, the same hand here): the floor away from those steps, and per deflection ratio
+    yaw = np.arctan2(ref["R"][:, 1, 0], ref["R"][:, 0, 0])
+    t_wrap = ref["t"][1:][np.abs(np.diff(yaw)) > np.pi]
+    away = np.ones(q.size, dtype=bool)
+    for tw in t_wrap:
+        away &= np.abs(ref["t"] - tw) > WRAP_WINDOW
+    e = model_lam(rig, ref, inertia=True) - ref["lam"]
+    out["yaw_wraps_s"] = [float(x) for x in t_wrap]
+    out["inertia_away_from_wraps"] = {"rms": rms(e[away]), "max": [float(x) for x in np.abs(e[away]).max(axis=0)],
+                                      "fraction": float(away.mean())}
+    out["inertia_z_rms_by_deflection"] = {
+        f"[{lo:.1f},{hi:.1f})": float(np.sqrt(np.mean(e[sel, 2] ** 2)))
+        for lo, hi in itertools.pairwise(DEFLECTION_BINS)
+        if (sel := away & (q / L >= lo) & (q / L < hi)).sum() >= 20}
+    from flexmanip_estimator.model import ContactModel
+
+    tens = ContactModel(rig, inertia=True).solve_batch(ref["R"], ref["V"], ref["w"], ref["ab"], ref["abd"],
+                                                        ref["tau"])["tension"]
+    gap = axial_gap(rig, ref, tens)
+    out["tip_axial_gap_mm"] = {"rms": float(1e3 * np.sqrt(np.mean(gap * gap))), "max": float(1e3 * np.abs(gap).max())}
+    if check_reference:  # the reference's own discretisation: 40 segments / half step against 56 / quarter
+        fine = true_states(rig, draw_settings(d, 56, 4.0, seconds))
+        n = min(fine["t"].size, ref["t"].size)
+        same = np.abs(fine["t"][:n] - ref["t"][:n]).max() < 1e-9
+        e = fine["lam"][:n] - ref["lam"][:n] if same else np.full((n, 3), np.nan)
+        out["reference_error_rms"] = rms(e)
+        out["reference_error_max"] = [float(x) for x in np.abs(e).max(axis=0)]
+        out["inertia_on_finer_reference"] = rms(model_lam(rig, fine, inertia=True)[:n] - fine["lam"][:n])
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def _floor_errors(rig: RigParams, st: dict[str, np.ndarray], inertia: bool) -> dict[str, Any]:
+    """RMS and max error per axis of the model's λ at the true states (N)."""
+    e = model_lam(rig, st, inertia=inertia) - st["lam"]
+    return {"rms": rms(e), "max": [float(x) for x in np.abs(e).max(axis=0)]}
+
+
 def main(argv: list[str] | None = None) -> int:
     """CLI: the floors as JSON lines; exit 1 if a lateral floor with inertia misses its target."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--masses", type=float, nargs="+", default=[0.076, 0.12])
-    ap.add_argument("--seconds", type=float, default=2.5)
+    ap.add_argument("--seconds", type=float, default=None, help="burst length (default 2.5; --long: as drawn)")
     ap.add_argument("--no-reference-check", action="store_true")
+    ap.add_argument("--long", type=int, nargs="*", default=None, metavar="I",
+                    help="instead: the floor of the long/soft sub-family's draws (family.draw_long), all axes")
     a = ap.parse_args(argv)
+    if a.long is not None:
+        from flexmanip_estimator.validation import family
+
+        for i in a.long or range(family.N_LONG):
+            print(json.dumps(floor_draw(family.draw_long(i), seconds=a.seconds,
+                                        check_reference=not a.no_reference_check)), flush=True)
+        return 0
     targets = {0.076: 0.004, 0.12: 0.006}  # N lateral (issue 21)
     ok = True
     for ml in a.masses:
-        r = floor(ml, seconds=a.seconds, check_reference=not a.no_reference_check)
+        r = floor(ml, seconds=a.seconds or 2.5, check_reference=not a.no_reference_check)
         target = targets.get(round(ml, 3))
         worst = max(r["inertia"]["rms"][:2])
         r["target_lateral"] = target
