@@ -435,10 +435,17 @@ def code_commit() -> str:
 
 
 def _rel(path: Path) -> str:
-    try:
-        return str(path.resolve().relative_to(REPO))
-    except ValueError:
-        return str(path)
+    """``path`` relative to the repository (as given, or with symlinks resolved), else folder and key only.
+
+    A recording cache outside the repository is named by its folder and key, so that the committed README
+    names no machine path.
+    """
+    for p in (Path(path).absolute(), Path(path).resolve()):
+        try:
+            return str(p.relative_to(REPO))
+        except ValueError:
+            pass
+    return str(Path(Path(path).parent.name) / Path(path).name)
 
 
 def _meta(command: str, r: Recording, seconds: float) -> dict[str, Any]:

@@ -119,3 +119,14 @@ def test_save_load_round_trip(ref, tmp_path):
     assert back["meta"] == {"commit": "abc", "command": "test"}
     assert reference.compare(ref, back).ok and np.array_equal(back["lam"], ref["lam"])
     assert back["lam"].dtype == np.float64
+
+
+def test_reference_readme_names_no_machine_path(tmp_path) -> None:
+    """A recording under the repository is named relative to it; one in a cache outside (a symlinked family
+    cache) by its folder and key only."""
+    from flexmanip_estimator.validation import reference
+
+    inside = reference.REPO / "out" / "family" / "f00-abc"
+    assert reference._rel(inside) == "out/family/f00-abc"
+    outside = tmp_path / "family" / "f02-def"
+    assert reference._rel(outside) == "family/f02-def"
