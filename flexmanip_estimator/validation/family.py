@@ -376,20 +376,25 @@ def draw(index: int, seed: int = FAMILY_SEED, *, n: int = N_FAMILY) -> Draw:
     raise RuntimeError(f"family draw {index}: no admissible rig in 20 attempts ({rejected[-1]})")
 
 
-def draw_heavy(index: int, seed: int = HEAVY_SEED) -> Draw:
-    """Recording ``index`` of the heavy sub-family (links of 60-120 g; markers always; redrawn as :func:`draw`)."""
-    if not 0 <= index < N_HEAVY:
-        raise ValueError(f"index {index} outside the heavy sub-family (0..{N_HEAVY - 1})")
+def _sub_family_draw(what: str, index: int, n: int, seed: int, tag: int, **kind: bool) -> Draw:
+    """Draw ``index`` of a sub-family (``kind``: :func:`_draw_once`'s heavy / long), redrawn as :func:`draw`."""
+    if not 0 <= index < n:
+        raise ValueError(f"index {index} outside the {what} sub-family (0..{n - 1})")
     rejected: list[str] = []
     for attempt in range(20):
-        rng = np.random.default_rng(np.random.SeedSequence([seed, 0x4EA7, index, attempt]))
-        d = _draw_once(index, rng, seed, heavy=True)
+        rng = np.random.default_rng(np.random.SeedSequence([seed, tag, index, attempt]))
+        d = _draw_once(index, rng, seed, **kind)
         why = check_draw(d)
         if why is None:
             d.meta["rejected"] = rejected
             return d
         rejected.append(why)
-    raise RuntimeError(f"heavy draw {index}: no admissible rig in 20 attempts ({rejected[-1]})")
+    raise RuntimeError(f"{what} draw {index}: no admissible rig in 20 attempts ({rejected[-1]})")
+
+
+def draw_heavy(index: int, seed: int = HEAVY_SEED) -> Draw:
+    """Recording ``index`` of the heavy sub-family (links of 60-120 g; markers always; redrawn as :func:`draw`)."""
+    return _sub_family_draw("heavy", index, N_HEAVY, seed, 0x4EA7, heavy=True)
 
 
 def draw_long(index: int, seed: int = LONG_SEED) -> Draw:
@@ -397,18 +402,7 @@ def draw_long(index: int, seed: int = LONG_SEED) -> Draw:
 
     L in :data:`LONG_LENGTH`, EI in :data:`LONG_EI` (log-uniform), :data:`LONG_DURATION` s, markers always.
     """
-    if not 0 <= index < N_LONG:
-        raise ValueError(f"index {index} outside the long sub-family (0..{N_LONG - 1})")
-    rejected: list[str] = []
-    for attempt in range(20):
-        rng = np.random.default_rng(np.random.SeedSequence([seed, 0x1096, index, attempt]))
-        d = _draw_once(index, rng, seed, long=True)
-        why = check_draw(d)
-        if why is None:
-            d.meta["rejected"] = rejected
-            return d
-        rejected.append(why)
-    raise RuntimeError(f"long draw {index}: no admissible rig in 20 attempts ({rejected[-1]})")
+    return _sub_family_draw("long", index, N_LONG, seed, 0x1096, long=True)
 
 
 def paper_rig_draw(name: str, set_name: str, s: SimSettings, *, archetype: str, noise_level: float, seed: int,
