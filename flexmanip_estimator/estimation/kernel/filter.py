@@ -422,6 +422,17 @@ def kalman(M, S, T, Hm, m, nu, rn, PHt, Si):
 
 
 # ---------------------------------------------------------------- corrections
+@kernel(f8(f8_1, f8_2, f8_1, i8, f8), inline=True)
+def pose_excess(nu, Sm, rn, o, v):
+    """Eq. PE's term of the pose block ``o:o+3``: (min(|ν_b|², C tr S_b) − tr H_b P H_bᵀ) / 3 − σ_b² (per axis).
+
+    ``nu`` the pose innovation, ``Sm`` its predicted covariance H P Hᵀ + diag(rn), ``v`` = σ_b²; C = HUBER_C.
+    """
+    nn = nu[o] * nu[o] + nu[o + 1] * nu[o + 1] + nu[o + 2] * nu[o + 2]
+    ss = Sm[o, o] + Sm[o + 1, o + 1] + Sm[o + 2, o + 2]
+    return (min(nn, HUBER_C * ss) - (ss - 3.0 * rn[o])) / 3.0 - v
+
+
 @kernel(types.void(f8_1, f8_1, f8_2, f8_1, f8, f8), inline=True)
 def pose_model_error(F, nu, Sm, rn, vp, vr):
     """Eq. PE: the pose's model error per axis, position (F_PE_P, m²) and rotation (F_PE_R, rad²).
@@ -434,15 +445,11 @@ def pose_model_error(F, nu, Sm, rn, vp, vr):
     α (C − 1) tr S_b / 3 and a burst of them is forgotten at the rate α once it ends.
     """
     for b in range(2):
-        o = 3 * b
         v = vp if b == 0 else vr
         j = F_PE_P if b == 0 else F_PE_R
-        nn = nu[o] * nu[o] + nu[o + 1] * nu[o + 1] + nu[o + 2] * nu[o + 2]
-        ss = Sm[o, o] + Sm[o + 1, o + 1] + Sm[o + 2, o + 2]
-        hph = ss - 3.0 * rn[o]
         # bounded below by −σ²: the measurement's part of the innovation variance, σ² + r_pe, is not negative (an
         # over-bounding P, as after an initialisation, cannot drive r_pe far below zero and hold it there)
-        F[j] = max(F[j] + ADAPT_ALPHA * ((min(nn, HUBER_C * ss) - hph) / 3.0 - v - F[j]), -v)
+        F[j] = max(F[j] + ADAPT_ALPHA * (pose_excess(nu, Sm, rn, 3 * b, v) - F[j]), -v)
 
 
 @kernel(types.Tuple((b1, b1))(MODEL_T, STATE_T, f8, f8_1, i8, f8, f8))
@@ -503,11 +510,8 @@ def update_pose(M, S, T, Y, yo, sig_p, sig_r):
     if not nis <= CHI2_POSE:
         I[I_POSE_OUTLIERS] += 1
         I[I_POSE_REJECT_RUN] += 1
-        for b in range(2):  # the run's bounded excess (as in eq. PE): a re-initialisation after it seeds eq. PE
-            o = 3 * b
-            nn = nu[o] * nu[o] + nu[o + 1] * nu[o + 1] + nu[o + 2] * nu[o + 2]
-            ss = Sm[o, o] + Sm[o + 1, o + 1] + Sm[o + 2, o + 2]
-            F[F_PE_RUN + b] += (min(nn, HUBER_C * ss) - (ss - 3.0 * rn[o])) / 3.0 - (vp if b == 0 else vr)
+        for b in range(2):  # the run's bounded excess (eq. PE's term): a re-initialisation after it seeds eq. PE
+            F[F_PE_RUN + b] += pose_excess(nu, Sm, rn, 3 * b, vp if b == 0 else vr)
         return True, False
     I[I_POSE_REJECT_RUN] = 0
     F[F_PE_RUN] = F[F_PE_RUN + 1] = 0.0
