@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from flexmanip_estimator.estimation.interface import FloatArray, Health, Input, Reason, Rejection
-from flexmanip_estimator.model.rotations import unit_quat_to_matrix
+from flexmanip_estimator.model.rotations import unit_quat_rows, unit_quat_to_matrix
 from flexmanip_estimator.rig import RigParams
 
 REASONS: tuple[Reason, ...] = (Reason.NO_POSE, Reason.NO_TWIST, Reason.STALE_POSE, Reason.STALE_TWIST,
@@ -70,16 +70,6 @@ class NaiveEstimate:
 
 #: The naive baseline's rejections are the interface's (``reason`` one of :data:`REASONS`).
 NaiveRejection = Rejection
-
-
-def _unit_quat_rows(x: float, y: float, z: float, w: float) -> tuple[tuple[float, float, float], ...]:
-    """Unit quaternion (x, y, z, w) -> the rows of R (body -> world) as floats: ``unit_quat_to_matrix``'s formula."""
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    return ((1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)),
-            (2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)),
-            (2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)))
 
 
 def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -165,7 +155,7 @@ class NaiveEstimator:
             return Rejection(int(stamp_ns), Reason.BAD_INPUT, "pose quaternion norm <= 0.5", Input.POSE)
         if self._pose_ns is not None and stamp_ns <= self._pose_ns:
             return None
-        self._R_f = _unit_quat_rows(qx / nq, qy / nq, qz / nq, qw / nq)
+        self._R_f = unit_quat_rows(qx / nq, qy / nq, qz / nq, qw / nq)
         self._R = np.array(self._R_f)
         self._pose_ns = int(stamp_ns)
         if self.source == "pose":

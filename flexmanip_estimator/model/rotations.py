@@ -134,22 +134,27 @@ Quat = tuple[float, float, float, float]
 Vec = Sequence[float] | np.ndarray
 
 
+def unit_quat_rows(x: float, y: float, z: float, w: float) -> tuple[tuple[float, float, float], ...]:
+    """Unit quaternion (x, y, z, w) -> the rows of R (body -> world) as Python floats (:func:`unit_quat_to_matrix`).
+
+    Closed form, neither normalised nor checked, for callers that go on with floats (the naive baseline).
+    """
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return (
+        (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)),
+        (2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)),
+        (2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)),
+    )
+
+
 def unit_quat_to_matrix(q: Vec) -> np.ndarray:
     """Unit quaternion (x, y, z, w) -> rotation matrix R (3, 3), body -> world (R = J_cᵀ, eq. 9).
 
     Closed form, neither normalised nor checked (:func:`quat_to_matrix` does both): the per-sample hot path.
     """
-    x, y, z, w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    return np.array(
-        (
-            (1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)),
-            (2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)),
-            (2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)),
-        )
-    )
+    return np.array(unit_quat_rows(float(q[0]), float(q[1]), float(q[2]), float(q[3])))
 
 
 def quat_mul(p: Vec, q: Vec) -> Quat:
