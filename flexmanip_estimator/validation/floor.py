@@ -187,9 +187,9 @@ def floor_draw(d: Any, *, seconds: float | None = None, check_reference: bool = 
                            "deflection_over_L": {"max": float(q.max() / L), "rms": float(np.sqrt(np.mean(q * q)) / L),
                                                  "p95": float(np.percentile(q, 95) / L)},
                            "lam_std": [float(x) for x in np.std(ref["lam"], axis=0)]}
-    for inertia in (False, True):
-        res = _floor_errors(rig, ref, inertia)
-        out["inertia" if inertia else "massless"] = res
+    errors = {inertia: model_lam(rig, ref, inertia=inertia) - ref["lam"] for inertia in (False, True)}
+    for inertia, e in errors.items():
+        out["inertia" if inertia else "massless"] = {"rms": rms(e), "max": [float(x) for x in np.abs(e).max(axis=0)]}
     # the scenario's yaw spring -k atan2(R10, R00) steps by 2 pi k where the body's yaw wraps through +-180 deg
     # (sim.simulate.run, the same hand here): the floor away from those steps, and per deflection ratio
     yaw = np.arctan2(ref["R"][:, 1, 0], ref["R"][:, 0, 0])
@@ -197,7 +197,7 @@ def floor_draw(d: Any, *, seconds: float | None = None, check_reference: bool = 
     away = np.ones(q.size, dtype=bool)
     for tw in t_wrap:
         away &= np.abs(ref["t"] - tw) > WRAP_WINDOW
-    e = model_lam(rig, ref, inertia=True) - ref["lam"]
+    e = errors[True]
     out["yaw_wraps_s"] = [float(x) for x in t_wrap]
     out["inertia_away_from_wraps"] = {"rms": rms(e[away]), "max": [float(x) for x in np.abs(e[away]).max(axis=0)],
                                       "fraction": float(away.mean())}
@@ -221,12 +221,6 @@ def floor_draw(d: Any, *, seconds: float | None = None, check_reference: bool = 
         out["inertia_on_finer_reference"] = rms(model_lam(rig, fine, inertia=True)[:n] - fine["lam"][:n])
     out["wall_s"] = time.perf_counter() - t0
     return out
-
-
-def _floor_errors(rig: RigParams, st: dict[str, np.ndarray], inertia: bool) -> dict[str, Any]:
-    """RMS and max error per axis of the model's λ at the true states (N)."""
-    e = model_lam(rig, st, inertia=inertia) - st["lam"]
-    return {"rms": rms(e), "max": [float(x) for x in np.abs(e).max(axis=0)]}
 
 
 def main(argv: list[str] | None = None) -> int:
