@@ -120,14 +120,19 @@ def coverage(e: np.ndarray, sigma: np.ndarray) -> float:
     return float(np.mean(np.abs(e) <= 2.0 * sigma)) if e.size else math.nan
 
 
+def quartile_bins(sigma: np.ndarray) -> np.ndarray:
+    """Each estimate's σ quartile, 0-3 (of ``sigma``'s own quartiles)."""
+    qs = np.quantile(sigma, [0.25, 0.5, 0.75]) if sigma.size else np.zeros(3)
+    return np.digitize(sigma, qs)
+
+
 def score_axis(e: np.ndarray, sigma: np.ndarray, masks: dict[str, np.ndarray]) -> dict[str, Any]:
     """One axis: coverage overall, per σ quartile, per window (with counts), median σ, RMSE and the verdicts."""
     out: dict[str, Any] = {"n": int(e.size), "coverage": coverage(e, sigma)}
     rmse = float(np.sqrt(np.mean(e * e))) if e.size else math.nan
     med = float(np.median(sigma)) if e.size else math.nan
     out.update(rmse=rmse, median_sigma=med, sharpness=med / rmse if rmse > 0 else math.nan)
-    qs = np.quantile(sigma, [0.25, 0.5, 0.75]) if e.size else np.zeros(3)
-    b = np.digitize(sigma, qs)
+    b = quartile_bins(sigma)
     out["quartiles"] = [coverage(e[b == k], sigma[b == k]) for k in range(4)]
     out["quartile_n"] = [int((b == k).sum()) for k in range(4)]
     out["windows"] = {w: coverage(e[m], sigma[m]) for w, m in masks.items()}
@@ -151,10 +156,13 @@ def score_axis(e: np.ndarray, sigma: np.ndarray, masks: dict[str, np.ndarray]) -
     return out
 
 
-def score(est_ns: np.ndarray, lam: np.ndarray, lam_cov: np.ndarray, truth_ns: np.ndarray, truth: np.ndarray, *,
-          pose_ns: Sequence[int], markers: Sequence[tuple[int, bool]], scored_from_ns: int | None = None
-          ) -> dict[str, Any]:
-    """Score one track against the truth (estimates before ``scored_from_ns``, the tare window, left out)."""
+def matched(est_ns: np.ndarray, lam: np.ndarray, lam_cov: np.ndarray, truth_ns: np.ndarray, truth: np.ndarray, *,
+            pose_ns: Sequence[int], markers: Sequence[tuple[int, bool]], scored_from_ns: int | None = None
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """The estimates matched to the truth, from ``scored_from_ns`` (the tare window left out).
+
+    (indices into the track, error (m, 3) N, σ (m, 3) N per axis, the windows' masks of the matched ones).
+    """
     from flexmanip_estimator.replay.metrics import match_stamps
 
     est_ns = np.asarray(est_ns, dtype=np.int64)
@@ -166,7 +174,15 @@ def score(est_ns: np.ndarray, lam: np.ndarray, lam_cov: np.ndarray, truth_ns: np
     e = np.asarray(lam, dtype=float)[i_e] - np.asarray(truth, dtype=float)[i_r]
     cov = np.asarray(lam_cov, dtype=float).reshape(-1, 3, 3)[i_e]
     sigma = np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
-    masks = {w: m[i_e] for w, m in masks_all.items()}
+    return i_e, e, sigma, {w: m[i_e] for w, m in masks_all.items()}
+
+
+def score(est_ns: np.ndarray, lam: np.ndarray, lam_cov: np.ndarray, truth_ns: np.ndarray, truth: np.ndarray, *,
+          pose_ns: Sequence[int], markers: Sequence[tuple[int, bool]], scored_from_ns: int | None = None
+          ) -> dict[str, Any]:
+    """Score one track against the truth (estimates before ``scored_from_ns``, the tare window, left out)."""
+    i_e, e, sigma, masks = matched(est_ns, lam, lam_cov, truth_ns, truth, pose_ns=pose_ns, markers=markers,
+                                   scored_from_ns=scored_from_ns)
     axes = {AXES[k]: score_axis(e[:, k], sigma[:, k], masks) for k in range(3)}
     return {"axes": axes, "ok": all(a["ok"] for a in axes.values()), "matched": int(i_e.size),
             "nan_sigma": int((~np.isfinite(sigma)).sum())}

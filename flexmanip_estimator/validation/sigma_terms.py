@@ -96,7 +96,6 @@ def record(r: cal.Recording, until_s: float | None = None) -> dict[str, Any]:
     """
     from flexmanip_estimator.params import load_params_file
     from flexmanip_estimator.replay.core import make_estimator, run_replay
-    from flexmanip_estimator.replay.metrics import match_stamps
     from flexmanip_estimator.rig import RigParams
 
     params = load_params_file(r.params)
@@ -117,19 +116,13 @@ def record(r: cal.Recording, until_s: float | None = None) -> dict[str, Any]:
     tr, truth = data.tracks["model"], data.truth
     if truth is None:
         raise ValueError(f"{r.name}: no truth in the bag")
-    est_ns = np.asarray(tr.stamps, dtype=np.int64)
-    assert len(rows) == est_ns.size, "σ terms: one row per estimate"
-    masks = cal.windows(est_ns, taps.pose_ns, taps.markers)
-    i_e, i_r = match_stamps(est_ns, np.asarray(truth.stamps, dtype=np.int64), cal.MATCH_TOL_NS)
-    if data.scored_from_ns is not None:
-        keep = est_ns[i_e] >= data.scored_from_ns
-        i_e, i_r = i_e[keep], i_r[keep]
-    cov = np.asarray(tr.lam_cov, dtype=float).reshape(-1, 3, 3)[i_e]
-    e = np.asarray(tr.lam, dtype=np.float64)[i_e] - np.asarray(truth.values, dtype=np.float64)[i_r]
-    return {"name": r.name, "e": e,
-            "sigma": np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None)),
+    assert len(rows) == len(tr.stamps), "σ terms: one row per estimate"
+    i_e, e, sigma, masks = cal.matched(tr.stamps, tr.lam, tr.lam_cov, truth.stamps, truth.values,
+                                       pose_ns=taps.pose_ns, markers=taps.markers,
+                                       scored_from_ns=data.scored_from_ns)
+    return {"name": r.name, "e": e, "sigma": sigma,
             "scm": np.array([rows[i][0] for i in i_e]), "terms": np.array([rows[i][1] for i in i_e]),
-            "masks": {w: m[i_e] for w, m in masks.items()}}
+            "masks": masks}
 
 
 def fit(e: NDArray[np.float64], state: NDArray[np.float64], wrench: NDArray[np.float64]) -> tuple[float, float, float]:
@@ -148,8 +141,7 @@ def table(rec: dict[str, Any]) -> str:
         a, b, c = fit(e[:, k], state, T[:, 2, k])
         lines.append(f"{rec['name']} {ax}: e² ≈ {a:.2f} state + {b:.2f} wrench {'+' if c >= 0 else '-'} "
                      f"({math.sqrt(abs(c)) * 1e3:.1f} mN)²")
-        qs = np.quantile(sig[:, k], [0.25, 0.5, 0.75])
-        b4 = np.digitize(sig[:, k], qs)
+        b4 = cal.quartile_bins(sig[:, k])
         groups = [(f"q{i + 1}", b4 == i) for i in range(4)] + list(rec["masks"].items())
         for g, m in groups:
             if m.sum() < cal.MIN_N:
