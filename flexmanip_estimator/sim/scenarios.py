@@ -2,7 +2,8 @@
 
 The hand's wrench (world axes, at the handle F/T origin) is a smooth feed-forward (multi-sine
 0.2-3 Hz plus, in ``vigorous``, smooth pushes and twists) plus a light hand impedance (damping of
-the body's velocity, a weak yaw spring: the universal joint leaves yaw free). The whole wrench is
+the body's velocity, a weak spring on the body's continuous yaw: the universal joint leaves yaw free). The whole
+wrench is
 multiplied by an envelope that is exactly zero for the first ``hands_off`` seconds of the
 recording and ramps in with a C² smoothstep, so every signal is smooth and a tare window exists.
 """
@@ -10,6 +11,7 @@ recording and ramps in with a C² smoothstep, so every signal is smooth and a ta
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -116,15 +118,42 @@ class HandScenario:
         """Vectorised :meth:`envelope`."""
         return _smoothstep((np.asarray(t, dtype=float) - self.hands_off) / self.ramp)
 
-    def wrench(self, t: float, R: np.ndarray, v_world: np.ndarray, omega_world: np.ndarray) -> np.ndarray:
-        """(6,) hand wrench at the handle, world axes: force, torque."""
-        env = self.envelope(t)
-        if env == 0.0:
-            return np.zeros(6)
+    def hand(self, env: float, ff: np.ndarray, state: tuple[np.ndarray, np.ndarray, np.ndarray],
+             yaw: float) -> tuple[np.ndarray, np.ndarray]:
+        """The hand's world force and torque at the handle, for one simulation step.
+
+        ``env`` × (the feed-forward ``ff`` (6,) − damping of the body's velocity − the yaw spring on the body's
+        continuous yaw ``yaw``, from :class:`ContinuousYaw`); ``state`` = (v world, R body→world, ω body).
+        """
+        v_world, R, omega_body = state
+        if env <= 0.0:
+            return np.zeros(3), np.zeros(3)
         sp = self.spec
-        w = self.feedforward(t)
-        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
-        w[:3] -= sp.lin_damping * v_world
-        w[3:] -= sp.rot_damping * omega_world
-        w[5] -= sp.yaw_stiffness * yaw
-        return env * w
+        F = env * (ff[:3] - sp.lin_damping * v_world)
+        T = env * (ff[3:] - sp.rot_damping * (R @ omega_body))
+        T[2] -= env * sp.yaw_stiffness * yaw
+        return F, T
+
+
+class ContinuousYaw:
+    """The body's yaw about world z, unwrapped along the simulation (rad; call once per step).
+
+    The hand's yaw spring acts on this, not on atan2(R10, R00): that one jumps by 2π where the body yaws
+    through ±180°, and the spring's torque with it by 2π k (0.31 N m at k = 0.05), an impulse that no hand
+    gives and that rang the chain in its higher modes. Identical to atan2 while the yaw stays inside ±180°.
+    """
+
+    def __init__(self) -> None:
+        self._last: float | None = None
+        self._yaw = 0.0
+
+    def __call__(self, R: np.ndarray) -> float:
+        """The continuous yaw of the body→world rotation ``R`` (3, 3), this step."""
+        y = math.atan2(R[1, 0], R[0, 0])
+        if self._last is None:
+            self._yaw = y
+        else:
+            d = y - self._last
+            self._yaw += d - 2.0 * math.pi * round(d / (2.0 * math.pi))
+        self._last = y
+        return self._yaw

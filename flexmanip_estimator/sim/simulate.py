@@ -10,7 +10,7 @@ import numpy as np
 from flexmanip_estimator.rig import RigParams
 from flexmanip_estimator.sim.config import SimSettings
 from flexmanip_estimator.sim.rigmodel import RigSim, quat_xyzw_to_matrix
-from flexmanip_estimator.sim.scenarios import HandScenario
+from flexmanip_estimator.sim.scenarios import ContinuousYaw, HandScenario
 
 
 @dataclass
@@ -74,7 +74,7 @@ def run(rig: RigParams, s: SimSettings) -> Truth:
     times = np.arange(n_steps) * dt
     env = scen.envelope_many(times)
     ff = scen.feedforward_many(times)
-    sp = scen.spec
+    yaw = ContinuousYaw()
     R = np.empty(9)
     xfrc = d.xfrc_applied[sim.body_id]
     i_ft = i_mc = 0
@@ -85,13 +85,7 @@ def run(rig: RigParams, s: SimSettings) -> Truth:
         Rm = R.reshape(3, 3).copy()
         v = qvel[0:3].copy()
         om_b = qvel[3:6].copy()
-        e = env[k]
-        if e > 0.0:
-            F = e * (ff[k, :3] - sp.lin_damping * v)
-            T = e * (ff[k, 3:] - sp.rot_damping * (Rm @ om_b))
-            T[2] -= e * sp.yaw_stiffness * np.arctan2(Rm[1, 0], Rm[0, 0])
-        else:
-            F = T = np.zeros(3)
+        F, T = scen.hand(env[k], ff[k], (v, Rm, om_b), yaw(Rm))
         com = p + Rm @ com_b
         p_h = p + Rm @ p_ft
         xfrc[:3] = F

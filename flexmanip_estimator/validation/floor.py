@@ -33,7 +33,7 @@ from flexmanip_estimator.rig import RigParams
 from flexmanip_estimator.sim.config import SimSettings
 from flexmanip_estimator.sim.convergence import graded_growth
 from flexmanip_estimator.sim.rigmodel import RigSim, auto_timestep
-from flexmanip_estimator.sim.scenarios import HandScenario
+from flexmanip_estimator.sim.scenarios import ContinuousYaw, HandScenario
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER_RIG = REPO / "config" / "paper_rig.yaml"
@@ -62,7 +62,8 @@ def true_states(rig: RigParams, s: SimSettings) -> dict[str, np.ndarray]:
     scen = HandScenario(s.scenario, s.duration, hands_off=s.hands_off, ramp=s.ramp, seed=s.seed,
                         force_scale=s.force_scale, torque_scale=s.torque_scale)
     times = np.arange(n_steps) * dt
-    env, ff, sp = scen.envelope_many(times), scen.feedforward_many(times), scen.spec
+    env, ff = scen.envelope_many(times), scen.feedforward_many(times)
+    yaw = ContinuousYaw()
     com_b = np.asarray(rig.body_first_moment, dtype=float) / rig.body_mass
     p_ft = np.asarray(rig.input_ft_position, dtype=float)
     root = rig.link_root
@@ -78,13 +79,7 @@ def true_states(rig: RigParams, s: SimSettings) -> dict[str, np.ndarray]:
         R = R9.reshape(3, 3).copy()
         v = d.qvel[0:3].copy()
         om = d.qvel[3:6].copy()
-        e = env[k]
-        if e > 0.0:  # the hand of simulate.run
-            F = e * (ff[k, :3] - sp.lin_damping * v)
-            T = e * (ff[k, 3:] - sp.rot_damping * (R @ om))
-            T[2] -= e * sp.yaw_stiffness * np.arctan2(R[1, 0], R[0, 0])
-        else:
-            F = T = np.zeros(3)
+        F, T = scen.hand(env[k], ff[k], (v, R, om), yaw(R))  # the hand of simulate.run
         p_h = p + R @ p_ft
         xfrc[:3] = F
         xfrc[3:] = T + np.cross(p_h - (p + R @ com_b), F)
