@@ -181,15 +181,16 @@ def score(est_ns: np.ndarray, lam: np.ndarray, lam_cov: np.ndarray, truth_ns: np
           pose_ns: Sequence[int], markers: Sequence[tuple[int, bool]], scored_from_ns: int | None = None
           ) -> dict[str, Any]:
     """Score one track against the truth (estimates before ``scored_from_ns``, the tare window, left out)."""
-    i_e, e, sigma, masks = matched(est_ns, lam, lam_cov, truth_ns, truth, pose_ns=pose_ns, markers=markers,
-                                   scored_from_ns=scored_from_ns)
-    axes = {AXES[k]: score_axis(e[:, k], sigma[:, k], masks) for k in range(3)}
-    return {"axes": axes, "ok": all(a["ok"] for a in axes.values()), "matched": int(i_e.size),
-            "nan_sigma": int((~np.isfinite(sigma)).sum())}
+    _, e, sigma, masks = matched(est_ns, lam, lam_cov, truth_ns, truth, pose_ns=pose_ns, markers=markers,
+                                 scored_from_ns=scored_from_ns)
+    return score_matched(e, sigma, masks)
 
 
-def score_recording(r: Recording) -> dict[str, Any]:
-    """Replay one recording through the shipped Estimator and score its uncertainty."""
+def replay_matched(r: Recording) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]] | None:
+    """Replay one recording through the shipped Estimator; its estimates matched to the truth.
+
+    (error (m, 3) N, σ (m, 3) N, the windows' masks), as :func:`matched`; None when the bag has no truth.
+    """
     from flexmanip_estimator.params import load_params_file
     from flexmanip_estimator.replay.core import make_estimator, run_replay
     from flexmanip_estimator.rig import RigParams
@@ -198,12 +199,26 @@ def score_recording(r: Recording) -> dict[str, Any]:
     taps = _Taps(make_estimator(RigParams.from_params(params), params))
     data = run_replay(r.bag, params, tare_window_s=r.tare_window_s, estimators={"model": taps})
     if data.truth is None or len(data.truth.stamps) == 0:
-        return {"name": r.name, "set": r.set, "ok": False, "error": "no truth in the bag"}
+        return None
     tr = data.tracks["model"]
-    out = score(tr.stamps, tr.lam, tr.lam_cov, data.truth.stamps, data.truth.values, pose_ns=taps.pose_ns,
-                markers=taps.markers,
-                scored_from_ns=data.scored_from_ns)
-    return {"name": r.name, "set": r.set, **out}
+    _, e, sigma, masks = matched(tr.stamps, tr.lam, tr.lam_cov, data.truth.stamps, data.truth.values,
+                                 pose_ns=taps.pose_ns, markers=taps.markers, scored_from_ns=data.scored_from_ns)
+    return e, sigma, masks
+
+
+def score_matched(e: np.ndarray, sigma: np.ndarray, masks: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Score matched errors and σ (:func:`matched`'s output) per axis."""
+    axes = {AXES[k]: score_axis(e[:, k], sigma[:, k], masks) for k in range(3)}
+    return {"axes": axes, "ok": all(a["ok"] for a in axes.values()), "matched": int(e.shape[0]),
+            "nan_sigma": int((~np.isfinite(sigma)).sum())}
+
+
+def score_recording(r: Recording) -> dict[str, Any]:
+    """Replay one recording through the shipped Estimator and score its uncertainty."""
+    got = replay_matched(r)
+    if got is None:
+        return {"name": r.name, "set": r.set, "ok": False, "error": "no truth in the bag"}
+    return {"name": r.name, "set": r.set, **score_matched(*got)}
 
 
 def recordings(sets: Sequence[str], cache: str | Path, only: Sequence[str] | None = None) -> list[Recording]:
