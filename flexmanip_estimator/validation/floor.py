@@ -185,8 +185,8 @@ def floor_draw(d: Any, *, seconds: float | None = None, check_reference: bool = 
     errors = {inertia: model_lam(rig, ref, inertia=inertia) - ref["lam"] for inertia in (False, True)}
     for inertia, e in errors.items():
         out["inertia" if inertia else "massless"] = {"rms": rms(e), "max": [float(x) for x in np.abs(e).max(axis=0)]}
-    # the scenario's yaw spring -k atan2(R10, R00) steps by 2 pi k where the body's yaw wraps through +-180 deg
-    # (sim.simulate.run, the same hand here): the floor away from those steps, and per deflection ratio
+    # where the body's yaw wraps through +-180 deg the simulator's hand spring stepped by 2 pi k until it acted on the
+    # continuous yaw (sim.scenarios.ContinuousYaw); kept as a check: the floor away from the wraps, per deflection
     yaw = np.arctan2(ref["R"][:, 1, 0], ref["R"][:, 0, 0])
     t_wrap = ref["t"][1:][np.abs(np.diff(yaw)) > np.pi]
     away = np.ones(q.size, dtype=bool)
