@@ -101,17 +101,21 @@ def ceiling_recording(r: cal.Recording, n: int = 200) -> dict[str, Any]:
 
 
 def summary(records: Sequence[dict[str, Any]]) -> dict[str, dict[str, float]]:
-    """Per set: judged checks, real passes, a perfect σ's expected passes; axes and recordings passing all."""
+    """Per set: judged checks, real passes and a perfect σ's expected ones; the same for axes and recordings.
+
+    And a perfect σ's probability that every recording of the set passes (the recordings independent).
+    """
     out: dict[str, dict[str, float]] = {}
     for rec in records:
         if "axes" not in rec:
             continue
         s = out.setdefault(rec["set"], {"recordings": 0, "checks": 0, "real_checks": 0, "perfect_checks": 0.0,
                                         "axes": 0, "real_axes": 0, "perfect_axes": 0.0, "real_recordings": 0,
-                                        "perfect_recordings": 0.0})
+                                        "perfect_recordings": 0.0, "perfect_every_recording": 1.0})
         s["recordings"] += 1
         s["real_recordings"] += int(rec["real_all"])
         s["perfect_recordings"] += rec["perfect_all"]
+        s["perfect_every_recording"] *= rec["perfect_all"]  # the recordings are independent draws
         for a in rec["axes"].values():
             s["checks"] += a["checks"]
             s["real_checks"] += sum(a["real_pass"].values())
@@ -139,7 +143,8 @@ def table(records: Sequence[dict[str, Any]]) -> str:
     for name, s in summary(records).items():
         lines.append(f"{name}: checks passed {s['real_checks']}/{s['checks']} (perfect σ {s['perfect_checks']:.1f}); "
                      f"axes passing all {s['real_axes']}/{s['axes']} (perfect σ {s['perfect_axes']:.1f}); "
-                     f"recordings {s['real_recordings']}/{s['recordings']} (perfect σ {s['perfect_recordings']:.1f})")
+                     f"recordings {s['real_recordings']}/{s['recordings']} (perfect σ {s['perfect_recordings']:.1f}; "
+                     f"P(every one) {s['perfect_every_recording']:.3f})")
     return "\n".join(lines)
 
 

@@ -53,3 +53,4 @@ def test_summary_counts_checks_axes_and_recordings():
     s = cc.summary(recs)["dev"]
     assert s["checks"] == 6 and s["real_checks"] == 3 and s["perfect_checks"] == 4.5
     assert s["axes"] == 3 and s["perfect_axes"] == 1.5 and s["perfect_recordings"] == 0.125
+    assert s["perfect_every_recording"] == 0.125 and s["recordings"] == 1
