@@ -269,30 +269,51 @@ def table(records: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the exit code."""
+def add_recording_args(p: argparse.ArgumentParser) -> None:
+    """The recording selection of the calibration tools' CLIs: sets, --cache, --only."""
     from flexmanip_estimator.validation import family
 
-    p = argparse.ArgumentParser(prog="python -m flexmanip_estimator.validation.calibration",
-                                description="Score λ's published uncertainty (coverage of ±2σ, sharpness).")
     p.add_argument("sets", nargs="+", choices=("bundled", "dev", "heldout"))
     p.add_argument("--cache", default=str(family.DEFAULT_CACHE))
     p.add_argument("--only", nargs="*", default=None, metavar="NAME")
-    p.add_argument("--jobs", type=int, default=1)
-    p.add_argument("--json", default=None, help="write the records as JSON")
+
+
+def parse_recordings(p: argparse.ArgumentParser, argv: Sequence[str] | None
+                     ) -> tuple[argparse.Namespace, list[Recording]] | int:
+    """Parse ``argv`` (with :func:`add_recording_args`'s arguments) and select the recordings.
+
+    An exit code (2) instead on a usage error or a recording missing from the cache.
+    """
     try:
         a = p.parse_args(argv)
-        recs = recordings(a.sets, a.cache, a.only)
+        return a, recordings(a.sets, a.cache, a.only)
     except SystemExit as e:
         return int(e.code or 0) and 2
     except FileNotFoundError as e:
-        print(f"calibration: {e}", file=sys.stderr)
+        print(f"{p.prog}: {e}", file=sys.stderr)
         return 2
-    if a.jobs > 1:
-        with ProcessPoolExecutor(a.jobs) as ex:
-            out = list(ex.map(score_recording, recs))
-    else:
-        out = [score_recording(r) for r in recs]
+
+
+def map_recordings(fn: Any, recs: Sequence[Recording], jobs: int) -> list[Any]:
+    """``fn`` over the recordings, in ``jobs`` processes when more than one."""
+    if jobs > 1:
+        with ProcessPoolExecutor(jobs) as ex:
+            return list(ex.map(fn, recs))
+    return [fn(r) for r in recs]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    p = argparse.ArgumentParser(prog="python -m flexmanip_estimator.validation.calibration",
+                                description="Score λ's published uncertainty (coverage of ±2σ, sharpness).")
+    add_recording_args(p)
+    p.add_argument("--jobs", type=int, default=1)
+    p.add_argument("--json", default=None, help="write the records as JSON")
+    got = parse_recordings(p, argv)
+    if isinstance(got, int):
+        return got
+    a, recs = got
+    out = map_recordings(score_recording, recs, a.jobs)
     print(table(out))
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)

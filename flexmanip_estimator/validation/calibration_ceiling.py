@@ -23,7 +23,6 @@ import json
 import math
 import sys
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -150,30 +149,17 @@ def table(records: Sequence[dict[str, Any]]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code (0, or 2 on a usage error)."""
-    from flexmanip_estimator.validation import family
-
     p = argparse.ArgumentParser(prog="python -m flexmanip_estimator.validation.calibration_ceiling",
                                 description="The pass probability of a perfectly calibrated σ on each recording.")
-    p.add_argument("sets", nargs="+", choices=("bundled", "dev", "heldout"))
-    p.add_argument("--cache", default=str(family.DEFAULT_CACHE))
-    p.add_argument("--only", nargs="*", default=None, metavar="NAME")
+    cal.add_recording_args(p)
     p.add_argument("--jobs", type=int, default=1)
     p.add_argument("--surrogates", type=int, default=200)
     p.add_argument("--json", default=None, help="write the records as JSON")
-    try:
-        a = p.parse_args(argv)
-        recs = cal.recordings(a.sets, a.cache, a.only)
-    except SystemExit as e:
-        return int(e.code or 0) and 2
-    except FileNotFoundError as e:
-        print(f"calibration_ceiling: {e}", file=sys.stderr)
-        return 2
-    run = partial(ceiling_recording, n=a.surrogates)
-    if a.jobs > 1:
-        with ProcessPoolExecutor(a.jobs) as ex:
-            out = list(ex.map(run, recs))
-    else:
-        out = [run(r) for r in recs]
+    got = cal.parse_recordings(p, argv)
+    if isinstance(got, int):
+        return got
+    a, recs = got
+    out = cal.map_recordings(partial(ceiling_recording, n=a.surrogates), recs, a.jobs)
     print(table(out))
     if a.json:
         Path(a.json).parent.mkdir(parents=True, exist_ok=True)

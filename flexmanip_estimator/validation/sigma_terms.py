@@ -155,15 +155,13 @@ def table(rec: dict[str, Any]) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the exit code."""
-    from flexmanip_estimator.validation import family
-
     p = argparse.ArgumentParser(prog="python -m flexmanip_estimator.validation.sigma_terms",
                                 description="Split λ's σ into its terms per σ quartile and window.")
-    p.add_argument("sets", nargs="+", choices=("bundled", "dev", "heldout"))
-    p.add_argument("--cache", default=str(family.DEFAULT_CACHE))
-    p.add_argument("--only", nargs="*", default=None, metavar="NAME")
-    a = p.parse_args(argv)
-    for r in cal.recordings(a.sets, a.cache, a.only):
+    cal.add_recording_args(p)
+    got = cal.parse_recordings(p, argv)
+    if isinstance(got, int):
+        return got
+    for r in got[1]:
         print(table(record(r)), flush=True)
     return 0
 
