@@ -19,6 +19,10 @@ from flexmanip_estimator.validation import score
 
 MS = 1_000_000
 G = 9.81
+# After a start the filter publishes from ~10 mocap periods on (the warm-up twist trusted only as far as the poses'
+# noise allows, their noise tracker starting from its conservative prior: fusion.twist_sigmas); coverage ≥ 0.99 is
+# counted after 12 (48 ms at 250 Hz), and the first estimate must come within them.
+WARM_UP_NS = round(12e9 / 250)
 
 
 @functools.cache
@@ -45,6 +49,12 @@ def _bound(measured, target_mN: float) -> np.ndarray:
     return np.minimum(target_mN, 2.0 * np.abs(np.asarray(measured))) * 1e-3
 
 
+def _covered(rec, out: dict) -> bool:
+    """The first estimate within the warm-up and ≥ 99 % of the F/T samples after it estimated."""
+    after = [k for k in rec.truth if k > T0 + WARM_UP_NS]
+    return min(out) <= T0 + WARM_UP_NS and sum(k in out for k in after) >= 0.99 * len(after)
+
+
 def _errors(rec, out: dict):
     """(stamps, λ error (n, 3) N, (a, b) error (n, 2) m) of the estimates ``out`` ({stamp: Estimate})."""
     ks = sorted(out)
@@ -58,7 +68,7 @@ def test_converges_to_the_models_own_motion(noise, markers):
     """Model-generated motion, white noise at the paper rig's levels (×3): from the first estimate on, per-axis
     RMSE, max |e| and mean e within issue 12's targets (RMSE 20 / 50 mN, max 0.5 / 1 N, mean 8 / 20 mN at
     1× / 3×) or 2× the values measured on 2026-12-18 (MEASURED), whichever is tighter; (a, b) within 2× its
-    measured RMSE; coverage ≥ 0.99."""
+    measured RMSE; coverage ≥ 0.99 after the warm-up."""
     rec = _recording(noise, markers)
     p = rig_params()
     est = Estimator(RigParams.from_params(p), p)
@@ -70,7 +80,7 @@ def test_converges_to_the_models_own_motion(noise, markers):
           f"(a, b) rmse {ab_rmse * 1e3} mm, {len(out)}/{len(rec.truth)} estimates")
     m = MEASURED[(noise, markers)]
     t = score.targets(noise)
-    assert len(out) >= 0.99 * len(rec.truth)
+    assert _covered(rec, out)
     assert np.all(rmse <= _bound(m["rmse"], t["rmse"] * 1e3)), rmse
     assert np.all(emax <= _bound(m["max"], t["max"] * 1e3)), emax
     assert np.all(np.abs(mean) <= _bound(m["mean"], t["mean"] * 1e3)), mean
@@ -191,7 +201,7 @@ def test_markers_occluded_for_long_bursts_in_motion():
     held = _hold_last_rmse(rec, ks, hidden)
     print(f"occluded: rmse {rmse * 1e3} mN, max {emax * 1e3} mN in {hidden.sum()} hidden samples; "
           f"holding the last estimate: {held * 1e3} mN")
-    assert len(out) >= 0.99 * len(rec.truth) and hidden.sum() > 1000
+    assert _covered(rec, out) and hidden.sum() > 1000
     assert np.all(rmse <= _bound((9.1, 8.8, 10.9), 20.0)), rmse
     assert np.all(emax <= _bound((35.4, 24.8, 32.5), 500.0)), emax
     assert np.all(held > 10 * rmse)                      # the windows are long enough to tell holding apart

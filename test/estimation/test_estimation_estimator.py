@@ -37,9 +37,10 @@ def test_end_to_end_hanging_at_rest_then_stale_then_resume(state):
     est = ESTIMATORS[state](rig, {})
     res = feed_rest(est, rig, 0, 500)
     # fit: the first F/T sample precedes any twist/marker, after that every one is an estimate;
-    # filter: a warm-up of a few mocap periods (velocity covariance above its threshold), then every one
+    # filter: a warm-up of up to 10 mocap periods (velocity covariance above its threshold; the twist trusted only
+    # as far as the poses' noise allows, their noise tracker starting from its prior: ~35 ms), then every one
     ests = [r for r in res if isinstance(r, Estimate)]
-    assert len(ests) >= len(res) - (2 if state == "fit" else 20)
+    assert len(ests) >= len(res) - (2 if state == "fit" else round(10 / 240 * 1000))
     assert all(isinstance(r, Estimate) for r in res[len(res) - len(ests):])
     expected = np.array([0.0, 0.0, -(rig.body_mass + rig.link_mass) * G])
     for e in ests:

@@ -222,13 +222,14 @@ def test_stamps_out_of_order_duplicate_future(kind):
     led = warm(e)
     newest = e.gate.newest
     last = e.gate.last[kind]
+    n0 = e.counters[kind + "_rejected"]  # the warm-up's warming_up F/T samples count as wrench_rejected
     evs = {k: p for _, k, p in rig_stream(newest - 20 * MS, newest + 1)}
     payload = evs[kind]
     assert led.feed(last, kind, payload).reason == "duplicate"
     assert led.feed(last - 3 * MS, kind, payload).reason == "out_of_order"
     assert led.feed(newest + round(0.51 * NS), kind, payload).reason == "future_stamp"
     assert led.feed(newest + 10**6 * NS, kind, payload).reason == "future_stamp"
-    assert e.counters[kind + "_rejected"] == 4
+    assert e.counters[kind + "_rejected"] == n0 + 4
     # within the future tolerance: accepted (stamp jitter is not an error)
     r = led.feed(newest + round(0.002 * NS), kind, payload)
     assert not (isinstance(r, Rejection) and r.reason in ("future_stamp", "out_of_order", "duplicate"))
@@ -248,7 +249,9 @@ def test_time_jump_backwards_resets_and_says_so():
     assert len(led.estimates) > n0
     rec = (t_first - t_loop) / NS
     print(f"recovery after a bag loop: {rec * 1e3:.2f} ms")
-    assert rec <= 1 / 240 + 1e-3 + 1e-9
+    # a full reset: the warm-up twist is trusted only as far as the poses' noise allows, and the noise trackers
+    # restart from their conservative prior (fusion.twist_sigmas): ~7 mocap periods, then the filter's mocap lag
+    assert rec <= 8 / 240 + 1e-3 + mocap_lag(e)
     assert e.counters["time_reset"] == 1
 
 
@@ -257,6 +260,7 @@ def test_lagging_stream_is_not_a_time_jump(lagging):
     """One stream delivered 1.5 s late (a busy executor, a bag with a slow topic): no reset, no lock-out."""
     e = fresh()
     led = warm(e, seconds=0.5)
+    warm_up = dict(led.by_reason)  # the warm-up's warming_up samples
     t0 = e.gate.newest + 1
     ev = rig_stream(t0, t0 + 3 * NS)
     lag = round(1.5 * NS)
@@ -269,7 +273,8 @@ def test_lagging_stream_is_not_a_time_jump(lagging):
     if lagging == "wrench":
         assert len(led.estimates) > 0.9 * n_wrench, led.by_reason  # the buffers (512 samples) span the lag
     else:  # the F/T samples cannot wait for late mocap: refused as stale, counted; nothing else
-        assert set(led.by_reason) <= {"stale_pose", "stale_twist", "stale_markers", "no_markers"}, led.by_reason
+        after = {r for r, n in led.by_reason.items() if n > warm_up.get(r, 0)}
+        assert after <= {"stale_pose", "stale_twist", "stale_markers", "no_markers"}, led.by_reason
 
 
 @pytest.mark.parametrize("gap_s", [0.3, 2.0, 600.0])
@@ -283,9 +288,11 @@ def test_all_publishers_silent_then_back(gap_s):
     print(f"recovery after all inputs were silent for {gap_s:g} s: {rec * 1e3:.2f} ms "
           f"(future_stamp {e.counters['future_stamp']}, time_reset {e.counters['time_reset']})")
     # within future_tolerance: one mocap period; beyond it 20 future stamps in a row confirm the jump first
-    # (~12 ms of messages here), then the next full mocap triple: ~4 mocap periods (open: see the report);
+    # (~12 ms of messages here, 3 mocap periods), then the warm-up after the full reset, ~7 mocap periods (the
+    # warm-up twist trusted only as far as the poses' noise allows, the noise trackers back at their
+    # conservative prior: fusion.twist_sigmas): ~11 mocap periods (open: see the report);
     # the filter uses mocap stamped at or before t - lag only, which adds that lag
-    assert rec <= (1 / 240 + 1e-3 if gap_s < 0.5 else 4 / 240 + 1e-3) + mocap_lag(e)
+    assert rec <= (1 / 240 + 1e-3 if gap_s < 0.5 else 11 / 240 + 1e-3) + mocap_lag(e)
 
 
 def test_outlier_ahead_of_its_stream_does_not_block_it():
@@ -322,7 +329,7 @@ def test_one_stream_gap_resumes():
 
 
 def test_single_backward_glitch_recovers():
-    """One message stamped seconds in the past (a corrupt stamp, not a loop): reset, back within 4 mocap periods."""
+    """One message stamped seconds in the past (a corrupt stamp, not a loop): reset, back within 11 mocap periods."""
     e = fresh()
     led = warm(e, seconds=0.5)
     t = e.gate.newest
@@ -332,7 +339,8 @@ def test_single_backward_glitch_recovers():
     rec = (t_first - t) / NS
     print(f"recovery after a single message 5 s in the past: {rec * 1e3:.2f} ms "
           f"(resets {e.health()['time_resets']}, future_stamp {e.counters['future_stamp']})")
-    assert rec <= 4 / 240 + 1e-3 + mocap_lag(e)
+    # as after a silence (test_all_publishers_silent_then_back): 3 periods confirm the jump, ~7 of warm-up
+    assert rec <= 11 / 240 + 1e-3 + mocap_lag(e)
 
 
 # ------------------------------------------------------------------------- edge configurations
@@ -346,23 +354,25 @@ def test_straight_link_at_rest_for_minutes():
     n_est = 0
     lam_err = 0.0
     minutes, hz = 2, 60
+    N_WARM, n_warm = 4, 0  # the warm-up at 60 Hz: 3 pose intervals (fusion.twist_sigmas), k = 0 has none yet
     for k in range(minutes * 60 * hz):
         t = T0 + round(k * NS / hz)
         assert e.on_pose(t, z, IDQ) is None
         assert e.on_twist(t, "body", z, z) is None
         assert e.on_markers(t, P) is None
         r = e.on_wrench(t + 2 * MS, FT, z, z)
-        if k == 0:
+        if k < N_WARM and isinstance(r, Rejection) and r.reason == "warming_up":
+            n_warm += 1  # the warm-up: the twist trusted only as far as the poses' (prior) noise allows
             continue
         assert isinstance(r, Estimate), r
         assert not r.alpha_defined and r.alpha == 0.0 and r.q == 0.0
         lam_err = max(lam_err, float(np.abs(r.lam - [0, 0, lam_z]).max()))
         n_est += 1
     h = e.health()
-    assert n_est == minutes * 60 * hz - 1
+    assert n_est == minutes * 60 * hz - n_warm
     assert lam_err < 1e-9, lam_err
     assert h["pose.rate_hz"] == pytest.approx(hz, rel=1e-3) and h["constraint_error"] < 1e-12
-    assert all(e.counters[r] == 0 for r in REASONS)
+    assert all(e.counters[r] == (n_warm if r == "warming_up" else 0) for r in REASONS)
 
 
 def _pose_about_contact(R: np.ndarray, ab=(0.0, 0.0)):
@@ -388,14 +398,16 @@ def test_singular_attitudes_no_nan(name, rotvec, ab):
     Ro, q, P = _pose_about_contact(R, ab)
     f, m = hold_wrench(R, np.asarray(ab, float))  # the hand holds the body there, at rest
     out = []
-    for k in range(60):
+    # 12 mocap periods of warm-up (the twist trusted only as far as the poses' prior noise allows:
+    # fusion.twist_sigmas), then 60 samples that must all be estimates
+    for k in range(12 + 60):
         t = T0 + round(k * NS / 240)
         assert e.on_pose(t, Ro, q) is None
         assert e.on_twist(t, "body", np.zeros(3), np.zeros(3)) is None
         assert e.on_markers(t, P) is None, name
         out.append(e.on_wrench(t + MS, FT, f, m))
     ests = [r for r in out if isinstance(r, Estimate)]
-    assert len(ests) >= 57, [getattr(r, "reason", None) for r in out][:5]
+    assert all(isinstance(r, Estimate) for r in out[12:]), [getattr(r, "reason", None) for r in out][12:17]
     for r in ests:
         assert np.isfinite(r.lam).all() and np.isfinite(r.cond) and r.cond < 1e6
     np.testing.assert_allclose(ests[-1].ab, ab, atol=1e-8)

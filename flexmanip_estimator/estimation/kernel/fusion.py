@@ -94,6 +94,7 @@ from flexmanip_estimator.estimation.kernel.layout import (
     F_OUT_POS,
     F_OUT_TAU,
     F_OUT_X,
+    F_POSE_DT,
     F_QSCALE,
     F_SG_WK,
     F_SM_OUT,
@@ -158,10 +159,12 @@ from flexmanip_estimator.estimation.kernel.layout import (
     M_SIZE,
     M_W,
     NT_FT,
+    NT_LEN,
     NT_MARKER0,
     NT_N,
     NT_POS,
     NT_QUAT,
+    NT_T,
     NT_VAR,
     NX,
     PC,
@@ -214,7 +217,7 @@ SIG_FLOOR = 1e-6  # noise-free (synthetic) input must not make the filter singul
 LAG_STEP_NS = 5_000_000
 REINIT_RUN = 5  # consecutive poses refused by the gate: re-initialise from the pose
 REINIT_GAP_NS = 500_000_000  # a pose this long after the last one starts the filter afresh
-TWIST_SIG_V = 0.05  # m/s, rad/s: conservative noise of a tracker's twist (it only speeds up the warm-up)
+TWIST_SIG_V = 0.05  # m/s, rad/s: the least noise a tracker's twist is given (it only speeds up the warm-up)
 TWIST_SIG_W = 0.1
 FIT_RESIDUAL_MAX = 5e-3  # m: contact_point.auto's marker fit
 RESOLVE_NS = 50_000_000  # a head re-integrated over this long re-solves the kept μ̇ on its own chain
@@ -267,6 +270,7 @@ def k_reset(M, S):
     F[F_TENSION] = CF[CF_HANG_T]
     I[I_POSE_UPDATES] = 0
     I[I_HAS_LASTPOSE] = 0
+    F[F_POSE_DT] = 0.0
     for i in range(n):
         RES[i] = 0.0
         USED[i] = 0
@@ -430,6 +434,26 @@ def sigmas(S):
     vm = tot / cnt if cnt > 0 else (NTF[NT_MARKER0, NT_VAR] if n > 0 else SIG_M0**2.0)
     sm = math.sqrt(max(vm, SIG_FLOOR**2.0))
     return sp, sr, sm
+
+
+@kernel(types.UniTuple(f8, 2)(STATE_T))
+def twist_sigmas(S):
+    """σ of a tracker's twist (m/s, rad/s) for the warm-up: what a difference of the tracker's own poses has.
+
+    The twist is differenced from the poses, so its noise is the poses' (measured, sigmas) over their interval:
+    √2 σ / Δt for a backward difference, the most a tracker's twist has (a central difference, a fit or a
+    low-pass has less), and at least TWIST_SIG_V / _W. Taking it lower let the first twist of a noisy 300 Hz
+    tracker, 2.9 rad/s off while its differencing started up, set ω and (ȧ, ḃ) in one update and pass the
+    warm-up gate with them: the first estimates 1.2 N off in z (held-out f23). Δt: the pose tracker's window,
+    or after a restart the last normal interval; NaN before any (the twist is then not used).
+    """
+    NTI = S[S_NTI]
+    n = NTI[NT_QUAT, NT_LEN]
+    dt = 1e-9 * (NTI[NT_QUAT, NT_T + n - 1] - NTI[NT_QUAT, NT_T]) / (n - 1) if n >= 2 else S[S_F][F_POSE_DT]
+    if not dt > 0.0:
+        return math.nan, math.nan
+    sp, sr, _ = sigmas(S)
+    return max(TWIST_SIG_V, math.sqrt(2.0) * sp / dt), max(TWIST_SIG_W, math.sqrt(2.0) * sr / dt)
 
 
 @kernel(f8(STATE_T))
@@ -1079,9 +1103,12 @@ def apply_sample(M, S, t, row):
                               R[2] * y[1] + R[5] * y[2] + R[8] * y[3])
                 wx, wy, wz = (R[0] * y[4] + R[3] * y[5] + R[6] * y[6], R[1] * y[4] + R[4] * y[5] + R[7] * y[6],
                               R[2] * y[4] + R[5] * y[5] + R[8] * y[6])
+            sig_v, sig_w = twist_sigmas(S)
+            if sig_v != sig_v:
+                return True
             if t > I[I_T_ANCHOR]:
                 move_anchor(S, t)
-            ok, _ = update_twist(M, S, F[F_TENSION], vx, vy, vz, wx, wy, wz, TWIST_SIG_V, TWIST_SIG_W)
+            ok, _ = update_twist(M, S, F[F_TENSION], vx, vy, vz, wx, wy, wz, sig_v, sig_w)
             if not ok:
                 return False
             set_anchor(S, I[I_T_ANCHOR], F, F_X)
@@ -1095,6 +1122,8 @@ def apply_sample(M, S, t, row):
         gap = t - (I[I_T_LASTPOSE] if I[I_HAS_LASTPOSE] else t)
         I[I_T_LASTPOSE] = t
         I[I_HAS_LASTPOSE] = 1
+        if 0 < gap <= CI[CI_MAX_AGE]:
+            F[F_POSE_DT] = 1e-9 * gap
         if gap > REINIT_GAP_NS:
             I[I_HAS_X] = 0
             return initialise_at(M, S, t, row)[0]

@@ -83,7 +83,8 @@ F_MK_EX = F_CM_V + 1
 F_PE_P = F_MK_EX + 1
 F_PE_R = F_PE_P + 1
 F_PE_RUN = F_PE_R + 1  # (2): the excesses summed over the current run of gated-out poses (seed eq. PE at a re-init)
-F_SG_WK = F_PE_RUN + 2
+F_POSE_DT = F_PE_RUN + 2  # s: the last normal pose interval (fusion.twist_sigmas after a restart); 0: none yet
+F_SG_WK = F_POSE_DT + 1
 F_SIZE = F_SG_WK + 96
 
 # ---- I: ints (flags are 0/1; stamps in ns)
