@@ -99,6 +99,16 @@ validate-faults:
 		--markdown out/validate_faults.md
 	$(PY) -m flexmanip_estimator.validation.faults --family all --json out/validate_faults_family.json
 
+# λ's σ against the truth (issue 21; docs/validation.md, "How honest σ is"): coverage of ±2σ overall, per σ quartile and
+# per window, and what a perfectly calibrated σ would score on the same recordings (exits 1 on a calibration miss).
+.PHONY: validate-sigma
+validate-sigma:
+	@scripts/setup.sh test
+	@$(WARM)
+	$(PY) -m flexmanip_estimator.validation.calibration_ceiling bundled dev heldout --jobs $(JOBS) \
+		--json out/calibration_ceiling.json | tail -4
+	$(PY) -m flexmanip_estimator.validation.calibration bundled dev heldout --jobs $(JOBS) --json out/calibration.json
+
 # The model floor (issue 21): the contact model fed the MuJoCo rig's true states (no filter, no noise) on 76 g and
 # 120 g links, against a refined reference (40 segments, half step) and its own discretisation error (56 / quarter);
 # exits 1 when a lateral floor misses its target (4 mN / 6 mN).
