@@ -40,6 +40,22 @@ def _vec3(x: Any) -> FloatArray:
     return np.asarray(x, dtype=float).reshape(3)
 
 
+def _all_finite(vals: list[float]) -> bool:
+    """Whether every value is finite.
+
+    Their sum first (one check), each only when it is not: a finite sum that overflows is no NaN (too_large's).
+    """
+    return math.isfinite(sum(vals)) or all(math.isfinite(v) for v in vals)
+
+
+def _beyond(x: float, y: float, z: float, bound: float) -> bool:
+    """Whether the vector (x, y, z) is longer than ``bound``.
+
+    Element bounds first, so that the squared norm cannot overflow (no RuntimeWarning for 1e300).
+    """
+    return max(abs(x), abs(y), abs(z)) > bound or x * x + y * y + z * z > bound**2
+
+
 @dataclass
 class PoseIn:
     """A pose that passed: position (3,), unit quaternion (4,) x y z w; ``reset``: its stamp reset time."""
@@ -233,12 +249,9 @@ class InputGate:
         # checks on Python floats: a few numpy reductions on 3-4 numbers cost more than the rest of the call
         x, y, z = pl = p.tolist()
         ql = q.tolist()
-        if not math.isfinite(x + y + z + ql[0] + ql[1] + ql[2] + ql[3]) and not all(
-                math.isfinite(v) for v in (*pl, *ql)):  # (a finite sum overflowing is no NaN: too_large below)
+        if not _all_finite(pl + ql):
             return self.reject(t, "non_finite", "pose", "pose")
-        # element bounds first: the squared norms below then cannot overflow (no RuntimeWarning for 1e300)
-        pm = cfg.position_max
-        if max(abs(x), abs(y), abs(z)) > pm or x * x + y * y + z * z > pm**2:
+        if _beyond(x, y, z, cfg.position_max):
             return self.reject(t, "too_large", f"|position| {float(np.hypot.reduce(p)):.3g} m", "pose")
         qmax = max(abs(v) for v in ql)
         if qmax > 2.0:
@@ -266,12 +279,9 @@ class InputGate:
         # checks on Python floats, as check_pose (numpy's reductions on 3 numbers cost ~10 µs a twist)
         fl = v.tolist() + w.tolist()
         vx, vy, vz, wx, wy, wz = fl
-        if not math.isfinite(vx + vy + vz + wx + wy + wz) and not all(math.isfinite(x) for x in fl):
+        if not _all_finite(fl):
             return self.reject(t, "non_finite", "twist", "twist")
-        vm, wm = cfg.linear_velocity_max, cfg.angular_velocity_max
-        # element bounds first: the squared norms then cannot overflow
-        if (max(abs(vx), abs(vy), abs(vz)) > vm or max(abs(wx), abs(wy), abs(wz)) > wm
-                or vx * vx + vy * vy + vz * vz > vm**2 or wx * wx + wy * wy + wz * wz > wm**2):
+        if _beyond(vx, vy, vz, cfg.linear_velocity_max) or _beyond(wx, wy, wz, cfg.angular_velocity_max):
             return self.reject(t, "too_large",
                                f"twist |v| {float(np.hypot.reduce(v)):.3g}, |w| {float(np.hypot.reduce(w)):.3g}",
                                "twist")
