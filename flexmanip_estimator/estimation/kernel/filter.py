@@ -422,15 +422,25 @@ def kalman(M, S, T, Hm, m, nu, rn, PHt, Si):
 
 
 # ---------------------------------------------------------------- corrections
+@kernel(f8(f8, f8, f8, f8), inline=True)
+def bounded_excess(nn, ss, hph, v):
+    """Eqs. PE and MK's term of one 3-vector innovation: (min(|ν|², C tr S) − tr H P Hᵀ) / 3 − σ² (per axis).
+
+    ``nn`` = |ν|², ``ss`` = tr S (its predicted covariance, H P Hᵀ + the measurement's variance), ``hph`` =
+    tr H P Hᵀ, ``v`` = σ² the measured noise; C = HUBER_C bounds what one outlier adds.
+    """
+    return (min(nn, HUBER_C * ss) - hph) / 3.0 - v
+
+
 @kernel(f8(f8_1, f8_2, f8_1, i8, f8), inline=True)
 def pose_excess(nu, Sm, rn, o, v):
-    """Eq. PE's term of the pose block ``o:o+3``: (min(|ν_b|², C tr S_b) − tr H_b P H_bᵀ) / 3 − σ_b² (per axis).
+    """Eq. PE's term of the pose block ``o:o+3`` (:func:`bounded_excess`).
 
-    ``nu`` the pose innovation, ``Sm`` its predicted covariance H P Hᵀ + diag(rn), ``v`` = σ_b²; C = HUBER_C.
+    ``nu`` the pose innovation, ``Sm`` its predicted covariance H P Hᵀ + diag(rn), ``v`` = σ_b².
     """
     nn = nu[o] * nu[o] + nu[o + 1] * nu[o + 1] + nu[o + 2] * nu[o + 2]
     ss = Sm[o, o] + Sm[o + 1, o + 1] + Sm[o + 2, o + 2]
-    return (min(nn, HUBER_C * ss) - (ss - 3.0 * rn[o])) / 3.0 - v
+    return bounded_excess(nn, ss, ss - 3.0 * rn[o], v)
 
 
 @kernel(types.void(f8_1, f8_1, f8_2, f8_1, f8, f8), inline=True)
@@ -690,7 +700,7 @@ def update_markers(M, S, T, Pm, sig_m):
         res[i] = math.sqrt(nn)
         # eq. MK from every visible marker, the gated-out ones too, each by at most HUBER_C x its predicted variance
         hph = s00 + s11 + s22
-        ex += min(nn, HUBER_C * (hph + 3.0 * var)) - hph - 3.0 * vn
+        ex += bounded_excess(nn, hph + 3.0 * var, hph, vn)
         mv += 1
         if not d2 <= CHI2_MARKER:
             I[I_MARKER_OUTLIERS] += 1
@@ -706,7 +716,7 @@ def update_markers(M, S, T, Pm, sig_m):
     # r_mk the variance of what the first mode does not describe (the heavy link's shape in vigorous motion); the
     # gated-out markers count with their bounded (Huber) share, so r_mk also grows when the gate rejects them all
     if mv > 0:
-        F[F_MK_EX] = max(F[F_MK_EX] + ADAPT_ALPHA * (ex / (3.0 * mv) - F[F_MK_EX]), -vn)  # σ_m² + r_mk ≥ 0 (eq. PE)
+        F[F_MK_EX] = max(F[F_MK_EX] + ADAPT_ALPHA * (ex / mv - F[F_MK_EX]), -vn)  # σ_m² + r_mk ≥ 0 (eq. PE)
     if m == 0:
         return True
     rows = 3 * m
@@ -782,12 +792,11 @@ def reset_adaptation(S):
     F, I = S[S_F], S[S_I]
     # eq. PE seeded by the run of gated-out poses that forced the re-initialisation: their mean excess over what the
     # filter predicted is the model error it did not allow for (noise-free mocap: all of it); forgotten at the rate
-    # α afterwards if it was an outlier burst instead
+    # α afterwards if it was an outlier burst instead (the run itself is cleared by the initialise that follows)
     k = I[I_POSE_REJECT_RUN]
     if k > 0:
         F[F_PE_P] = max(F[F_PE_P], F[F_PE_RUN] / k)
         F[F_PE_R] = max(F[F_PE_R], F[F_PE_RUN + 1] / k)
-    F[F_PE_RUN] = F[F_PE_RUN + 1] = 0.0
     F[F_QSCALE] = 1.0
     for i in range(6):
         F[F_C0 + i] = 1.0
