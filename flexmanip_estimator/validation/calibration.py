@@ -126,6 +126,20 @@ def quartile_bins(sigma: np.ndarray) -> np.ndarray:
     return np.digitize(sigma, qs)
 
 
+def judged(sigma: np.ndarray, masks: dict[str, np.ndarray], bins: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The checks judged on one axis, as masks over its estimates.
+
+    "coverage" (all), "quartile 1".."quartile 4" (of σ; ``bins``: :func:`quartile_bins` of it when the caller has
+    them), the windows; those with fewer than :data:`MIN_N` estimates left out.
+    """
+    out = {"coverage": np.ones(sigma.size, dtype=bool)}
+    b = quartile_bins(sigma) if bins is None else bins
+    for k in range(4):
+        out[f"quartile {k + 1}"] = b == k
+    out.update(masks)
+    return {k: m for k, m in out.items() if m.sum() >= MIN_N}
+
+
 def score_axis(e: np.ndarray, sigma: np.ndarray, masks: dict[str, np.ndarray]) -> dict[str, Any]:
     """One axis: coverage overall, per σ quartile, per window (with counts), median σ, RMSE and the verdicts."""
     out: dict[str, Any] = {"n": int(e.size), "coverage": coverage(e, sigma)}
@@ -139,16 +153,10 @@ def score_axis(e: np.ndarray, sigma: np.ndarray, masks: dict[str, np.ndarray]) -
     out["window_n"] = {w: int(m.sum()) for w, m in masks.items()}
     out["window_median_sigma"] = {w: float(np.median(sigma[m])) if m.any() else math.nan for w, m in masks.items()}
     misses: list[str] = []
-
-    def judge(label: str, c: float, n: int) -> None:
-        if n >= MIN_N and not COVER_LO <= c <= COVER_HI:
+    for label, m in judged(sigma, masks, b).items():
+        c = coverage(e[m], sigma[m])
+        if not COVER_LO <= c <= COVER_HI:
             misses.append(f"{label} {c:.3f}")
-
-    judge("coverage", out["coverage"], out["n"])
-    for k in range(4):
-        judge(f"quartile {k + 1}", out["quartiles"][k], out["quartile_n"][k])
-    for w in masks:
-        judge(w, out["windows"][w], out["window_n"][w])
     if e.size and not med <= SHARP_MAX * rmse:
         misses.append(f"median σ {med * 1e3:.1f} mN > {SHARP_MAX} x RMSE {rmse * 1e3:.1f} mN")
     out["misses"] = misses

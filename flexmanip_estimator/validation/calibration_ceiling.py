@@ -46,16 +46,6 @@ def surrogates(z: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     return s / np.where(rms > 0, rms, 1.0)
 
 
-def _checks(sigma: np.ndarray, masks: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The judged checks of one axis as masks over its estimates (calibration.score_axis's, MIN_N and all)."""
-    out = {"coverage": np.ones(sigma.size, dtype=bool)}
-    b = cal.quartile_bins(sigma)
-    for k in range(4):
-        out[f"quartile {k + 1}"] = b == k
-    out.update(masks)
-    return {k: m for k, m in out.items() if m.sum() >= cal.MIN_N}
-
-
 def integrated_time(z: np.ndarray, max_lag: int = 20000) -> float:
     """Integrated autocorrelation time of ``z`` in samples (1 + 2 Σ ρ_k up to the first ρ_k < 0)."""
     z = np.asarray(z, dtype=float) - np.mean(z)
@@ -73,7 +63,7 @@ def ceiling_axis(e: np.ndarray, sigma: np.ndarray, masks: dict[str, np.ndarray],
                  rng: np.random.Generator) -> dict[str, Any]:
     """One axis: the real verdict of each judged check, and a perfect σ's pass probability of each and of all."""
     z = e / sigma
-    checks = _checks(sigma, masks)
+    checks = cal.judged(sigma, masks)
     real = {k: bool(cal.COVER_LO <= float(np.mean(np.abs(z[m]) <= 2.0)) <= cal.COVER_HI) for k, m in checks.items()}
     inside = np.abs(surrogates(z, n, rng)) <= 2.0
     passed = {k: (cal.COVER_LO <= inside[:, m].mean(axis=1)) & (inside[:, m].mean(axis=1) <= cal.COVER_HI)
