@@ -25,7 +25,7 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -194,24 +194,28 @@ def score(est_ns: np.ndarray, lam: np.ndarray, lam_cov: np.ndarray, truth_ns: np
     return score_matched(e, sigma, masks)
 
 
-def replay_matched(r: Recording) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]] | None:
-    """Replay one recording through the shipped Estimator; its estimates matched to the truth.
+def replay_matched(r: Recording, *, until_s: float | None = None, prepare: Callable[[Any], None] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]] | None:
+    """Replay one recording through the shipped Estimator (its first ``until_s`` s); its estimates matched to the truth.
 
-    (error (m, 3) N, σ (m, 3) N, the windows' masks), as :func:`matched`; None when the bag has no truth.
+    (indices of the matched estimates, error (m, 3) N, σ (m, 3) N, the windows' masks), as :func:`matched`; None
+    when the bag has no truth. ``prepare(estimator)`` runs before the replay (a caller's tap).
     """
     from flexmanip_estimator.params import load_params_file
     from flexmanip_estimator.replay.core import make_estimator, run_replay
     from flexmanip_estimator.rig import RigParams
 
     params = load_params_file(r.params)
-    taps = _Taps(make_estimator(RigParams.from_params(params), params))
-    data = run_replay(r.bag, params, tare_window_s=r.tare_window_s, estimators={"model": taps})
+    est = make_estimator(RigParams.from_params(params), params)
+    if prepare is not None:
+        prepare(est)
+    taps = _Taps(est)
+    data = run_replay(r.bag, params, tare_window_s=r.tare_window_s, until_s=until_s, estimators={"model": taps})
     if data.truth is None or len(data.truth.stamps) == 0:
         return None
     tr = data.tracks["model"]
-    _, e, sigma, masks = matched(tr.stamps, tr.lam, tr.lam_cov, data.truth.stamps, data.truth.values,
-                                 pose_ns=taps.pose_ns, markers=taps.markers, scored_from_ns=data.scored_from_ns)
-    return e, sigma, masks
+    return matched(tr.stamps, tr.lam, tr.lam_cov, data.truth.stamps, data.truth.values, pose_ns=taps.pose_ns,
+                   markers=taps.markers, scored_from_ns=data.scored_from_ns)
 
 
 def score_matched(e: np.ndarray, sigma: np.ndarray, masks: dict[str, np.ndarray]) -> dict[str, Any]:
@@ -226,7 +230,7 @@ def score_recording(r: Recording) -> dict[str, Any]:
     got = replay_matched(r)
     if got is None:
         return {"name": r.name, "set": r.set, "ok": False, "error": "no truth in the bag"}
-    return {"name": r.name, "set": r.set, **score_matched(*got)}
+    return {"name": r.name, "set": r.set, **score_matched(*got[1:])}
 
 
 def recordings(sets: Sequence[str], cache: str | Path, only: Sequence[str] | None = None) -> list[Recording]:

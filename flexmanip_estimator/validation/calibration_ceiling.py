@@ -79,7 +79,7 @@ def ceiling_recording(r: cal.Recording, n: int = 200) -> dict[str, Any]:
     got = cal.replay_matched(r)
     if got is None:
         return {"name": r.name, "set": r.set, "error": "no truth in the bag"}
-    e, sigma, masks = got
+    _, e, sigma, masks = got
     ok = np.isfinite(sigma).all(axis=1) & (sigma > 0).all(axis=1)
     e, sigma, masks = e[ok], sigma[ok], {k: m[ok] for k, m in masks.items()}
     rng = np.random.default_rng([SEED, *r.name.encode()])

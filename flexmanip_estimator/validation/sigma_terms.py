@@ -94,32 +94,27 @@ def record(r: cal.Recording, until_s: float | None = None) -> dict[str, Any]:
 
     Per matched estimate: its error ``e`` (n, 3), ``sigma``, ``scm``, ``terms`` (n, len(TERMS), 3), the windows.
     """
-    from flexmanip_estimator.params import load_params_file
-    from flexmanip_estimator.replay.core import make_estimator, run_replay
-    from flexmanip_estimator.rig import RigParams
-
-    params = load_params_file(r.params)
-    est = make_estimator(RigParams.from_params(params), params)
-    taps = cal._Taps(est)
-    kn = est._kernel  # type: ignore[attr-defined]
-    wrench = kn.wrench
     rows: list[tuple[float, NDArray[np.float64]]] = []
+    tapped_est: list[Any] = []
 
-    def tapped(t: int, *f: float) -> int:
-        code = int(wrench(t, *f))
-        if code == 0:
-            rows.append(terms(kn.S, t))
-        return code
+    def tap(est: Any) -> None:  # a σ-terms row at every estimate, from the kernel's state right after it
+        kn = est._kernel
+        wrench = kn.wrench
+        tapped_est.append(est)
 
-    kn.wrench = tapped
-    data = run_replay(r.bag, params, tare_window_s=r.tare_window_s, until_s=until_s, estimators={"model": taps})
-    tr, truth = data.tracks["model"], data.truth
-    if truth is None:
+        def tapped(t: int, *f: float) -> int:
+            code = int(wrench(t, *f))
+            if code == 0:
+                rows.append(terms(kn.S, t))
+            return code
+
+        kn.wrench = tapped
+
+    got = cal.replay_matched(r, until_s=until_s, prepare=tap)
+    if got is None:
         raise ValueError(f"{r.name}: no truth in the bag")
-    assert len(rows) == len(tr.stamps), "σ terms: one row per estimate"
-    i_e, e, sigma, masks = cal.matched(tr.stamps, tr.lam, tr.lam_cov, truth.stamps, truth.values,
-                                       pose_ns=taps.pose_ns, markers=taps.markers,
-                                       scored_from_ns=data.scored_from_ns)
+    assert len(rows) == tapped_est[0].counters["estimates"], "σ terms: one row per estimate"
+    i_e, e, sigma, masks = got
     return {"name": r.name, "e": e, "sigma": sigma,
             "scm": np.array([rows[i][0] for i in i_e]), "terms": np.array([rows[i][1] for i in i_e]),
             "masks": masks}
