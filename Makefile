@@ -119,7 +119,7 @@ validate-floor:
 	$(PY) -m flexmanip_estimator.validation.floor --masses 0.076 0.12 | tee out/validate_floor.jsonl
 
 # The long/soft sub-family (family.draw_long: L 0.30-0.35 m, EI 3e-4-1.2e-3 N m^2, vigorous, 5 s): the estimator on
-# it, and the model floor of each draw's own recording, all three axes, away from the hand's yaw wraps and per tip
+# it, and the model floor of each draw's own recording, all three axes and per tip
 # deflection ratio (~2 min of CPU per draw; docs/model.md, "Known limits").
 .PHONY: validate-long
 validate-long:

@@ -38,7 +38,6 @@ from flexmanip_estimator.sim.scenarios import ContinuousYaw, HandScenario
 REPO = Path(__file__).resolve().parents[2]
 PAPER_RIG = REPO / "config" / "paper_rig.yaml"
 END_RATIO = 1.2**19  # the bundled bags' and the family's end-segment ratio
-WRAP_WINDOW = 0.25  # s either side of a yaw wrap left out of the floor "away from wraps"
 DEFLECTION_BINS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 1.0)  # tip deflection / L
 
 
@@ -185,21 +184,11 @@ def floor_draw(d: Any, *, seconds: float | None = None, check_reference: bool = 
     errors = {inertia: model_lam(rig, ref, inertia=inertia) - ref["lam"] for inertia in (False, True)}
     for inertia, e in errors.items():
         out["inertia" if inertia else "massless"] = {"rms": rms(e), "max": [float(x) for x in np.abs(e).max(axis=0)]}
-    # where the body's yaw wraps through +-180 deg the simulator's hand spring stepped by 2 pi k until it acted on the
-    # continuous yaw (sim.scenarios.ContinuousYaw); kept as a check: the floor away from the wraps, per deflection
-    yaw = np.arctan2(ref["R"][:, 1, 0], ref["R"][:, 0, 0])
-    t_wrap = ref["t"][1:][np.abs(np.diff(yaw)) > np.pi]
-    away = np.ones(q.size, dtype=bool)
-    for tw in t_wrap:
-        away &= np.abs(ref["t"] - tw) > WRAP_WINDOW
     e = errors[True]
-    out["yaw_wraps_s"] = [float(x) for x in t_wrap]
-    out["inertia_away_from_wraps"] = {"rms": rms(e[away]), "max": [float(x) for x in np.abs(e[away]).max(axis=0)],
-                                      "fraction": float(away.mean())}
     out["inertia_z_rms_by_deflection"] = {
         f"[{lo:.1f},{hi:.1f})": float(np.sqrt(np.mean(e[sel, 2] ** 2)))
         for lo, hi in itertools.pairwise(DEFLECTION_BINS)
-        if (sel := away & (q / L >= lo) & (q / L < hi)).sum() >= 20}
+        if (sel := (q / L >= lo) & (q / L < hi)).sum() >= 20}
     from flexmanip_estimator.model import ContactModel
 
     tens = ContactModel(rig, inertia=True).solve_batch(ref["R"], ref["V"], ref["w"], ref["ab"], ref["abd"],

@@ -43,7 +43,7 @@ def test_long_soft_link_floor_with_true_states_all_axes():
     st = floor.true_states(rig, floor.draw_settings(d, 28, 1.0, 2.5))
     assert np.hypot(st["ab"][:, 0], st["ab"][:, 1]).max() / d.rig["link.length"] > 0.3  # large deflection
     yaw = np.arctan2(st["R"][:, 1, 0], st["R"][:, 0, 0])
-    assert np.abs(np.diff(yaw)).max() < np.pi  # no yaw wrap of the scenario's hand (its torque steps there)
+    assert np.abs(np.diff(yaw)).max() < np.pi  # the burst the bounds below were measured on: no yaw wrap
     out = ContactModel(rig, inertia=True).solve_batch(st["R"], st["V"], st["w"], st["ab"], st["abd"], st["tau"])
     on = floor.rms(out["lam"] - st["lam"])
     assert max(on[:2]) <= 0.004 and on[2] <= 0.010  # N; 1.6 / 0.7 / 5.1 mN measured
